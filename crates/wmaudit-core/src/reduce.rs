@@ -1,0 +1,113 @@
+//! Sums and means in NumPy's exact floating-point order.
+//!
+//! `np.add.reduce` over a contiguous float64 axis starts from the identity 0.0 and adds a
+//! pairwise sum (blocks of at most 128 with eight interleaved accumulators); a reduction over a
+//! non-contiguous axis adds element by element. Means divide that sum by the count.
+
+const BLOCK: usize = 128;
+
+/// NumPy's `pairwise_sum_DOUBLE` over `len` values read through `at`.
+#[inline(always)]
+fn pairwise(len: usize, at: &impl Fn(usize) -> f64, offset: usize) -> f64 {
+    if len < 8 {
+        let mut res = -0.0;
+        for i in 0..len {
+            res += at(offset + i);
+        }
+        res
+    } else if len <= BLOCK {
+        let mut r = [0.0f64; 8];
+        for (k, slot) in r.iter_mut().enumerate() {
+            *slot = at(offset + k);
+        }
+        let mut i = 8;
+        while i < len - len % 8 {
+            for (k, slot) in r.iter_mut().enumerate() {
+                *slot += at(offset + i + k);
+            }
+            i += 8;
+        }
+        let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        while i < len {
+            res += at(offset + i);
+            i += 1;
+        }
+        res
+    } else {
+        let mut half = len / 2;
+        half -= half % 8;
+        pairwise(half, at, offset) + pairwise(len - half, at, offset + half)
+    }
+}
+
+/// `a.sum()` for a contiguous 1-D float64 array.
+pub fn sum(a: &[f64]) -> f64 {
+    0.0 + pairwise(a.len(), &|i| a[i], 0)
+}
+
+/// `a.mean()` for a contiguous 1-D float64 array (NaN for an empty one, as NumPy).
+pub fn mean(a: &[f64]) -> f64 {
+    sum(a) / a.len() as f64
+}
+
+/// `values[idx].mean()`: the gathered array is contiguous, so the order is pairwise.
+pub fn mean_gather(values: &[f64], idx: &[u32]) -> f64 {
+    (0.0 + pairwise(idx.len(), &|i| values[idx[i] as usize], 0)) / idx.len() as f64
+}
+
+/// `values[idx].mean()` accumulated element by element, as NumPy reduces a strided axis.
+pub fn mean_gather_sequential(values: &[f64], idx: &[u32]) -> f64 {
+    let mut acc = 0.0;
+    for &i in idx {
+        acc += values[i as usize];
+    }
+    acc / idx.len() as f64
+}
+
+/// `m.mean(axis=1)` for a C-contiguous `(rows, cols)` matrix.
+pub fn mean_rows(m: &[f64], cols: usize) -> Vec<f64> {
+    m.chunks_exact(cols).map(mean).collect()
+}
+
+/// `m.mean(axis=0)` for a C-contiguous `(rows, cols)` matrix. With one column NumPy sees a
+/// contiguous reduction (pairwise); otherwise it accumulates row after row.
+pub fn mean_columns(m: &[f64], cols: usize) -> Vec<f64> {
+    let rows = m.len() / cols;
+    if cols == 1 {
+        return vec![mean(m)];
+    }
+    let mut acc = vec![0.0f64; cols];
+    for row in m.chunks_exact(cols) {
+        for (a, &v) in acc.iter_mut().zip(row) {
+            *a += v;
+        }
+    }
+    acc.iter_mut().for_each(|a| *a /= rows as f64);
+    acc
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_and_blocked_sums_follow_numpy_order() {
+        // 1e16 + 1 + 1 ... loses the ones left to right but not in eight lanes.
+        let mut a = vec![1e16];
+        a.extend(std::iter::repeat(1.0).take(15));
+        // lanes: r0 = 1e16 + 1, r1..r7 = 2 each -> ((1e16+1+2) + 4) + 8 = exact-ish ordering
+        let lanes = [1e16 + 1.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0];
+        let want = ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
+        assert_eq!(sum(&a), want);
+        assert_eq!(sum(&[-0.0]).to_bits(), 0.0f64.to_bits());
+        assert_eq!(sum(&[]), 0.0);
+    }
+
+    #[test]
+    fn gather_equals_materialized() {
+        let values: Vec<f64> = (0..300).map(|i| (i as f64).sin() * 1e3).collect();
+        let idx: Vec<u32> = (0..517).map(|i| (i * 7919 % 300) as u32).collect();
+        let gathered: Vec<f64> = idx.iter().map(|&i| values[i as usize]).collect();
+        assert_eq!(mean_gather(&values, &idx).to_bits(), mean(&gathered).to_bits());
+    }
+}

@@ -1,0 +1,181 @@
+//! NumPy's `Generator` over PCG64: the 32-bit buffer of the bit generator, Lemire bounded
+//! integers (`integers`) and sampling without replacement (`choice(..., replace=False)`),
+//! draw for draw as NumPy 2.x makes them.
+
+use super::pcg64::Pcg64;
+use super::seed_sequence::SeedSequence;
+
+/// The RNG identity recorded in every result computed from this generator.
+pub const RNG_IDENTITY: &str = "numpy-pcg64";
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Generator {
+    bits: Pcg64,
+    /// NumPy keeps the high half of a 64-bit output for the next 32-bit request.
+    buffered: Option<u32>,
+    /// 32-bit values taken so far (a stream position, used to line up parallel parts).
+    taken_u32: u64,
+}
+
+/// `(2^32 - n) % n`: raw 32-bit values whose scaled low word falls below it are rejected.
+#[inline(always)]
+pub fn lemire_threshold_u32(n: u64) -> u32 {
+    debug_assert!((2..=u64::from(u32::MAX)).contains(&n));
+    ((1u64 << 32) - n).rem_euclid(n) as u32
+}
+
+impl Generator {
+    /// `np.random.default_rng(seed)`.
+    pub fn from_seed(seed: u128) -> Self {
+        Self::from_seed_sequence(&SeedSequence::from_u128(seed))
+    }
+
+    pub fn from_seed_sequence(seq: &SeedSequence) -> Self {
+        let words = seq.generate_u64(4);
+        let seed = (u128::from(words[0]) << 64) | u128::from(words[1]);
+        let stream = (u128::from(words[2]) << 64) | u128::from(words[3]);
+        Self { bits: Pcg64::from_seed(seed, stream), buffered: None, taken_u32: 0 }
+    }
+
+    /// 32-bit values taken since this generator was seeded (64-bit draws not counted).
+    pub fn taken_u32(&self) -> u64 {
+        self.taken_u32
+    }
+
+    #[inline(always)]
+    pub fn next_u64(&mut self) -> u64 {
+        self.bits.next_u64()
+    }
+
+    #[inline(always)]
+    pub fn next_u32(&mut self) -> u32 {
+        self.taken_u32 = self.taken_u32.wrapping_add(1);
+        if let Some(high) = self.buffered.take() {
+            return high;
+        }
+        let next = self.bits.next_u64();
+        self.buffered = Some((next >> 32) as u32);
+        next as u32
+    }
+
+    /// The generator as it would be after `count` further `next_u32` calls, in O(log count).
+    pub fn skip_u32(&self, count: u64) -> Self {
+        let mut out = self.clone();
+        out.taken_u32 = out.taken_u32.wrapping_add(count);
+        let mut count = count;
+        if count == 0 {
+            return out;
+        }
+        if out.buffered.take().is_some() {
+            count -= 1;
+        }
+        out.bits.advance(u128::from(count / 2));
+        if count % 2 == 1 {
+            out.buffered = Some((out.bits.next_u64() >> 32) as u32);
+        }
+        out
+    }
+
+    /// One draw from `[0, n)` for `2 <= n < 2^32`, as `buffered_bounded_lemire_uint32`.
+    #[inline(always)]
+    pub fn lemire_u32(&mut self, n: u64) -> u32 {
+        let mut m = u64::from(self.next_u32()) * n;
+        let mut leftover = m as u32;
+        if u64::from(leftover) < n {
+            let threshold = lemire_threshold_u32(n);
+            while leftover < threshold {
+                m = u64::from(self.next_u32()) * n;
+                leftover = m as u32;
+            }
+        }
+        (m >> 32) as u32
+    }
+
+    fn lemire_u64(&mut self, rng_inclusive: u64) -> u64 {
+        let n = rng_inclusive + 1;
+        let mut m = u128::from(self.next_u64()) * u128::from(n);
+        let mut leftover = m as u64;
+        if leftover < n {
+            let threshold = (u64::MAX - rng_inclusive) % n;
+            while leftover < threshold {
+                m = u128::from(self.next_u64()) * u128::from(n);
+                leftover = m as u64;
+            }
+        }
+        (m >> 64) as u64
+    }
+
+    /// A draw from the closed range `[0, rng_inclusive]`, as `random_bounded_uint64`.
+    #[inline]
+    pub fn bounded_inclusive(&mut self, rng_inclusive: u64) -> u64 {
+        if rng_inclusive == 0 {
+            0
+        } else if rng_inclusive < u64::from(u32::MAX) {
+            u64::from(self.lemire_u32(rng_inclusive + 1))
+        } else if rng_inclusive == u64::from(u32::MAX) {
+            u64::from(self.next_u32())
+        } else if rng_inclusive == u64::MAX {
+            self.next_u64()
+        } else {
+            self.lemire_u64(rng_inclusive)
+        }
+    }
+
+    /// `integers(0, n, size=out.len())` (int64 output). `n == 0` is the caller's error; `n == 1`
+    /// consumes no randomness, as in NumPy.
+    pub fn integers_into(&mut self, n: u64, out: &mut [u64]) {
+        assert!(n > 0, "integers: empty range");
+        for slot in out.iter_mut() {
+            *slot = self.bounded_inclusive(n - 1);
+        }
+    }
+
+    /// `integers(0, n, size=out.len())` for `n <= 2^32`, written as 32-bit indices.
+    #[inline]
+    pub fn indices_into(&mut self, n: u64, out: &mut [u32]) {
+        debug_assert!((1..=1u64 << 32).contains(&n));
+        match n {
+            1 => out.fill(0),
+            n if n == 1u64 << 32 => out.iter_mut().for_each(|slot| *slot = self.next_u32()),
+            n => out.iter_mut().for_each(|slot| *slot = self.lemire_u32(n)),
+        }
+    }
+
+    /// `_shuffle_int(n, first, data)`: Fisher–Yates over positions `n-1` down to `first`.
+    pub fn shuffle_tail(&mut self, data: &mut [i64], first: usize) {
+        for i in (first..data.len()).rev() {
+            let j = self.bounded_inclusive(i as u64) as usize;
+            data.swap(i, j);
+        }
+    }
+
+    /// `choice(population, size, replace=False)` with the default `shuffle=True`.
+    pub fn choice_without_replacement(&mut self, population: u64, size: u64) -> Vec<i64> {
+        assert!(size <= population, "choice: size exceeds population");
+        if uses_tail_shuffle(population, size) {
+            let mut idx: Vec<i64> = (0..population as i64).collect();
+            let first = population.saturating_sub(size).max(1) as usize;
+            self.shuffle_tail(&mut idx, first);
+            idx.split_off((population - size) as usize)
+        } else {
+            let mut out = Vec::with_capacity(size as usize);
+            let mut seen = std::collections::HashSet::with_capacity(size as usize);
+            for j in (population - size)..population {
+                let val = self.bounded_inclusive(j);
+                let pick = if seen.insert(val) { val } else {
+                    seen.insert(j);
+                    j
+                };
+                out.push(pick as i64);
+            }
+            self.shuffle_tail(&mut out, 1);
+            out
+        }
+    }
+}
+
+/// NumPy's heuristic between a tail shuffle of `arange(population)` and Floyd's algorithm
+/// (cutoff 50 because `shuffle=True`).
+pub fn uses_tail_shuffle(population: u64, size: u64) -> bool {
+    population > 10_000 && size > population / 50
+}

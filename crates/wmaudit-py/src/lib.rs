@@ -1,0 +1,291 @@
+//! `wmaudit._core`: converts Python/NumPy arguments, releases the GIL, calls wmaudit-core and
+//! maps its errors to Python exceptions. No numerics live here.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use wmaudit_core::bootstrap::{self, ArrayView, BootstrapSummary, Levels};
+use wmaudit_core::threshold::{self, Thresholds};
+use wmaudit_core::{digest, matched, quantile, rng, InvalidInput};
+
+fn value_error(err: InvalidInput) -> PyErr {
+    PyValueError::new_err(err.to_string())
+}
+
+/// Run core work without the GIL; a panic becomes a RuntimeError instead of unwinding into Python.
+fn detached<T: Send>(py: Python<'_>, work: impl FnOnce() -> Result<T, InvalidInput> + Send) -> PyResult<T> {
+    py.detach(|| catch_unwind(AssertUnwindSafe(work)))
+        .map_err(|panic| {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            PyRuntimeError::new_err(format!("internal error in wmaudit core (please report): {what}"))
+        })?
+        .map_err(value_error)
+}
+
+fn contiguous<'a, T: numpy::Element>(argument: &str, array: &'a PyReadonlyArrayDyn<'_, T>) -> PyResult<&'a [T]> {
+    array
+        .as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{argument}: must be C-contiguous")))
+}
+
+fn contiguous_1d<'a, T: numpy::Element>(argument: &str, array: &'a PyReadonlyArray1<'_, T>) -> PyResult<&'a [T]> {
+    array
+        .as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{argument}: must be C-contiguous")))
+}
+
+fn summary_dict<'py>(py: Python<'py>, s: BootstrapSummary, keep: bool) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    out.set_item("scheme", s.scheme.name())?;
+    out.set_item("point", s.point)?;
+    out.set_item("low", s.low)?;
+    out.set_item("high", s.high)?;
+    out.set_item("upper", s.upper)?;
+    out.set_item("reps", s.reps)?;
+    out.set_item("seed", s.seed)?;
+    out.set_item("rng", s.rng)?;
+    if keep {
+        out.set_item("replicates", PyArray1::from_vec(py, s.replicates))?;
+    } else {
+        out.set_item("replicates", py.None())?;
+    }
+    Ok(out)
+}
+
+fn levels(interval: (f64, f64), alpha: f64, family_size: u64) -> PyResult<Levels> {
+    Levels::new(interval, alpha, family_size).map_err(value_error)
+}
+
+#[pyfunction]
+#[pyo3(signature = (effects, reps, seed, interval, alpha, family_size, keep_replicates))]
+fn bootstrap_clustered<'py>(
+    py: Python<'py>,
+    effects: PyReadonlyArrayDyn<'py, f64>,
+    reps: usize,
+    seed: u128,
+    interval: (f64, f64),
+    alpha: f64,
+    family_size: u64,
+    keep_replicates: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let levels = levels(interval, alpha, family_size)?;
+    let shape = effects.shape().to_vec();
+    let data = contiguous("effects", &effects)?;
+    let summary = detached(py, || bootstrap::clustered(ArrayView::new(data, &shape), reps, seed, levels))?;
+    summary_dict(py, summary, keep_replicates)
+}
+
+type BankScheme = fn(&[ArrayView], usize, u128, Levels) -> wmaudit_core::Result<BootstrapSummary>;
+
+#[allow(clippy::too_many_arguments)]
+fn bank_bootstrap<'py>(
+    py: Python<'py>,
+    scheme: BankScheme,
+    banks: Vec<PyReadonlyArrayDyn<'py, f64>>,
+    reps: usize,
+    seed: u128,
+    levels: Levels,
+    keep_replicates: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let shapes: Vec<Vec<usize>> = banks.iter().map(|b| b.shape().to_vec()).collect();
+    let data: Vec<&[f64]> = banks
+        .iter()
+        .enumerate()
+        .map(|(i, b)| contiguous(&format!("banks[{i}]"), b))
+        .collect::<PyResult<_>>()?;
+    let views: Vec<ArrayView> = data.iter().zip(&shapes).map(|(d, s)| ArrayView::new(d, s)).collect();
+    let summary = detached(py, || scheme(&views, reps, seed, levels))?;
+    summary_dict(py, summary, keep_replicates)
+}
+
+#[pyfunction]
+#[pyo3(signature = (banks, reps, seed, interval, alpha, family_size, keep_replicates))]
+#[allow(clippy::too_many_arguments)]
+fn bootstrap_stratified<'py>(
+    py: Python<'py>,
+    banks: Vec<PyReadonlyArrayDyn<'py, f64>>,
+    reps: usize,
+    seed: u128,
+    interval: (f64, f64),
+    alpha: f64,
+    family_size: u64,
+    keep_replicates: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    bank_bootstrap(py, bootstrap::stratified, banks, reps, seed, levels(interval, alpha, family_size)?, keep_replicates)
+}
+
+#[pyfunction]
+#[pyo3(signature = (banks, reps, seed, interval, alpha, family_size, keep_replicates))]
+#[allow(clippy::too_many_arguments)]
+fn bootstrap_crossed<'py>(
+    py: Python<'py>,
+    banks: Vec<PyReadonlyArrayDyn<'py, f64>>,
+    reps: usize,
+    seed: u128,
+    interval: (f64, f64),
+    alpha: f64,
+    family_size: u64,
+    keep_replicates: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    bank_bootstrap(py, bootstrap::crossed, banks, reps, seed, levels(interval, alpha, family_size)?, keep_replicates)
+}
+
+#[pyfunction]
+#[pyo3(signature = (cost_medium, cost_full, counts, candidate_cost, draws, seed))]
+fn matched_count_benchmark<'py>(
+    py: Python<'py>,
+    cost_medium: Vec<PyReadonlyArray1<'py, f64>>,
+    cost_full: Vec<PyReadonlyArray1<'py, f64>>,
+    counts: Vec<u64>,
+    candidate_cost: f64,
+    draws: usize,
+    seed: u128,
+) -> PyResult<Bound<'py, PyDict>> {
+    let medium: Vec<&[f64]> = cost_medium
+        .iter()
+        .enumerate()
+        .map(|(i, a)| contiguous_1d(&format!("cost_medium[{i}]"), a))
+        .collect::<PyResult<_>>()?;
+    let full: Vec<&[f64]> = cost_full
+        .iter()
+        .enumerate()
+        .map(|(i, a)| contiguous_1d(&format!("cost_full[{i}]"), a))
+        .collect::<PyResult<_>>()?;
+    let result = detached(py, || matched::matched_count(&medium, &full, &counts, candidate_cost, draws, seed))?;
+    let out = PyDict::new(py);
+    out.set_item("draw_costs", PyArray1::from_vec(py, result.draw_costs))?;
+    out.set_item("expected_cost", result.expected_cost)?;
+    out.set_item("tail_fraction", result.tail_fraction)?;
+    out.set_item("candidate_cost", result.candidate_cost)?;
+    out.set_item("draws", result.draws)?;
+    out.set_item("seed", result.seed)?;
+    out.set_item("rng", result.rng)?;
+    Ok(out)
+}
+
+/// Thresholds arrive as one string or a list of strings (the Python layer normalizes them).
+#[derive(FromPyObject)]
+enum ThresholdArg {
+    Shared(String),
+    PerRow(Vec<String>),
+}
+
+impl ThresholdArg {
+    fn view(&self) -> Thresholds<'_, String> {
+        match self {
+            ThresholdArg::Shared(s) => Thresholds::Shared(s),
+            ThresholdArg::PerRow(v) => Thresholds::PerRow(v),
+        }
+    }
+}
+
+#[pyfunction]
+fn replay_thresholds<'py>(
+    py: Python<'py>,
+    scores: PyReadonlyArray1<'py, f32>,
+    thresholds: ThresholdArg,
+) -> PyResult<Bound<'py, PyArray1<bool>>> {
+    let scores = contiguous_1d("scores", &scores)?;
+    let mask = detached(py, || threshold::replay(scores, thresholds.view()))?;
+    Ok(PyArray1::from_vec(py, mask))
+}
+
+#[pyfunction]
+fn replay_divergence<'py>(
+    py: Python<'py>,
+    scores: PyReadonlyArray1<'py, f32>,
+    thresholds: ThresholdArg,
+) -> PyResult<Bound<'py, PyDict>> {
+    let scores = contiguous_1d("scores", &scores)?;
+    let d = detached(py, || threshold::divergence(scores, thresholds.view()))?;
+    let out = PyDict::new(py);
+    out.set_item("rows", d.rows)?;
+    out.set_item("equalities", d.equalities)?;
+    out.set_item("flips", d.flips)?;
+    out.set_item("escalations_float32", d.escalations_float32)?;
+    out.set_item("escalations_float64", d.escalations_float64)?;
+    Ok(out)
+}
+
+#[pyfunction]
+fn parse_threshold(text: &str) -> PyResult<f32> {
+    threshold::parse_threshold(text).map_err(value_error)
+}
+
+#[pyfunction]
+fn mask_digest(py: Python<'_>, mask: PyReadonlyArrayDyn<'_, bool>) -> PyResult<String> {
+    let mask = contiguous("mask", &mask)?;
+    detached(py, || Ok(digest::mask_digest(mask)))
+}
+
+#[pyfunction]
+fn sha256_hex(py: Python<'_>, data: &[u8]) -> PyResult<String> {
+    detached(py, || Ok(digest::sha256_hex(data)))
+}
+
+#[pyfunction]
+fn quantiles<'py>(py: Python<'py>, values: PyReadonlyArray1<'py, f64>, levels: Vec<f64>) -> PyResult<Vec<f64>> {
+    let values = contiguous_1d("values", &values)?;
+    detached(py, || quantile::quantiles(values, &levels))
+}
+
+/// NumPy's `default_rng(seed)` for the integer methods the core uses; exposed so the RNG
+/// contract can be tested draw by draw against NumPy.
+#[pyclass(name = "Generator", module = "wmaudit._core")]
+struct PyGenerator(rng::Generator);
+
+#[pymethods]
+impl PyGenerator {
+    #[new]
+    fn new(seed: u128) -> Self {
+        Self(rng::Generator::from_seed(seed))
+    }
+
+    /// `integers(0, high, size=size)` as int64.
+    fn integers<'py>(&mut self, py: Python<'py>, high: u64, size: usize) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        if high == 0 || high > 1 << 63 {
+            return Err(PyValueError::new_err(format!("high: must lie in [1, 2**63] for int64 output, got {high}")));
+        }
+        let mut out = vec![0u64; size];
+        self.0.integers_into(high, &mut out);
+        Ok(PyArray1::from_vec(py, out.into_iter().map(|v| v as i64).collect()))
+    }
+
+    /// `choice(population, size=size, replace=False)`.
+    fn choice<'py>(&mut self, py: Python<'py>, population: u64, size: u64) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        if size > population {
+            return Err(PyValueError::new_err(format!("size: {size} exceeds population {population}")));
+        }
+        Ok(PyArray1::from_vec(py, self.0.choice_without_replacement(population, size)))
+    }
+
+    fn next_u64(&mut self) -> u64 {
+        self.0.next_u64()
+    }
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("RNG_IDENTITY", rng::RNG_IDENTITY)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<PyGenerator>()?;
+    m.add_function(wrap_pyfunction!(bootstrap_clustered, m)?)?;
+    m.add_function(wrap_pyfunction!(bootstrap_stratified, m)?)?;
+    m.add_function(wrap_pyfunction!(bootstrap_crossed, m)?)?;
+    m.add_function(wrap_pyfunction!(matched_count_benchmark, m)?)?;
+    m.add_function(wrap_pyfunction!(replay_thresholds, m)?)?;
+    m.add_function(wrap_pyfunction!(replay_divergence, m)?)?;
+    m.add_function(wrap_pyfunction!(parse_threshold, m)?)?;
+    m.add_function(wrap_pyfunction!(mask_digest, m)?)?;
+    m.add_function(wrap_pyfunction!(sha256_hex, m)?)?;
+    m.add_function(wrap_pyfunction!(quantiles, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,59 @@
+"""Type stubs of the compiled core (crates/wmaudit-py). Call the wrappers in wmaudit.stats."""
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+RNG_IDENTITY: str
+__version__: str
+
+class Generator:
+    """NumPy's ``default_rng(seed)`` for the integer methods the core uses."""
+
+    def __init__(self, seed: int) -> None: ...
+    def integers(self, high: int, size: int) -> NDArray[np.int64]: ...
+    def choice(self, population: int, size: int) -> NDArray[np.int64]: ...
+    def next_u64(self) -> int: ...
+
+def bootstrap_clustered(
+    effects: NDArray[np.float64],
+    reps: int,
+    seed: int,
+    interval: tuple[float, float],
+    alpha: float,
+    family_size: int,
+    keep_replicates: bool,
+) -> dict[str, Any]: ...
+def bootstrap_stratified(
+    banks: list[NDArray[np.float64]],
+    reps: int,
+    seed: int,
+    interval: tuple[float, float],
+    alpha: float,
+    family_size: int,
+    keep_replicates: bool,
+) -> dict[str, Any]: ...
+def bootstrap_crossed(
+    banks: list[NDArray[np.float64]],
+    reps: int,
+    seed: int,
+    interval: tuple[float, float],
+    alpha: float,
+    family_size: int,
+    keep_replicates: bool,
+) -> dict[str, Any]: ...
+def matched_count_benchmark(
+    cost_medium: list[NDArray[np.float64]],
+    cost_full: list[NDArray[np.float64]],
+    counts: list[int],
+    candidate_cost: float,
+    draws: int,
+    seed: int,
+) -> dict[str, Any]: ...
+def replay_thresholds(scores: NDArray[np.float32], thresholds: str | list[str]) -> NDArray[np.bool_]: ...
+def replay_divergence(scores: NDArray[np.float32], thresholds: str | list[str]) -> dict[str, int]: ...
+def parse_threshold(text: str) -> float: ...
+def mask_digest(mask: NDArray[np.bool_]) -> str: ...
+def sha256_hex(data: bytes) -> str: ...
+def quantiles(values: NDArray[np.float64], levels: list[float]) -> list[float]: ...

@@ -1,0 +1,111 @@
+"""Argument checks shared by the public statistics API.
+
+Everything the Rust core receives is converted here explicitly (never silently narrowed) or
+refused with a message that names the argument.
+"""
+
+from __future__ import annotations
+
+import operator
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+MAX_SEED = 2**128
+
+
+def as_float64(name: str, values: Any) -> NDArray[np.float64]:
+    """Real-valued input as a C-contiguous float64 array (ints and float32 widen exactly)."""
+    array = np.asarray(values)
+    if array.dtype == np.bool_ or array.dtype.kind not in "fiu":
+        raise TypeError(f"{name}: expected a real numeric array, got dtype {array.dtype}")
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
+def as_float32_scores(name: str, values: Any) -> NDArray[np.float32]:
+    """Router scores must already be float32: rounding them here would change decisions."""
+    array = np.asarray(values)
+    if array.dtype != np.float32:
+        raise TypeError(
+            f"{name}: must be float32 (got {array.dtype}); round with np.float32(...) first "
+            "if that is what the study did"
+        )
+    if array.ndim != 1:
+        raise ValueError(f"{name}: must be 1-D (one score per row), got shape {array.shape}")
+    return np.ascontiguousarray(array)
+
+
+def as_mask(name: str, values: Any) -> NDArray[np.bool_]:
+    array = np.asarray(values)
+    if array.dtype != np.bool_:
+        raise TypeError(f"{name}: must be a boolean array, got dtype {array.dtype}")
+    return np.ascontiguousarray(array)
+
+
+def as_seed(name: str, seed: Any) -> int:
+    if isinstance(seed, bool):
+        raise TypeError(f"{name}: must be an integer, got bool")
+    try:
+        value = operator.index(seed)
+    except TypeError:
+        raise TypeError(f"{name}: must be an integer, got {type(seed).__name__}") from None
+    if not 0 <= value < MAX_SEED:
+        raise ValueError(f"{name}: must lie in [0, 2**128), got {value}")
+    return value
+
+
+def as_count(name: str, value: Any, minimum: int = 1) -> int:
+    if isinstance(value, bool):
+        raise TypeError(f"{name}: must be an integer, got bool")
+    try:
+        count = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name}: must be an integer, got {type(value).__name__}") from None
+    if count < minimum:
+        raise ValueError(f"{name}: must be at least {minimum}, got {count}")
+    return count
+
+
+def as_level(name: str, value: Any) -> float:
+    try:
+        level = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: must be a number, got {type(value).__name__}") from None
+    return level
+
+
+def as_interval(interval: Any) -> tuple[float, float]:
+    if isinstance(interval, (str, bytes)) or not isinstance(interval, Sequence) or len(interval) != 2:
+        raise ValueError(f"interval: must be a pair (low, high) of quantile levels, got {interval!r}")
+    return as_level("interval", interval[0]), as_level("interval", interval[1])
+
+
+def as_bank_list(name: str, banks: Any) -> list[NDArray[np.float64]]:
+    if isinstance(banks, np.ndarray) or not isinstance(banks, Sequence):
+        raise TypeError(f"{name}: must be a sequence (list or tuple) of per-bank arrays")
+    return [as_float64(f"{name}[{i}]", bank) for i, bank in enumerate(banks)]
+
+
+def as_thresholds(name: str, thresholds: Any, rows: int) -> str | list[str]:
+    """One serialized threshold string, or one per row."""
+    if isinstance(thresholds, str):
+        return thresholds
+    if isinstance(thresholds, np.ndarray) and thresholds.dtype.kind == "U":
+        thresholds = thresholds.tolist()
+    if isinstance(thresholds, Sequence) and not isinstance(thresholds, bytes):
+        texts = list(thresholds)
+        for i, text in enumerate(texts):
+            if not isinstance(text, str):
+                raise TypeError(
+                    f"{name}[{i}]: thresholds are serialized strings (see serialize_threshold), "
+                    f"got {type(text).__name__}"
+                )
+        if len(texts) != rows:
+            raise ValueError(f"{name}: has {len(texts)} entries but there are {rows} scores")
+        return texts
+    raise TypeError(
+        f"{name}: thresholds are serialized strings (see serialize_threshold), "
+        f"got {type(thresholds).__name__}"
+    )

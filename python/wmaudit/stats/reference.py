@@ -1,0 +1,135 @@
+"""Plain NumPy versions of every statistic the core computes: the oracle of the tests and the
+baseline of ``benchmarks/``. Kept deliberately literal; do not optimize.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def state_effects(effects: NDArray[np.float64]) -> NDArray[np.float64]:
+    return effects if effects.ndim == 1 else effects.mean(axis=2).mean(axis=0)
+
+
+def seed_state_effects(bank: NDArray[np.float64]) -> NDArray[np.float64]:
+    return bank if bank.ndim == 2 else bank.mean(axis=2)
+
+
+def clustered_replicates(effects: NDArray[np.float64], reps: int, seed: int, chunk: int | None = None) -> NDArray[np.float64]:
+    """``state[default_rng(seed).integers(0, n, size=(reps, n))].mean(axis=1)``.
+
+    With ``chunk`` the index matrix is drawn ``chunk`` replicates at a time; NumPy's PCG64
+    keeps the unused half of a draw, so the stream is the same.
+    """
+    state = state_effects(effects)
+    rng = np.random.default_rng(seed)
+    if chunk is None:
+        idx = rng.integers(0, state.size, size=(reps, state.size))
+        return state[idx].mean(axis=1)
+    out = np.empty(reps)
+    for start in range(0, reps, chunk):
+        stop = min(start + chunk, reps)
+        idx = rng.integers(0, state.size, size=(stop - start, state.size))
+        out[start:stop] = state[idx].mean(axis=1)
+    return out
+
+
+def stratified_replicates(banks: Sequence[NDArray[np.float64]], reps: int, seed: int) -> NDArray[np.float64]:
+    bank_states = [state_effects(e) for e in banks]
+    rng = np.random.default_rng(seed)
+    replicates = np.empty(reps)
+    for b in range(reps):
+        replicates[b] = np.mean([e[rng.integers(0, e.size, size=e.size)].mean() for e in bank_states])
+    return replicates
+
+
+def stratified_point(banks: Sequence[NDArray[np.float64]]) -> float:
+    return float(np.mean([state_effects(e).mean() for e in banks]))
+
+
+def crossed_replicates(banks: Sequence[NDArray[np.float64]], reps: int, seed: int) -> NDArray[np.float64]:
+    matrices = [seed_state_effects(e) for e in banks]
+    n_seeds = matrices[0].shape[0]
+    rng = np.random.default_rng(seed)
+    replicates = np.empty(reps)
+    for b in range(reps):
+        s = rng.integers(0, n_seeds, size=n_seeds)
+        replicates[b] = np.mean(
+            [E[s][:, rng.integers(0, E.shape[1], size=E.shape[1])].mean(axis=1).mean() for E in matrices]
+        )
+    return replicates
+
+
+def crossed_point(banks: Sequence[NDArray[np.float64]]) -> float:
+    return float(np.mean([seed_state_effects(e).mean(axis=1).mean() for e in banks]))
+
+
+def summarize(
+    point: float,
+    replicates: NDArray[np.float64],
+    interval: tuple[float, float] = (0.025, 0.975),
+    alpha: float = 0.05,
+    family_size: int = 1,
+) -> dict[str, float]:
+    return {
+        "point": float(point),
+        "low": float(np.quantile(replicates, interval[0])),
+        "high": float(np.quantile(replicates, interval[1])),
+        "upper": float(np.quantile(replicates, 1 - alpha / family_size)),
+    }
+
+
+def matched_count_draws(
+    cost_medium: Sequence[NDArray[np.float64]],
+    cost_full: Sequence[NDArray[np.float64]],
+    counts: Sequence[int],
+    draws: int,
+    seed: int,
+) -> NDArray[np.float64]:
+    rng = np.random.default_rng(seed)
+    out = np.empty(draws)
+    for d in range(draws):
+        per_seed = []
+        for medium, full, count in zip(cost_medium, cost_full, counts):
+            chosen = rng.choice(medium.size, size=count, replace=False)
+            routed = medium.copy()
+            routed[chosen] = full[chosen]
+            per_seed.append(routed.mean())
+        out[d] = np.mean(per_seed)
+    return out
+
+
+def matched_count_summary(draw_costs: NDArray[np.float64], candidate_cost: float) -> dict[str, float]:
+    return {
+        "expected_cost": float(draw_costs.mean()),
+        "tail_fraction": (1 + int(np.sum(draw_costs <= candidate_cost))) / (draw_costs.size + 1),
+    }
+
+
+def replay_thresholds(scores: NDArray[np.float32], thresholds: str | Sequence[str]) -> NDArray[np.bool_]:
+    if isinstance(thresholds, str):
+        return scores > np.float32(thresholds)
+    return scores > np.array([np.float32(t) for t in thresholds], dtype=np.float32)
+
+
+def replay_divergence(scores: NDArray[np.float32], thresholds: str | Sequence[str]) -> dict[str, int]:
+    texts = [thresholds] * scores.size if isinstance(thresholds, str) else list(thresholds)
+    narrow = np.array([np.float32(t) for t in texts], dtype=np.float32)
+    wide = np.array([float(t) for t in texts], dtype=np.float64)
+    mask32 = scores > narrow
+    mask64 = scores.astype(np.float64) > wide
+    return {
+        "rows": int(scores.size),
+        "equalities": int(np.sum(scores == narrow)),
+        "flips": int(np.sum(mask32 != mask64)),
+        "escalations_float32": int(mask32.sum()),
+        "escalations_float64": int(mask64.sum()),
+    }
+
+
+def mask_digest(mask: NDArray[np.bool_]) -> str:
+    return hashlib.sha256(mask.astype(np.uint8).tobytes()).hexdigest()
