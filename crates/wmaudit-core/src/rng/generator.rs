@@ -137,10 +137,64 @@ impl Generator {
         match n {
             1 => out.fill(0),
             n if n == 1u64 << 32 => out.iter_mut().for_each(|slot| *slot = self.next_u32()),
-            n => out.iter_mut().for_each(|slot| *slot = self.lemire_u32(n)),
+            n => self.lemire_fill(n, out),
         }
     }
 
+    /// Many Lemire draws from `[0, n)`, identical to repeated `lemire_u32`.
+    fn lemire_fill(&mut self, n: u64, out: &mut [u32]) {
+        self.lemire_batch(out, |_| n);
+    }
+
+    /// `out[k]` drawn from `[0, modulus(k))` for every `k`, in order, identical to calling
+    /// `lemire_u32(modulus(k))` for each (every modulus in `2..2^32`).
+    ///
+    /// The PCG64 steps form one serial chain of 128-bit multiplies, so the bulk of the work
+    /// runs `LANES` interleaved chains that each jump `LANES` steps: same outputs, same
+    /// order, more multiplies in flight.
+    pub fn lemire_batch(&mut self, out: &mut [u32], modulus: impl Fn(usize) -> u64) {
+        const LANES: usize = 4;
+        const BATCH: usize = 2 * LANES;
+        let mut j = 0;
+        while j < out.len() && self.buffered.is_some() {
+            out[j] = self.lemire_u32(modulus(j));
+            j += 1;
+        }
+        if out.len() - j >= BATCH {
+            let (mult, plus) = self.bits.jump(LANES as u128);
+            let mut lanes: [u128; LANES] = self.bits.lanes();
+            let mut first = true;
+            while out.len() - j >= BATCH {
+                if !first {
+                    for lane in lanes.iter_mut() {
+                        *lane = lane.wrapping_mul(mult).wrapping_add(plus);
+                    }
+                }
+                first = false;
+                for &lane in &lanes {
+                    let x = Pcg64::output(lane);
+                    for half in [x as u32, (x >> 32) as u32] {
+                        let n = modulus(j);
+                        let m = u64::from(half) * n;
+                        let leftover = m as u32;
+                        // Lemire accepts unless leftover < (2^32 - n) % n, which is below n;
+                        // the modulo is needed only in that rare case.
+                        let accept = u64::from(leftover) >= n || leftover >= lemire_threshold_u32(n);
+                        // Every slot up to j + BATCH exists, so write first and keep it only
+                        // when accepted.
+                        out[j] = (m >> 32) as u32;
+                        j += usize::from(accept);
+                    }
+                }
+                self.taken_u32 = self.taken_u32.wrapping_add(BATCH as u64);
+            }
+            self.bits.set_state(lanes[LANES - 1]);
+        }
+        while j < out.len() {
+            out[j] = self.lemire_u32(modulus(j));
+            j += 1;
+        }
+    }
     /// `_shuffle_int(n, first, data)`: Fisher–Yates over positions `n-1` down to `first`.
     pub fn shuffle_tail(&mut self, data: &mut [i64], first: usize) {
         for i in (first..data.len()).rev() {

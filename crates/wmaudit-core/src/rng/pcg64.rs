@@ -24,16 +24,22 @@ impl Pcg64 {
         self.state = self.state.wrapping_mul(MULTIPLIER).wrapping_add(self.increment);
     }
 
+    /// XSL-RR output of a state (the state after the step that produced it).
+    #[inline(always)]
+    pub fn output(state: u128) -> u64 {
+        let rot = (state >> 122) as u32;
+        (((state >> 64) as u64) ^ (state as u64)).rotate_right(rot)
+    }
+
     #[inline(always)]
     pub fn next_u64(&mut self) -> u64 {
         self.step();
-        let s = self.state;
-        let rot = (s >> 122) as u32;
-        (((s >> 64) as u64) ^ (s as u64)).rotate_right(rot)
+        Self::output(self.state)
     }
 
-    /// Jump `delta` outputs ahead in O(log delta) (Brown's LCG skip-ahead, as `pcg64_advance`).
-    pub fn advance(&mut self, mut delta: u128) {
+    /// Multiplier and increment of `delta` steps at once (Brown's LCG skip-ahead, as
+    /// `pcg64_advance`): `state' = mult * state + plus`.
+    pub fn jump(&self, mut delta: u128) -> (u128, u128) {
         let mut acc_mult: u128 = 1;
         let mut acc_plus: u128 = 0;
         let mut cur_mult = MULTIPLIER;
@@ -47,7 +53,28 @@ impl Pcg64 {
             cur_mult = cur_mult.wrapping_mul(cur_mult);
             delta >>= 1;
         }
-        self.state = acc_mult.wrapping_mul(self.state).wrapping_add(acc_plus);
+        (acc_mult, acc_plus)
+    }
+
+    /// Jump `delta` outputs ahead in O(log delta).
+    pub fn advance(&mut self, delta: u128) {
+        let (mult, plus) = self.jump(delta);
+        self.state = mult.wrapping_mul(self.state).wrapping_add(plus);
+    }
+
+    /// States after each of the next `N` steps, for generating `N` outputs in parallel
+    /// dependency chains (each chain then jumps `N` steps at a time).
+    #[inline]
+    pub fn lanes<const N: usize>(&self) -> [u128; N] {
+        let mut walker = *self;
+        std::array::from_fn(|_| {
+            walker.step();
+            walker.state
+        })
+    }
+
+    pub(crate) fn set_state(&mut self, state: u128) {
+        self.state = state;
     }
 
     pub fn state(&self) -> (u128, u128) {

@@ -10,7 +10,9 @@
 //! is the sequential one bit for bit whatever the thread count; windows are sized so that a
 //! recomputation is rare.
 
-use rayon::prelude::*;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 use super::generator::{lemire_threshold_u32, Generator};
 
@@ -22,7 +24,7 @@ pub struct Segment {
 }
 
 /// Expected rejections per window we aim for; a miss costs one recomputed part.
-const TARGET_REJECTIONS_PER_WINDOW: f64 = 0.02;
+const TARGET_REJECTIONS_PER_WINDOW: f64 = 0.05;
 /// Below this many draws per part, threads cost more than they save.
 const MIN_DRAWS_PER_PART: u64 = 1 << 15;
 const MAX_DRAWS_PER_WINDOW: u64 = 1 << 22;
@@ -45,31 +47,35 @@ struct Part<R> {
     end: Generator,
 }
 
-fn run_part<R, T>(
-    mut gen: Generator,
-    program: &[Segment],
-    units: usize,
-    init: &(impl Fn() -> T + Sync),
-    work: &(impl Fn(&mut T, &[u32]) -> R + Sync),
-) -> Part<R> {
-    let start = gen.taken_u32();
-    let mut scratch = init();
-    let mut draws = vec![0u32; program.iter().map(|s| s.count).sum()];
-    let mut results = Vec::with_capacity(units);
-    for _ in 0..units {
-        let mut at = 0;
-        for seg in program {
-            gen.indices_into(seg.n, &mut draws[at..at + seg.count]);
-            at += seg.count;
-        }
-        results.push(work(&mut scratch, &draws));
+/// A worker's reusable memory: its consumer scratch and one unit's draws.
+struct Worker<T> {
+    scratch: T,
+    draws: Vec<u32>,
+}
+
+impl<T> Worker<T> {
+    fn new(program: &[Segment], init: &impl Fn() -> T) -> Self {
+        Self { scratch: init(), draws: vec![0u32; program.iter().map(|s| s.count).sum()] }
     }
-    Part { start, results, end: gen }
+
+    fn run<R>(&mut self, mut gen: Generator, program: &[Segment], units: usize, work: &impl Fn(&mut T, &[u32]) -> R) -> Part<R> {
+        let start = gen.taken_u32();
+        let mut results = Vec::with_capacity(units);
+        for _ in 0..units {
+            let mut at = 0;
+            for seg in program {
+                gen.indices_into(seg.n, &mut self.draws[at..at + seg.count]);
+                at += seg.count;
+            }
+            results.push(work(&mut self.scratch, &self.draws));
+        }
+        Part { start, results, end: gen }
+    }
 }
 
 /// Run `units` repetitions of `program` from `gen`, apply `work` to each unit's draws
 /// (concatenated in program order, with a per-thread scratch from `init`), and advance `gen`
-/// exactly as the sequential run would.
+/// exactly as the sequential run would. The thread count is rayon's (`RAYON_NUM_THREADS`).
 pub fn run_units<R, T>(
     gen: &mut Generator,
     program: &[Segment],
@@ -89,51 +95,121 @@ where
     run_windows(gen, program, units, window, parts, init, work)
 }
 
+const STOP: usize = usize::MAX;
+
+/// Windows are short (tens of microseconds), so workers wait by spinning rather than
+/// sleeping: waking a parked thread costs more than a window's work on a small VM.
+fn wait_for(mut ready: impl FnMut() -> bool) {
+    let mut spins = 0u32;
+    while !ready() {
+        if spins < 1 << 16 {
+            std::hint::spin_loop();
+            spins += 1;
+        } else {
+            std::thread::yield_now();
+        }
+    }
+}
+
+/// Shared between the coordinating thread (part 0 of every window, and the checks) and the
+/// helpers (part `h` of every window).
+struct Board<R> {
+    /// 1 + index of the window now published, or `STOP`.
+    window: AtomicUsize,
+    base: Mutex<Option<Generator>>,
+    slots: Vec<Mutex<Option<std::thread::Result<Part<R>>>>>,
+    finished: Vec<AtomicUsize>,
+}
+
+/// Stops the helpers however the coordinator leaves (including by panicking).
+struct StopOnDrop<'a>(&'a AtomicUsize);
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(STOP, Ordering::Release);
+    }
+}
+
+fn part_bounds(window_units: usize, parts: usize, p: usize) -> (usize, usize) {
+    (p * window_units / parts, (p + 1) * window_units / parts)
+}
+
 /// `run_units` with explicit window (units per window) and parts per window.
 fn run_windows<R, T>(
     gen: &mut Generator,
     program: &[Segment],
     units: usize,
     window: usize,
-    parts_wanted: usize,
+    parts: usize,
     init: impl Fn() -> T + Sync,
     work: impl Fn(&mut T, &[u32]) -> R + Sync,
 ) -> Vec<R>
 where
     R: Send,
 {
-    let per_unit = draws_per_unit(program);
-    let mut results = Vec::with_capacity(units);
-    let mut done = 0;
-    while done < units {
-        let w = window.min(units - done);
-        let parts = parts_wanted.min(w);
-        if parts <= 1 {
-            let part = run_part(gen.clone(), program, w, &init, &work);
-            *gen = part.end;
-            results.extend(part.results);
-            done += w;
-            continue;
-        }
-        let base = gen.clone();
-        let bounds: Vec<(usize, usize)> = (0..parts).map(|p| (p * w / parts, (p + 1) * w / parts)).collect();
-        let guessed: Vec<Part<R>> = bounds
-            .par_iter()
-            .map(|&(lo, hi)| run_part(base.skip_u32(lo as u64 * per_unit), program, hi - lo, &init, &work))
-            .collect();
-        let mut expected = base;
-        for (part, &(lo, hi)) in guessed.into_iter().zip(&bounds) {
-            let part = if part.start == expected.taken_u32() {
-                part
-            } else {
-                run_part(expected.clone(), program, hi - lo, &init, &work)
-            };
-            results.extend(part.results);
-            expected = part.end;
-        }
-        *gen = expected;
-        done += w;
+    let mut coordinator = Worker::new(program, &init);
+    if parts <= 1 || units <= 1 {
+        let part = coordinator.run(gen.clone(), program, units, &work);
+        *gen = part.end;
+        return part.results;
     }
+    let per_unit = draws_per_unit(program);
+    let windows: Vec<usize> = (0..units).step_by(window).map(|lo| window.min(units - lo)).collect();
+    let board = Board {
+        window: AtomicUsize::new(0),
+        base: Mutex::new(None),
+        slots: (0..parts).map(|_| Mutex::new(None)).collect(),
+        finished: (0..parts).map(|_| AtomicUsize::new(0)).collect(),
+    };
+    let mut results = Vec::with_capacity(units);
+    std::thread::scope(|scope| {
+        for h in 1..parts {
+            let (board, windows, init, work) = (&board, &windows, &init, &work);
+            scope.spawn(move || {
+                let mut worker = Worker::new(program, init);
+                let mut seen = 0;
+                loop {
+                    wait_for(|| board.window.load(Ordering::Acquire) != seen);
+                    seen = board.window.load(Ordering::Acquire);
+                    if seen == STOP {
+                        return;
+                    }
+                    let base = board.base.lock().unwrap().clone().expect("window published without a base");
+                    let (lo, hi) = part_bounds(windows[seen - 1], parts, h);
+                    let outcome = catch_unwind(AssertUnwindSafe(|| {
+                        worker.run(base.skip_u32(lo as u64 * per_unit), program, hi - lo, work)
+                    }));
+                    *board.slots[h].lock().unwrap() = Some(outcome);
+                    board.finished[h].store(seen, Ordering::Release);
+                }
+            });
+        }
+        let _stop = StopOnDrop(&board.window);
+        for (w, &size) in windows.iter().enumerate() {
+            let base = gen.clone();
+            *board.base.lock().unwrap() = Some(base.clone());
+            board.window.store(w + 1, Ordering::Release);
+            let (lo, hi) = part_bounds(size, parts, 0);
+            let mut expected = coordinator.run(base, program, hi - lo, &work);
+            results.extend(std::mem::take(&mut expected.results));
+            for h in 1..parts {
+                wait_for(|| board.finished[h].load(Ordering::Acquire) == w + 1);
+                let part = match board.slots[h].lock().unwrap().take().expect("finished part without a result") {
+                    Ok(part) => part,
+                    Err(panic) => std::panic::resume_unwind(panic),
+                };
+                let part = if part.start == expected.end.taken_u32() {
+                    part
+                } else {
+                    let (lo, hi) = part_bounds(size, parts, h);
+                    coordinator.run(expected.end.clone(), program, hi - lo, &work)
+                };
+                results.extend(part.results);
+                expected.end = part.end;
+            }
+            *gen = expected.end;
+        }
+    });
     results
 }
 
