@@ -7,10 +7,12 @@
 //! frequent to guess stream offsets, so one thread replays the generator (cheap: one Lemire
 //! step per swap) while a thread pool evaluates the routed costs of the chunk before.
 
+use std::sync::Mutex;
+
 use rayon::prelude::*;
 
 use crate::error::{require_finite, require_nonempty, InvalidInput, Result};
-use crate::reduce::{mean, sum};
+use crate::reduce::{mean, mean_select};
 use crate::rng::{uses_tail_shuffle, Generator, RNG_IDENTITY};
 
 #[derive(Debug, Clone, PartialEq)]
@@ -36,24 +38,25 @@ impl SeedRows<'_> {
         self.medium.len()
     }
 
-    /// Raw bounded draws the sampler consumes, in order, recorded as values.
+    /// The bounded draws the sampler consumes, in order; the ones that decide the chosen
+    /// set are appended to `out`.
     fn record_draws(&self, gen: &mut Generator, out: &mut Vec<u32>) {
-        let n = self.rows() as u64;
-        let size = self.count as u64;
+        let n = self.rows();
+        let size = self.count;
+        let at = out.len();
+        out.resize(at + self.draws_recorded(), 0);
+        let recorded = &mut out[at..];
         if self.tail_shuffle {
-            let first = n.saturating_sub(size).max(1);
-            for i in (first..n).rev() {
-                out.push(gen.bounded_inclusive(i) as u32);
-            }
+            // Swap targets for positions n-1 down to first, each from [0, i].
+            gen.lemire_batch(recorded, |k| (n - k) as u64);
         } else {
-            for j in (n - size)..n {
-                out.push(gen.bounded_inclusive(j) as u32);
-            }
+            // Floyd: for j in n-size .. n a draw from [0, j]; j = 0 consumes nothing.
+            let skip = usize::from(n == size && size > 0);
+            gen.lemire_batch(&mut recorded[skip..], |k| (n - size + skip + k + 1) as u64);
             // The final shuffle reorders the sample without changing the chosen set, but
-            // its draws still advance the stream.
-            for i in (1..size).rev() {
-                gen.bounded_inclusive(i);
-            }
+            // its draws (positions size-1 down to 1) still advance the stream.
+            let mut discarded = vec![0u32; size.saturating_sub(1)];
+            gen.lemire_batch(&mut discarded, |k| (size - k) as u64);
         }
     }
 
@@ -67,53 +70,53 @@ impl SeedRows<'_> {
     }
 }
 
-/// Per-thread buffers reused across draws: a permutation, an optional visited set and
-/// a copy of each seed's costs that is patched, summed and restored.
+/// Per-thread buffers reused across draws: a permutation (identity between uses), a
+/// visited set for Floyd's algorithm, and the escalation mask.
 struct Scratch {
     perm: Vec<u32>,
-    touched: Vec<u32>,
     seen: std::collections::HashSet<u32>,
-    chosen: Vec<u32>,
-    routed_medium: Vec<Vec<f64>>,
-    routed_full: Vec<Vec<f64>>,
+    /// `0xFF` where the row goes to Full, else 0 (a byte mask; see `mean_select`).
+    escalate: Vec<u8>,
 }
 
 impl Scratch {
     fn new(seeds: &[SeedRows]) -> Self {
         let widest = seeds.iter().map(SeedRows::rows).max().unwrap_or(0);
-        Self {
-            perm: (0..widest as u32).collect(),
-            touched: Vec::new(),
-            seen: Default::default(),
-            chosen: Vec::new(),
-            routed_medium: seeds.iter().map(|s| s.medium.to_vec()).collect(),
-            routed_full: seeds.iter().map(|s| s.full.to_vec()).collect(),
-        }
+        Self { perm: (0..widest as u32).collect(), seen: Default::default(), escalate: vec![0; widest] }
     }
 
-    /// Mean routed cost for one seed given the recorded draws.
-    fn routed_mean(&mut self, r: usize, rows: &SeedRows, draws: &[u32]) -> f64 {
+    /// Mark the rows the recorded draws send to Full in `self.escalate[..n]`.
+    fn mark_sample(&mut self, rows: &SeedRows, draws: &[u32]) {
         let n = rows.rows();
         let size = rows.count;
-        self.chosen.clear();
+        let escalate = &mut self.escalate[..n];
         if rows.tail_shuffle {
+            // Step i swaps positions i and j <= i and never touches position i again, so the
+            // value it leaves there (a sampled row) is final and need not be stored.
             let first = n.saturating_sub(size).max(1);
+            let mark_sampled = size <= n / 2;
+            if !mark_sampled {
+                escalate.fill(FULL);
+            }
             for (i, &j) in (first..n).rev().zip(draws) {
-                self.perm.swap(i, j as usize);
-                self.touched.push(i as u32);
-                self.touched.push(j);
+                let j = j as usize;
+                let at_i = self.perm[i];
+                let at_j = self.perm[j];
+                self.perm[j] = at_i;
+                if mark_sampled {
+                    escalate[at_j as usize] = FULL;
+                }
             }
-            // The sample is what ends up at positions n - size ..; the rest is not chosen.
-            let (rest, sample) = self.perm[..n].split_at(n - size);
-            if size <= n / 2 {
-                self.chosen.extend_from_slice(sample);
-            } else {
-                self.chosen.extend_from_slice(rest);
+            if !mark_sampled {
+                // Positions below n - size hold the rows left to Medium.
+                for &row in &self.perm[..n - size] {
+                    escalate[row as usize] = 0;
+                }
             }
-            for &t in &self.touched {
-                self.perm[t as usize] = t;
+            // Only swap targets were written: restore the identity there.
+            for &j in draws {
+                self.perm[j as usize] = j;
             }
-            self.touched.clear();
         } else {
             self.seen.clear();
             for (j, &val) in ((n - size) as u32..n as u32).zip(draws) {
@@ -121,29 +124,39 @@ impl Scratch {
                     self.seen.insert(j);
                     j
                 };
-                self.chosen.push(pick);
+                escalate[pick as usize] = FULL;
             }
         }
-        // Floyd's branch only runs when size <= n / 50, so `chosen` is the sample there.
-        let from_medium = !rows.tail_shuffle || size <= n / 2;
-        let (work, patch) = if from_medium {
-            (&mut self.routed_medium[r], rows.full)
-        } else {
-            (&mut self.routed_full[r], rows.medium)
-        };
-        for &c in &self.chosen {
-            work[c as usize] = patch[c as usize];
-        }
-        let value = sum(work) / n as f64;
-        let original = if from_medium { rows.medium } else { rows.full };
-        for &c in &self.chosen {
-            work[c as usize] = original[c as usize];
-        }
+    }
+
+    /// `routed.mean()` of the routed cost vector of one seed and draw.
+    fn routed_mean(&mut self, rows: &SeedRows, draws: &[u32]) -> f64 {
+        self.mark_sample(rows, draws);
+        let n = rows.rows();
+        let value = mean_select(&self.escalate[..n], rows.full, rows.medium);
+        self.escalate[..n].fill(0);
         value
     }
 }
 
 const DRAWS_PER_CHUNK: usize = 64;
+const FULL: u8 = 0xFF;
+
+/// Costs of draws `draws` of a chunk, priced seed by seed so that one seed's arrays stay in
+/// cache across the draws.
+fn price_draws(scratch: &mut Scratch, seeds: &[SeedRows], recorded: &[u32], per_draw: usize, draws: std::ops::Range<usize>) -> Vec<f64> {
+    let mut per_seed = vec![vec![0.0f64; seeds.len()]; draws.len()];
+    let mut at = 0;
+    for (r, rows) in seeds.iter().enumerate() {
+        let k = rows.draws_recorded();
+        for (slot, d) in per_seed.iter_mut().zip(draws.clone()) {
+            let start = d * per_draw + at;
+            slot[r] = scratch.routed_mean(rows, &recorded[start..start + k]);
+        }
+        at += k;
+    }
+    per_seed.iter().map(|v| mean(v)).collect()
+}
 
 pub fn matched_count(
     cost_medium: &[&[f64]],
@@ -207,6 +220,9 @@ pub fn matched_count(
         }
         recorded
     };
+    // One scratch per thread, built once: each holds copies of every seed's cost vectors.
+    // More parts than threads, so work stealing evens out the thread that also records.
+    let scratches: Vec<Mutex<Option<Scratch>>> = (0..4 * rayon::current_num_threads().max(1)).map(|_| Mutex::new(None)).collect();
     let mut done = 0;
     while done < draws {
         let chunk = DRAWS_PER_CHUNK.min(draws - done);
@@ -215,27 +231,16 @@ pub fn matched_count(
         // Record the next chunk's draws while the pool prices this one.
         let (costs, upcoming) = rayon::join(
             || {
-                (0..chunk)
+                let parts = scratches.len().min(chunk);
+                (0..parts)
                     .into_par_iter()
-                    .map_init(
-                        || Scratch::new(&seeds),
-                        |scratch, d| {
-                            let one_draw = &recorded[d * per_draw..(d + 1) * per_draw];
-                            let mut at = 0;
-                            let per_seed: Vec<f64> = seeds
-                                .iter()
-                                .enumerate()
-                                .map(|(r, rows)| {
-                                    let k = rows.draws_recorded();
-                                    let value = scratch.routed_mean(r, rows, &one_draw[at..at + k]);
-                                    at += k;
-                                    value
-                                })
-                                .collect();
-                            mean(&per_seed)
-                        },
-                    )
-                    .collect::<Vec<f64>>()
+                    .map(|p| {
+                        let mut slot = scratches[p].lock().unwrap();
+                        let scratch = slot.get_or_insert_with(|| Scratch::new(&seeds));
+                        price_draws(scratch, &seeds, &recorded, per_draw, p * chunk / parts..(p + 1) * chunk / parts)
+                    })
+                    .collect::<Vec<_>>()
+                    .concat()
             },
             || (following > 0).then(|| record_chunk(&mut gen, following)),
         );

@@ -55,6 +55,19 @@ pub fn mean_gather(values: &[f64], idx: &[u32]) -> f64 {
     (0.0 + pairwise(idx.len(), &|i| values[idx[i] as usize], 0)) / idx.len() as f64
 }
 
+/// `np.where(mask != 0, a, b).mean()` without building the routed array; `mask` holds
+/// `0xFF` (take `a`) or `0` (take `b`).
+pub fn mean_select(mask: &[u8], a: &[f64], b: &[f64]) -> f64 {
+    assert!(a.len() == mask.len() && b.len() == mask.len());
+    // Select bits through a mask loaded from memory: a data-dependent branch (which the
+    // compiler would emit for a bool) mispredicts half the time on a random mask.
+    let pick = |i: usize| {
+        let take_a = mask[i] as i8 as i64 as u64;
+        f64::from_bits((a[i].to_bits() & take_a) | (b[i].to_bits() & !take_a))
+    };
+    (0.0 + pairwise(mask.len(), &pick, 0)) / mask.len() as f64
+}
+
 /// `values[idx].mean()` accumulated element by element, as NumPy reduces a strided axis.
 pub fn mean_gather_sequential(values: &[f64], idx: &[u32]) -> f64 {
     let mut acc = 0.0;
