@@ -1,0 +1,69 @@
+"""Float32 threshold replay, divergence counts and mask digests against NumPy."""
+
+import hashlib
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+import wmaudit
+from wmaudit.stats import reference as ref
+
+f32 = st.floats(-1e6, 1e6, width=32, allow_nan=False, allow_infinity=False)
+texts = st.one_of(
+    f32.map(lambda v: repr(float(np.float32(v)))),
+    st.floats(-1e6, 1e6, allow_nan=False).map(repr),
+    st.decimals(-1000, 1000, allow_nan=False, allow_infinity=False, places=30).map(str),
+)
+
+
+@given(scores=arrays(np.float32, st.integers(0, 200), elements=f32), text=texts)
+def test_shared_threshold_matches_numpy(scores, text):
+    mask = wmaudit.replay_thresholds(scores, text)
+    np.testing.assert_array_equal(mask, ref.replay_thresholds(scores, text))
+    assert wmaudit.mask_digest(mask) == ref.mask_digest(mask)
+    assert wmaudit.replay_divergence(scores, text).__dict__ == ref.replay_divergence(scores, text)
+
+
+@given(data=st.data(), n=st.integers(0, 60))
+def test_per_row_thresholds_match_numpy(data, n):
+    scores = data.draw(arrays(np.float32, n, elements=f32))
+    thresholds = data.draw(st.lists(texts, min_size=n, max_size=n))
+    np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, thresholds), ref.replay_thresholds(scores, thresholds))
+    assert wmaudit.replay_divergence(scores, thresholds).__dict__ == ref.replay_divergence(scores, thresholds)
+
+
+def test_double_rounding_and_strictness():
+    text = "1.0000000596046447753906250001"
+    assert np.float32(text) == np.float32(1.0)
+    scores = np.array([1.0, np.nextafter(np.float32(1), np.float32(2))], dtype=np.float32)
+    np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, text), [False, True])
+    d = wmaudit.replay_divergence(scores, text)
+    # float64 sees the threshold above 1.0, so score 1.0 is not an equality there: one equality, no flip.
+    assert (d.rows, d.equalities, d.flips) == (2, 1, 0)
+    d = wmaudit.replay_divergence(np.array([0.1], dtype=np.float32), "0.1")
+    assert (d.equalities, d.flips, d.escalations_float32, d.escalations_float64) == (1, 1, 0, 1)
+
+
+@given(value=f32)
+def test_serialized_thresholds_round_trip(value):
+    text = wmaudit.serialize_threshold(value)
+    assert np.float32(text) == np.float32(value)
+    score = np.array([value], dtype=np.float32)
+    assert not wmaudit.replay_thresholds(score, text)[0]
+    assert wmaudit.replay_thresholds(np.nextafter(score, np.float32(np.inf)), text)[0]
+
+
+def test_mask_digest_is_sha256_of_uint8_c_order():
+    mask = np.array([[True, False, True], [False, False, True]])
+    assert wmaudit.mask_digest(mask) == hashlib.sha256(mask.astype(np.uint8).tobytes()).hexdigest()
+    assert wmaudit.mask_digest(mask.T) == hashlib.sha256(mask.T.astype(np.uint8).tobytes()).hexdigest()
+    assert wmaudit.mask_digest(np.zeros(0, dtype=bool)) == hashlib.sha256(b"").hexdigest()
+
+
+@pytest.mark.parametrize("text", ["inf", "-inf", " 2.5 ", "1e-50", "-0.0"])
+def test_edge_texts_match_numpy(text):
+    scores = np.array([-np.inf, -1.0, 0.0, 1.0, 3.0], dtype=np.float32)[1:4]
+    np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, text), ref.replay_thresholds(scores, text))
