@@ -1,0 +1,181 @@
+"""Command line: ``wmaudit demo`` and ``wmaudit bootstrap``.
+
+``demo`` runs every statistic of the core on a seeded synthetic paired audit and checks each
+against the NumPy reference; ``bootstrap`` re-runs a bootstrap on arrays a study released.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import wmaudit
+from wmaudit.stats import reference as ref
+
+
+def write_json_atomically(path: Path, payload: dict[str, Any]) -> None:
+    """Write to a staging file beside ``path`` and rename it into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, staging = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".staging", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            json.dump(payload, handle, indent=2, sort_keys=True)
+            handle.write("\n")
+        os.replace(staging, path)
+    except BaseException:
+        Path(staging).unlink(missing_ok=True)
+        raise
+
+
+def synthetic_audit(seed: int, states: int) -> dict[str, Any]:
+    """A seeded stand-in for a released audit: paired cost differences D[r, i, t] for three
+    checkpoint seeds and 39 tasks, six banks, router scores and per-row costs."""
+    rng = np.random.default_rng(seed)
+    state_shift = rng.normal(-0.002, 0.01, size=(1, states, 1))
+    effects = state_shift + rng.normal(0.0, 0.02, size=(3, states, 39))
+    banks = [rng.normal(-0.001 * b, 0.02, size=(3, states // 2, 9)) for b in range(6)]
+    scores = rng.normal(0.0, 1.0, size=3 * states * 39).astype(np.float32)
+    medium = [rng.gamma(2.0, 0.05, size=states * 39) for _ in range(3)]
+    full = [m * rng.uniform(0.6, 1.1, size=m.size) + 0.002 for m in medium]
+    return {"effects": effects, "banks": banks, "scores": scores, "medium": medium, "full": full}
+
+
+def run_demo(args: argparse.Namespace) -> dict[str, Any]:
+    data = synthetic_audit(args.seed, args.states)
+    checks: dict[str, bool] = {}
+    report: dict[str, Any] = {"synthetic": True, "seed": args.seed, "states": args.states, "rng": wmaudit.RNG_IDENTITY}
+
+    started = time.perf_counter()
+    clustered = wmaudit.bootstrap_clustered(data["effects"], reps=args.reps, seed=args.seed, family_size=3, keep_replicates=True)
+    checks["clustered"] = np.array_equal(clustered.replicates, ref.clustered_replicates(data["effects"], args.reps, args.seed, chunk=500))
+    stratified = wmaudit.bootstrap_stratified(data["banks"], reps=args.reps // 4, seed=args.seed, keep_replicates=True)
+    checks["stratified"] = np.array_equal(stratified.replicates, ref.stratified_replicates(data["banks"], args.reps // 4, args.seed))
+    crossed = wmaudit.bootstrap_crossed(data["banks"], reps=args.reps // 4, seed=args.seed, keep_replicates=True)
+    checks["crossed"] = np.array_equal(crossed.replicates, ref.crossed_replicates(data["banks"], args.reps // 4, args.seed))
+
+    threshold = wmaudit.serialize_threshold(np.quantile(data["scores"], 0.55))
+    mask = wmaudit.replay_thresholds(data["scores"], threshold)
+    checks["replay"] = np.array_equal(mask, ref.replay_thresholds(data["scores"], threshold))
+    divergence = wmaudit.replay_divergence(data["scores"], threshold)
+
+    rows = data["medium"][0].size
+    counts = [int(mask[r * rows:(r + 1) * rows].sum()) for r in range(3)]
+    candidate = float(np.mean([np.where(mask[r * rows:(r + 1) * rows], f, m).mean()
+                               for r, (m, f) in enumerate(zip(data["medium"], data["full"]))]))
+    matched = wmaudit.matched_count_benchmark(data["medium"], data["full"], counts, candidate, draws=args.draws, seed=args.seed)
+    checks["matched_count"] = np.array_equal(
+        matched.draw_costs, ref.matched_count_draws(data["medium"], data["full"], counts, args.draws, args.seed))
+
+    report.update(
+        clustered=clustered.to_dict(), stratified=stratified.to_dict(), crossed=crossed.to_dict(),
+        threshold={"serialized": threshold, "escalations": int(mask.sum()), "rows": int(mask.size),
+                   "mask_sha256": wmaudit.mask_digest(mask), **divergence.__dict__},
+        matched_count={**matched.to_dict(), "counts": counts},
+        identical_to_numpy_reference=checks, seconds=round(time.perf_counter() - started, 3),
+    )
+    return report
+
+
+def print_demo(report: dict[str, Any]) -> None:
+    print(f"wmaudit {wmaudit.__version__} demo: statistics core on a seeded synthetic audit "
+          f"(seed {report['seed']}, {report['states']} states; not real study data)")
+    print(f"{'scheme':<18}{'point':>12}{'low':>12}{'high':>12}{'upper':>12}  reps")
+    for key in ("clustered", "stratified", "crossed"):
+        r = report[key]
+        print(f"{r['scheme']:<18}{r['point']:>12.6f}{r['low']:>12.6f}{r['high']:>12.6f}{r['upper']:>12.6f}  {r['reps']}"
+              f"  (upper at {r['upper_level']:.5f})")
+    t = report["threshold"]
+    print(f"threshold {t['serialized']}: {t['escalations']}/{t['rows']} escalated, mask sha256 {t['mask_sha256'][:16]}…, "
+          f"{t['equalities']} score=threshold ties, {t['flips']} float64 flips")
+    m = report["matched_count"]
+    print(f"matched-count random routing: expected cost {m['expected_cost']:.6f} vs candidate {m['candidate_cost']:.6f}, "
+          f"plus-one tail fraction {m['tail_fraction']:.4f} over {m['draws']} draws")
+    same = report["identical_to_numpy_reference"]
+    print("identical to the NumPy reference: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in same.items()))
+    print(f"done in {report['seconds']} s")
+
+
+def load_banks(path: Path) -> list[np.ndarray]:
+    """A ``.npy`` holds one array; an ``.npz`` holds one array per bank (in name order)."""
+    if not path.exists():
+        raise ValueError(f"{path}: no such file")
+    try:
+        loaded = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{path}: not a readable .npy/.npz array file ({err})") from None
+    if isinstance(loaded, np.ndarray):
+        return [loaded]
+    with loaded:
+        if not loaded.files:
+            raise ValueError(f"{path}: the archive holds no arrays")
+        return [loaded[name] for name in sorted(loaded.files)]
+
+
+def run_bootstrap(args: argparse.Namespace) -> dict[str, Any]:
+    banks = load_banks(args.path)
+    common = dict(reps=args.reps, seed=args.seed, alpha=args.alpha, family_size=args.family_size)
+    try:
+        if args.scheme == "clustered":
+            if len(banks) != 1:
+                raise ValueError(f"holds {len(banks)} arrays; the clustered scheme takes one")
+            result = wmaudit.bootstrap_clustered(banks[0], **common)
+        elif args.scheme == "stratified":
+            result = wmaudit.bootstrap_stratified(banks, **common)
+        else:
+            result = wmaudit.bootstrap_crossed(banks, **common)
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{args.path}: {err}") from None
+    return {"input": str(args.path), **result.to_dict()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="wmaudit", description="Paired exact-reset audits of world-model cascades.")
+    parser.add_argument("--version", action="version", version=f"wmaudit {wmaudit.__version__}")
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    demo = commands.add_parser("demo", help="run the statistics core on a seeded synthetic audit")
+    demo.add_argument("--seed", type=int, default=2026)
+    demo.add_argument("--states", type=int, default=400)
+    demo.add_argument("--reps", type=int, default=20_000)
+    demo.add_argument("--draws", type=int, default=2_000)
+    demo.add_argument("--out", type=Path, help="also write the summary as JSON here")
+
+    boot = commands.add_parser("bootstrap", help="bootstrap released effect arrays (.npy, or .npz with one array per bank)")
+    boot.add_argument("path", type=Path)
+    boot.add_argument("--scheme", choices=["clustered", "stratified", "crossed"], default="clustered")
+    boot.add_argument("--reps", type=int, default=20_000)
+    boot.add_argument("--seed", type=int, required=True)
+    boot.add_argument("--alpha", type=float, default=0.05)
+    boot.add_argument("--family-size", type=int, default=1)
+    boot.add_argument("--out", type=Path, help="write the result as JSON here instead of stdout")
+
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "demo":
+            report = run_demo(args)
+            print_demo(report)
+            if not all(report["identical_to_numpy_reference"].values()):
+                print("wmaudit: error: the core disagreed with the NumPy reference", file=sys.stderr)
+                return 1
+        else:
+            report = run_bootstrap(args)
+            if not args.out:
+                print(json.dumps(report, indent=2, sort_keys=True))
+        if args.out:
+            write_json_atomically(args.out, report)
+    except (ValueError, TypeError, OSError) as err:
+        print(f"wmaudit: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
