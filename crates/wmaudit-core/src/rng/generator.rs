@@ -143,7 +143,72 @@ impl Generator {
 
     /// Many Lemire draws from `[0, n)`, identical to repeated `lemire_u32`.
     fn lemire_fill(&mut self, n: u64, out: &mut [u32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            unsafe { self.lemire_fill_avx2(n, out) };
+            return;
+        }
         self.lemire_batch(out, |_| n);
+    }
+
+    /// `lemire_fill` with the eight Lemire multiplies of four PCG64 outputs done in two AVX2
+    /// instructions, leaving the scalar multiplier to the PCG64 chains. Batches with a
+    /// rejection (probability below 8n/2^32) take the scalar path, so the draws are the same.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn lemire_fill_avx2(&mut self, n: u64, out: &mut [u32]) {
+        use std::arch::x86_64::*;
+        const LANES: usize = 4;
+        const BATCH: usize = 2 * LANES;
+        let mut j = 0;
+        while j < out.len() && self.buffered.is_some() {
+            out[j] = self.lemire_u32(n);
+            j += 1;
+        }
+        if out.len() - j >= BATCH {
+            let threshold = lemire_threshold_u32(n);
+            let modulus = _mm256_set1_epi64x(n as i64);
+            let floor = _mm256_set1_epi32(threshold as i32);
+            let (mult, plus) = self.bits.jump(LANES as u128);
+            let mut lanes: [u128; LANES] = self.bits.lanes();
+            let mut first = true;
+            while out.len() - j >= BATCH {
+                if !first {
+                    for lane in lanes.iter_mut() {
+                        *lane = lane.wrapping_mul(mult).wrapping_add(plus);
+                    }
+                }
+                first = false;
+                let x: [u64; LANES] = std::array::from_fn(|k| Pcg64::output(lanes[k]));
+                let raw = _mm256_set_epi64x(x[3] as i64, x[2] as i64, x[1] as i64, x[0] as i64);
+                // 64-bit products of the low and of the high 32-bit halves with n.
+                let low = _mm256_mul_epu32(raw, modulus);
+                let high = _mm256_mul_epu32(_mm256_srli_epi64::<32>(raw), modulus);
+                // 32-bit lanes in stream order: low half of output 0, high half of output 0, ...
+                let values = _mm256_blend_epi32::<0b1010_1010>(_mm256_srli_epi64::<32>(low), high);
+                let leftovers = _mm256_blend_epi32::<0b1010_1010>(low, _mm256_slli_epi64::<32>(high));
+                let accepted = _mm256_cmpeq_epi32(_mm256_max_epu32(leftovers, floor), leftovers);
+                if _mm256_movemask_epi8(accepted) == -1 {
+                    _mm256_storeu_si256(out.as_mut_ptr().add(j).cast(), values);
+                    j += BATCH;
+                } else {
+                    for &word in &x {
+                        for half in [word as u32, (word >> 32) as u32] {
+                            let m = u64::from(half) * n;
+                            out[j] = (m >> 32) as u32;
+                            j += usize::from(m as u32 >= threshold);
+                        }
+                    }
+                }
+                self.taken_u32 = self.taken_u32.wrapping_add(BATCH as u64);
+            }
+            self.bits.set_state(lanes[LANES - 1]);
+        }
+        while j < out.len() {
+            out[j] = self.lemire_u32(n);
+            j += 1;
+        }
     }
 
     /// `out[k]` drawn from `[0, modulus(k))` for every `k`, in order, identical to calling
@@ -232,4 +297,32 @@ impl Generator {
 /// (cutoff 50 because `shuffle=True`).
 pub fn uses_tail_shuffle(population: u64, size: u64) -> bool {
     population > 10_000 && size > population / 50
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bulk_draws_equal_one_at_a_time() {
+        // Moduli near 2^31 reject about half the raw values, exercising every fallback.
+        for n in [2u64, 3, 1600, 2001, (1 << 31) + 1, (1 << 32) - 1] {
+            for (seed, len) in [(1u128, 0usize), (2, 7), (3, 8), (4, 9), (5, 1000), (6, 4099)] {
+                let mut bulk = Generator::from_seed(seed);
+                bulk.next_u32(); // start with a buffered half
+                let mut one = bulk.clone();
+                let mut got = vec![0u32; len];
+                bulk.indices_into(n, &mut got);
+                let want: Vec<u32> = (0..len).map(|_| one.lemire_u32(n)).collect();
+                assert_eq!(got, want, "n {n} len {len}");
+                assert_eq!(bulk, one, "n {n} len {len}");
+                let mut varying = one.clone();
+                let mut got = vec![0u32; len];
+                varying.lemire_batch(&mut got, |k| n.saturating_sub(k as u64).max(2));
+                let want: Vec<u32> = (0..len).map(|k| one.lemire_u32(n.saturating_sub(k as u64).max(2))).collect();
+                assert_eq!(got, want, "varying from n {n} len {len}");
+                assert_eq!(varying, one);
+            }
+        }
+    }
 }
