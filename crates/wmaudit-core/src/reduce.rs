@@ -56,9 +56,15 @@ pub fn mean_gather(values: &[f64], idx: &[u32]) -> f64 {
 }
 
 /// `np.where(mask != 0, a, b).mean()` without building the routed array; `mask` holds
-/// `0xFF` (take `a`) or `0` (take `b`).
+/// `0xFF` (take `a`) or `0` (take `b`) and nothing else.
 pub fn mean_select(mask: &[u8], a: &[f64], b: &[f64]) -> f64 {
     assert!(a.len() == mask.len() && b.len() == mask.len());
+    debug_assert!(mask.iter().all(|&m| m == 0 || m == 0xFF));
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 is present and the three slices have the same length.
+        return (0.0 + unsafe { pairwise_select_avx2(mask, a, b, 0, mask.len()) }) / mask.len() as f64;
+    }
     // Select bits through a mask loaded from memory: a data-dependent branch (which the
     // compiler would emit for a bool) mispredicts half the time on a random mask.
     let pick = |i: usize| {
@@ -66,6 +72,58 @@ pub fn mean_select(mask: &[u8], a: &[f64], b: &[f64]) -> f64 {
         f64::from_bits((a[i].to_bits() & take_a) | (b[i].to_bits() & !take_a))
     };
     (0.0 + pairwise(mask.len(), &pick, 0)) / mask.len() as f64
+}
+
+/// `pairwise` over `mask[i] != 0 ? a[i] : b[i]` for `i` in `offset..offset + len`, with a
+/// leaf's eight accumulators in two AVX2 registers: lane k adds exactly what scalar
+/// accumulator k adds, so the sum is the same to the bit.
+///
+/// # Safety
+/// Requires AVX2 and `mask`, `a`, `b` of equal length covering `offset + len`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pairwise_select_avx2(mask: &[u8], a: &[f64], b: &[f64], offset: usize, len: usize) -> f64 {
+    use std::arch::x86_64::*;
+    // The sign bit decides, as `blendv` does.
+    let pick = |i: usize| if mask[i] & 0x80 != 0 { a[i] } else { b[i] };
+    if len < 8 {
+        let mut res = -0.0;
+        for i in offset..offset + len {
+            res += pick(i);
+        }
+        res
+    } else if len <= BLOCK {
+        let group = |i: usize| {
+            let at = offset + i;
+            let bytes = _mm_loadl_epi64(mask.as_ptr().add(at).cast());
+            let take_low = _mm256_castsi256_pd(_mm256_cvtepi8_epi64(bytes));
+            let take_high = _mm256_castsi256_pd(_mm256_cvtepi8_epi64(_mm_srli_si128::<4>(bytes)));
+            let low = _mm256_blendv_pd(_mm256_loadu_pd(b.as_ptr().add(at)), _mm256_loadu_pd(a.as_ptr().add(at)), take_low);
+            let high =
+                _mm256_blendv_pd(_mm256_loadu_pd(b.as_ptr().add(at + 4)), _mm256_loadu_pd(a.as_ptr().add(at + 4)), take_high);
+            (low, high)
+        };
+        let (mut low, mut high) = group(0);
+        let mut i = 8;
+        while i < len - len % 8 {
+            let (l, h) = group(i);
+            low = _mm256_add_pd(low, l);
+            high = _mm256_add_pd(high, h);
+            i += 8;
+        }
+        let mut r = [0.0f64; 8];
+        _mm256_storeu_pd(r.as_mut_ptr(), low);
+        _mm256_storeu_pd(r.as_mut_ptr().add(4), high);
+        let mut res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for j in offset + i..offset + len {
+            res += pick(j);
+        }
+        res
+    } else {
+        let mut half = len / 2;
+        half -= half % 8;
+        pairwise_select_avx2(mask, a, b, offset, half) + pairwise_select_avx2(mask, a, b, offset + half, len - half)
+    }
 }
 
 /// `values[idx].mean()` accumulated element by element, as NumPy reduces a strided axis.
