@@ -2,6 +2,7 @@
 //! integers (`integers`) and sampling without replacement (`choice(..., replace=False)`),
 //! draw for draw as NumPy 2.x makes them.
 
+use super::kernels;
 use super::pcg64::Pcg64;
 use super::seed_sequence::SeedSequence;
 
@@ -35,6 +36,17 @@ impl Generator {
         let seed = (u128::from(words[0]) << 64) | u128::from(words[1]);
         let stream = (u128::from(words[2]) << 64) | u128::from(words[3]);
         Self { bits: Pcg64::from_seed(seed, stream), buffered: None, taken_u32: 0 }
+    }
+
+    /// The bit generator (for tests of the bulk kernels).
+    #[cfg(test)]
+    pub(crate) fn bits(&self) -> Pcg64 {
+        self.bits
+    }
+
+    #[cfg(test)]
+    pub(crate) fn from_bits(bits: Pcg64) -> Self {
+        Self { bits, buffered: None, taken_u32: 0 }
     }
 
     /// 32-bit values taken since this generator was seeded (64-bit draws not counted).
@@ -141,125 +153,54 @@ impl Generator {
         }
     }
 
-    /// Many Lemire draws from `[0, n)`, identical to repeated `lemire_u32`.
+    /// Many Lemire draws from `[0, n)`, identical to repeated `lemire_u32`, through the
+    /// fastest bulk kernel this CPU has.
     fn lemire_fill(&mut self, n: u64, out: &mut [u32]) {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            unsafe { self.lemire_fill_avx2(n, out) };
-            return;
-        }
-        self.lemire_batch(out, |_| n);
-    }
-
-    /// `lemire_fill` with the eight Lemire multiplies of four PCG64 outputs done in two AVX2
-    /// instructions, leaving the scalar multiplier to the PCG64 chains. Batches with a
-    /// rejection (probability below 8n/2^32) take the scalar path, so the draws are the same.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn lemire_fill_avx2(&mut self, n: u64, out: &mut [u32]) {
-        use std::arch::x86_64::*;
-        const LANES: usize = 4;
-        const BATCH: usize = 2 * LANES;
-        let mut j = 0;
-        while j < out.len() && self.buffered.is_some() {
-            out[j] = self.lemire_u32(n);
-            j += 1;
-        }
-        if out.len() - j >= BATCH {
-            let threshold = lemire_threshold_u32(n);
-            let modulus = _mm256_set1_epi64x(n as i64);
-            let floor = _mm256_set1_epi32(threshold as i32);
-            let (mult, plus) = self.bits.jump(LANES as u128);
-            let mut lanes: [u128; LANES] = self.bits.lanes();
-            let mut first = true;
-            while out.len() - j >= BATCH {
-                if !first {
-                    for lane in lanes.iter_mut() {
-                        *lane = lane.wrapping_mul(mult).wrapping_add(plus);
-                    }
+        self.bulk(out, |_| n, |bits, out, _| {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::arch::is_x86_feature_detected!("avx512ifma") && std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has AVX-512F and IFMA (checked); 2 <= n < 2^32 here.
+                    return unsafe { kernels::avx512_ifma(bits, n, out) };
                 }
-                first = false;
-                let x: [u64; LANES] = std::array::from_fn(|k| Pcg64::output(lanes[k]));
-                let raw = _mm256_set_epi64x(x[3] as i64, x[2] as i64, x[1] as i64, x[0] as i64);
-                // 64-bit products of the low and of the high 32-bit halves with n.
-                let low = _mm256_mul_epu32(raw, modulus);
-                let high = _mm256_mul_epu32(_mm256_srli_epi64::<32>(raw), modulus);
-                // 32-bit lanes in stream order: low half of output 0, high half of output 0, ...
-                let values = _mm256_blend_epi32::<0b1010_1010>(_mm256_srli_epi64::<32>(low), high);
-                let leftovers = _mm256_blend_epi32::<0b1010_1010>(low, _mm256_slli_epi64::<32>(high));
-                let accepted = _mm256_cmpeq_epi32(_mm256_max_epu32(leftovers, floor), leftovers);
-                if _mm256_movemask_epi8(accepted) == -1 {
-                    _mm256_storeu_si256(out.as_mut_ptr().add(j).cast(), values);
-                    j += BATCH;
-                } else {
-                    for &word in &x {
-                        for half in [word as u32, (word >> 32) as u32] {
-                            let m = u64::from(half) * n;
-                            out[j] = (m >> 32) as u32;
-                            j += usize::from(m as u32 >= threshold);
-                        }
-                    }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2 (checked); 2 <= n < 2^32 here.
+                    return unsafe { kernels::avx2(bits, n, out) };
                 }
-                self.taken_u32 = self.taken_u32.wrapping_add(BATCH as u64);
             }
-            self.bits.set_state(lanes[LANES - 1]);
-        }
-        while j < out.len() {
-            out[j] = self.lemire_u32(n);
-            j += 1;
-        }
+            kernels::scalar(bits, out, |_| n)
+        });
     }
 
     /// `out[k]` drawn from `[0, modulus(k))` for every `k`, in order, identical to calling
     /// `lemire_u32(modulus(k))` for each (every modulus in `2..2^32`).
-    ///
-    /// The PCG64 steps form one serial chain of 128-bit multiplies, so the bulk of the work
-    /// runs `LANES` interleaved chains that each jump `LANES` steps: same outputs, same
-    /// order, more multiplies in flight.
     pub fn lemire_batch(&mut self, out: &mut [u32], modulus: impl Fn(usize) -> u64) {
-        const LANES: usize = 4;
-        const BATCH: usize = 2 * LANES;
+        self.bulk(out, &modulus, |bits, out, offset| kernels::scalar(bits, out, |k| modulus(offset + k)));
+    }
+
+    /// A buffered half first, then `kernel` on whole outputs, then the last draws one by one.
+    /// `modulus(k)` is the modulus of `out[k]`; the kernel gets the slice after the buffered
+    /// prefix and that prefix's length.
+    fn bulk(
+        &mut self,
+        out: &mut [u32],
+        modulus: impl Fn(usize) -> u64,
+        kernel: impl FnOnce(&mut Pcg64, &mut [u32], usize) -> (usize, u64),
+    ) {
         let mut j = 0;
         while j < out.len() && self.buffered.is_some() {
             out[j] = self.lemire_u32(modulus(j));
             j += 1;
         }
-        if out.len() - j >= BATCH {
-            let (mult, plus) = self.bits.jump(LANES as u128);
-            let mut lanes: [u128; LANES] = self.bits.lanes();
-            let mut first = true;
-            while out.len() - j >= BATCH {
-                if !first {
-                    for lane in lanes.iter_mut() {
-                        *lane = lane.wrapping_mul(mult).wrapping_add(plus);
-                    }
-                }
-                first = false;
-                for &lane in &lanes {
-                    let x = Pcg64::output(lane);
-                    for half in [x as u32, (x >> 32) as u32] {
-                        let n = modulus(j);
-                        let m = u64::from(half) * n;
-                        let leftover = m as u32;
-                        // Lemire accepts unless leftover < (2^32 - n) % n, which is below n;
-                        // the modulo is needed only in that rare case.
-                        let accept = u64::from(leftover) >= n || leftover >= lemire_threshold_u32(n);
-                        // Every slot up to j + BATCH exists, so write first and keep it only
-                        // when accepted.
-                        out[j] = (m >> 32) as u32;
-                        j += usize::from(accept);
-                    }
-                }
-                self.taken_u32 = self.taken_u32.wrapping_add(BATCH as u64);
-            }
-            self.bits.set_state(lanes[LANES - 1]);
-        }
+        let (written, taken) = kernel(&mut self.bits, &mut out[j..], j);
+        self.taken_u32 = self.taken_u32.wrapping_add(taken);
+        j += written;
         while j < out.len() {
             out[j] = self.lemire_u32(modulus(j));
             j += 1;
         }
     }
+
     /// `_shuffle_int(n, first, data)`: Fisher–Yates over positions `n-1` down to `first`.
     pub fn shuffle_tail(&mut self, data: &mut [i64], first: usize) {
         for i in (first..data.len()).rev() {

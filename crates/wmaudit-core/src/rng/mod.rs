@@ -2,6 +2,7 @@
 //! exact parallel runner that reproduces one sequential stream on many threads.
 
 mod generator;
+mod kernels;
 mod pcg64;
 mod seed_sequence;
 mod speculative;
