@@ -70,10 +70,13 @@ impl SeedRows<'_> {
     }
 }
 
-/// Per-thread buffers reused across draws: a permutation (identity between uses), a
-/// visited set for Floyd's algorithm, and the escalation mask.
+/// Per-thread buffers reused across draws: the shuffled `arange`, a visited set for Floyd's
+/// algorithm, and the escalation mask.
 struct Scratch {
-    perm: Vec<u32>,
+    /// `epoch << 32 | value` for positions written during the current epoch; any other entry
+    /// means the position still holds its own index. A new epoch per use replaces a reset pass.
+    perm: Vec<u64>,
+    epoch: u32,
     seen: std::collections::HashSet<u32>,
     /// `0xFF` where the row goes to Full, else 0 (a byte mask; see `mean_select`).
     escalate: Vec<u8>,
@@ -82,13 +85,24 @@ struct Scratch {
 impl Scratch {
     fn new(seeds: &[SeedRows]) -> Self {
         let widest = seeds.iter().map(SeedRows::rows).max().unwrap_or(0);
-        Self { perm: (0..widest as u32).collect(), seen: Default::default(), escalate: vec![0; widest] }
+        Self { perm: vec![0; widest], epoch: 0, seen: Default::default(), escalate: vec![0; widest] }
+    }
+
+    fn next_epoch(&mut self) {
+        if self.epoch == u32::MAX {
+            self.perm.fill(0);
+            self.epoch = 0;
+        }
+        self.epoch += 1;
     }
 
     /// Mark the rows the recorded draws send to Full in `self.escalate[..n]`.
     fn mark_sample(&mut self, rows: &SeedRows, draws: &[u32]) {
         let n = rows.rows();
         let size = rows.count;
+        if rows.tail_shuffle {
+            self.next_epoch();
+        }
         let escalate = &mut self.escalate[..n];
         if rows.tail_shuffle {
             // Step i swaps positions i and j <= i and never touches position i again, so the
@@ -98,24 +112,25 @@ impl Scratch {
             if !mark_sampled {
                 escalate.fill(FULL);
             }
+            let (perm, tag) = (&mut self.perm[..n], u64::from(self.epoch) << 32);
+            let at = |perm: &[u64], p: usize| {
+                let entry = perm[p];
+                if entry >> 32 == tag >> 32 { entry as u32 } else { p as u32 }
+            };
             for (i, &j) in (first..n).rev().zip(draws) {
                 let j = j as usize;
-                let at_i = self.perm[i];
-                let at_j = self.perm[j];
-                self.perm[j] = at_i;
+                let at_i = at(perm, i);
+                let at_j = at(perm, j);
+                perm[j] = tag | u64::from(at_i);
                 if mark_sampled {
                     escalate[at_j as usize] = FULL;
                 }
             }
             if !mark_sampled {
                 // Positions below n - size hold the rows left to Medium.
-                for &row in &self.perm[..n - size] {
-                    escalate[row as usize] = 0;
+                for p in 0..n - size {
+                    escalate[at(perm, p) as usize] = 0;
                 }
-            }
-            // Only swap targets were written: restore the identity there.
-            for &j in draws {
-                self.perm[j as usize] = j;
             }
         } else {
             self.seen.clear();
@@ -258,4 +273,35 @@ pub fn matched_count(
         seed,
         rng: RNG_IDENTITY,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mask_after(scratch: &mut Scratch, rows: &SeedRows, draws: &[u32]) -> Vec<u8> {
+        scratch.mark_sample(rows, draws);
+        let mask = scratch.escalate[..rows.rows()].to_vec();
+        scratch.escalate.fill(0);
+        mask
+    }
+
+    #[test]
+    fn epoch_wrap_keeps_the_permutation_identity() {
+        let (medium, full) = (vec![0.0; 20_000], vec![1.0; 20_000]);
+        for count in [3_000, 15_000] {
+            let rows = SeedRows { medium: &medium, full: &full, count, tail_shuffle: true };
+            let mut gen = Generator::from_seed(9);
+            let mut draws = Vec::new();
+            rows.record_draws(&mut gen, &mut draws);
+            let mut fresh = Scratch::new(std::slice::from_ref(&rows));
+            let want = mask_after(&mut fresh, &rows, &draws);
+            assert_eq!(want.iter().filter(|&&m| m == FULL).count(), count);
+            let mut wrapping = Scratch::new(std::slice::from_ref(&rows));
+            wrapping.epoch = u32::MAX - 1;
+            for _ in 0..3 {
+                assert_eq!(mask_after(&mut wrapping, &rows, &draws), want);
+            }
+        }
+    }
 }
