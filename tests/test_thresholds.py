@@ -63,6 +63,16 @@ def test_mask_digest_is_sha256_of_uint8_c_order():
     assert wmaudit.mask_digest(np.zeros(0, dtype=bool)) == hashlib.sha256(b"").hexdigest()
 
 
+def test_threshold_arrays_of_strings_are_accepted():
+    scores = np.array([0.1, 0.5, 0.9], dtype=np.float32)
+    texts = ["0.2", "0.5", "0.2"]
+    want = [False, False, True]
+    np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, np.array(texts)), want)
+    np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, np.array(texts, dtype=object)), want)
+    with pytest.raises(TypeError, match=r"thresholds\[0\]: thresholds are serialized strings"):
+        wmaudit.replay_thresholds(scores, np.array([0.2, 0.5, 0.2]))
+
+
 @pytest.mark.parametrize("text", ["inf", "-inf", " 2.5 ", "1e-50", "-0.0"])
 def test_edge_texts_match_numpy(text):
     scores = np.array([-np.inf, -1.0, 0.0, 1.0, 3.0], dtype=np.float32)[1:4]

@@ -92,7 +92,9 @@ def as_thresholds(name: str, thresholds: Any, rows: int) -> str | list[str]:
     """One serialized threshold string, or one per row."""
     if isinstance(thresholds, str):
         return thresholds
-    if isinstance(thresholds, np.ndarray) and thresholds.dtype.kind == "U":
+    if isinstance(thresholds, np.ndarray):
+        if thresholds.ndim != 1:
+            raise ValueError(f"{name}: must be one string or a 1-D sequence of strings, got shape {thresholds.shape}")
         thresholds = thresholds.tolist()
     if isinstance(thresholds, Sequence) and not isinstance(thresholds, bytes):
         texts = list(thresholds)
