@@ -25,16 +25,8 @@ def bootstrap_clustered(
     family_size: int,
     keep_replicates: bool,
 ) -> dict[str, Any]: ...
-def bootstrap_stratified(
-    banks: list[NDArray[np.float64]],
-    reps: int,
-    seed: int,
-    interval: tuple[float, float],
-    alpha: float,
-    family_size: int,
-    keep_replicates: bool,
-) -> dict[str, Any]: ...
-def bootstrap_crossed(
+def bootstrap_banks(
+    scheme: str,
     banks: list[NDArray[np.float64]],
     reps: int,
     seed: int,

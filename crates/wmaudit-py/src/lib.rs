@@ -83,18 +83,27 @@ fn bootstrap_clustered<'py>(
     summary_dict(py, summary, keep_replicates)
 }
 
-type BankScheme = fn(&[ArrayView], usize, u128, Levels) -> wmaudit_core::Result<BootstrapSummary>;
-
+/// The bank schemes: `"stratified"` (states within banks) or `"crossed"` (seeds × states).
+#[pyfunction]
+#[pyo3(signature = (scheme, banks, reps, seed, interval, alpha, family_size, keep_replicates))]
 #[allow(clippy::too_many_arguments)]
-fn bank_bootstrap<'py>(
+fn bootstrap_banks<'py>(
     py: Python<'py>,
-    scheme: BankScheme,
+    scheme: &str,
     banks: Vec<PyReadonlyArrayDyn<'py, f64>>,
     reps: usize,
     seed: u128,
-    levels: Levels,
+    interval: (f64, f64),
+    alpha: f64,
+    family_size: u64,
     keep_replicates: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let run = match scheme {
+        "stratified" => bootstrap::stratified,
+        "crossed" => bootstrap::crossed,
+        other => return Err(PyValueError::new_err(format!("scheme: unknown bank scheme {other:?}"))),
+    };
+    let levels = levels(interval, alpha, family_size)?;
     let shapes: Vec<Vec<usize>> = banks.iter().map(|b| b.shape().to_vec()).collect();
     let data: Vec<&[f64]> = banks
         .iter()
@@ -102,40 +111,8 @@ fn bank_bootstrap<'py>(
         .map(|(i, b)| contiguous(&format!("banks[{i}]"), b))
         .collect::<PyResult<_>>()?;
     let views: Vec<ArrayView> = data.iter().zip(&shapes).map(|(d, s)| ArrayView::new(d, s)).collect();
-    let summary = detached(py, || scheme(&views, reps, seed, levels))?;
+    let summary = detached(py, || run(&views, reps, seed, levels))?;
     summary_dict(py, summary, keep_replicates)
-}
-
-#[pyfunction]
-#[pyo3(signature = (banks, reps, seed, interval, alpha, family_size, keep_replicates))]
-#[allow(clippy::too_many_arguments)]
-fn bootstrap_stratified<'py>(
-    py: Python<'py>,
-    banks: Vec<PyReadonlyArrayDyn<'py, f64>>,
-    reps: usize,
-    seed: u128,
-    interval: (f64, f64),
-    alpha: f64,
-    family_size: u64,
-    keep_replicates: bool,
-) -> PyResult<Bound<'py, PyDict>> {
-    bank_bootstrap(py, bootstrap::stratified, banks, reps, seed, levels(interval, alpha, family_size)?, keep_replicates)
-}
-
-#[pyfunction]
-#[pyo3(signature = (banks, reps, seed, interval, alpha, family_size, keep_replicates))]
-#[allow(clippy::too_many_arguments)]
-fn bootstrap_crossed<'py>(
-    py: Python<'py>,
-    banks: Vec<PyReadonlyArrayDyn<'py, f64>>,
-    reps: usize,
-    seed: u128,
-    interval: (f64, f64),
-    alpha: f64,
-    family_size: u64,
-    keep_replicates: bool,
-) -> PyResult<Bound<'py, PyDict>> {
-    bank_bootstrap(py, bootstrap::crossed, banks, reps, seed, levels(interval, alpha, family_size)?, keep_replicates)
 }
 
 #[pyfunction]
@@ -278,8 +255,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<PyGenerator>()?;
     m.add_function(wrap_pyfunction!(bootstrap_clustered, m)?)?;
-    m.add_function(wrap_pyfunction!(bootstrap_stratified, m)?)?;
-    m.add_function(wrap_pyfunction!(bootstrap_crossed, m)?)?;
+    m.add_function(wrap_pyfunction!(bootstrap_banks, m)?)?;
     m.add_function(wrap_pyfunction!(matched_count_benchmark, m)?)?;
     m.add_function(wrap_pyfunction!(replay_thresholds, m)?)?;
     m.add_function(wrap_pyfunction!(replay_divergence, m)?)?;

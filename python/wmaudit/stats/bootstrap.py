@@ -70,6 +70,16 @@ def _result(raw: dict[str, Any], interval: tuple[float, float], alpha: float, fa
     return BootstrapResult(**raw, interval=interval, alpha=alpha, family_size=family_size)
 
 
+def _bank_scheme(
+    scheme: str, banks: Any, reps: Any, seed: Any, interval: Any, alpha: Any, family_size: Any, keep_replicates: Any
+) -> BootstrapResult:
+    levels = _levels(interval, alpha, family_size)
+    raw = _core.bootstrap_banks(
+        scheme, as_bank_list("banks", banks), as_count("reps", reps), as_seed("seed", seed), *levels, bool(keep_replicates)
+    )
+    return _result(raw, *levels)
+
+
 def bootstrap_clustered(
     effects: ArrayLike,
     *,
@@ -106,11 +116,7 @@ def bootstrap_stratified(
 
     Each bank is 1-D state effects or a 3-D ``(n_seeds, n_states, n_tasks)`` array.
     """
-    levels = _levels(interval, alpha, family_size)
-    raw = _core.bootstrap_stratified(
-        as_bank_list("banks", banks), as_count("reps", reps), as_seed("seed", seed), *levels, bool(keep_replicates)
-    )
-    return _result(raw, *levels)
+    return _bank_scheme("stratified", banks, reps, seed, interval, alpha, family_size, keep_replicates)
 
 
 def bootstrap_crossed(
@@ -129,8 +135,4 @@ def bootstrap_crossed(
     first); all banks share the seed count. Per replicate one resampled seed vector is shared by
     all banks, and within a bank one state-index vector is shared by the sampled seeds.
     """
-    levels = _levels(interval, alpha, family_size)
-    raw = _core.bootstrap_crossed(
-        as_bank_list("banks", banks), as_count("reps", reps), as_seed("seed", seed), *levels, bool(keep_replicates)
-    )
-    return _result(raw, *levels)
+    return _bank_scheme("crossed", banks, reps, seed, interval, alpha, family_size, keep_replicates)
