@@ -33,7 +33,10 @@ impl Levels {
         check_level("interval", interval.0)?;
         check_level("interval", interval.1)?;
         if interval.0 > interval.1 {
-            return Err(InvalidInput::new("interval", format!("low level {} exceeds high level {}", interval.0, interval.1)));
+            return Err(InvalidInput::new(
+                "interval",
+                format!("low level {} exceeds high level {}", interval.0, interval.1),
+            ));
         }
         if !(alpha > 0.0 && alpha < 1.0) {
             return Err(InvalidInput::new("alpha", format!("must lie in (0, 1), got {alpha}")));
@@ -108,7 +111,10 @@ fn check_reps(reps: usize) -> Result<()> {
 fn check_array(argument: &str, view: ArrayView) -> Result<()> {
     let expected: usize = view.shape.iter().product();
     if expected != view.data.len() {
-        return Err(InvalidInput::new(argument, format!("shape {:?} does not match {} values", view.shape, view.data.len())));
+        return Err(InvalidInput::new(
+            argument,
+            format!("shape {:?} does not match {} values", view.shape, view.data.len()),
+        ));
     }
     if view.shape.contains(&0) {
         return Err(InvalidInput::new(argument, format!("is empty (shape {:?})", view.shape)));
@@ -165,11 +171,8 @@ fn check_banks(banks: &[ArrayView]) -> Result<()> {
 pub fn stratified(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) -> Result<BootstrapSummary> {
     check_reps(reps)?;
     check_banks(banks)?;
-    let states: Vec<Vec<f64>> = banks
-        .iter()
-        .enumerate()
-        .map(|(b, v)| state_effects(&format!("banks[{b}]"), *v))
-        .collect::<Result<_>>()?;
+    let states: Vec<Vec<f64>> =
+        banks.iter().enumerate().map(|(b, v)| state_effects(&format!("banks[{b}]"), *v)).collect::<Result<_>>()?;
     let program: Vec<Segment> = states.iter().map(|s| Segment { n: s.len() as u64, count: s.len() }).collect();
     let mut gen = Generator::from_seed(seed);
     let replicates = run_units(
@@ -195,11 +198,8 @@ pub fn stratified(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) 
 pub fn crossed(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) -> Result<BootstrapSummary> {
     check_reps(reps)?;
     check_banks(banks)?;
-    let matrices: Vec<(usize, usize, Vec<f64>)> = banks
-        .iter()
-        .enumerate()
-        .map(|(b, v)| seed_state_effects(&format!("banks[{b}]"), *v))
-        .collect::<Result<_>>()?;
+    let matrices: Vec<(usize, usize, Vec<f64>)> =
+        banks.iter().enumerate().map(|(b, v)| seed_state_effects(&format!("banks[{b}]"), *v)).collect::<Result<_>>()?;
     let seeds = matrices[0].0;
     if let Some((b, m)) = matrices.iter().enumerate().find(|(_, m)| m.0 != seeds) {
         return Err(InvalidInput::new(
@@ -217,7 +217,9 @@ pub fn crossed(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) -> 
         || (vec![0.0f64; seeds], vec![0.0f64; matrices.len()]),
         |(row_means, bank_means), idx| {
             let (seed_idx, mut rest) = idx.split_at(seeds);
-            for ((states, cols, data), bank_slot) in matrices.iter().map(|m| (m.1, m.1, &m.2)).zip(bank_means.iter_mut()) {
+            for ((states, cols, data), bank_slot) in
+                matrices.iter().map(|m| (m.1, m.1, &m.2)).zip(bank_means.iter_mut())
+            {
                 let (state_idx, tail) = rest.split_at(states);
                 rest = tail;
                 // NumPy's `E[s][:, v]` is Fortran-ordered, so with more than one seed its row
@@ -235,4 +237,3 @@ pub fn crossed(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) -> 
     let point = mean(&matrices.iter().map(|(_, s, d)| mean(&mean_rows(d, *s))).collect::<Vec<_>>());
     Ok(summarize(Scheme::Crossed, point, replicates, levels, seed))
 }
-

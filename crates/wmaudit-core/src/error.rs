@@ -21,10 +21,9 @@ pub type Result<T> = std::result::Result<T, InvalidInput>;
 pub fn require_finite(argument: &str, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(InvalidInput::new(
-            argument,
-            format!("contains a non-finite value ({}) at flat index {i}", values[i]),
-        )),
+        Some(i) => {
+            Err(InvalidInput::new(argument, format!("contains a non-finite value ({}) at flat index {i}", values[i])))
+        }
     }
 }
 

@@ -115,7 +115,11 @@ impl Scratch {
             let (perm, tag) = (&mut self.perm[..n], u64::from(self.epoch) << 32);
             let at = |perm: &[u64], p: usize| {
                 let entry = perm[p];
-                if entry >> 32 == tag >> 32 { entry as u32 } else { p as u32 }
+                if entry >> 32 == tag >> 32 {
+                    entry as u32
+                } else {
+                    p as u32
+                }
             };
             for (i, &j) in (first..n).rev().zip(draws) {
                 let j = j as usize;
@@ -135,7 +139,9 @@ impl Scratch {
         } else {
             self.seen.clear();
             for (j, &val) in ((n - size) as u32..n as u32).zip(draws) {
-                let pick = if self.seen.insert(val) { val } else {
+                let pick = if self.seen.insert(val) {
+                    val
+                } else {
                     self.seen.insert(j);
                     j
                 };
@@ -159,7 +165,13 @@ const FULL: u8 = 0xFF;
 
 /// Costs of draws `draws` of a chunk, priced seed by seed so that one seed's arrays stay in
 /// cache across the draws.
-fn price_draws(scratch: &mut Scratch, seeds: &[SeedRows], recorded: &[u32], per_draw: usize, draws: std::ops::Range<usize>) -> Vec<f64> {
+fn price_draws(
+    scratch: &mut Scratch,
+    seeds: &[SeedRows],
+    recorded: &[u32],
+    per_draw: usize,
+    draws: std::ops::Range<usize>,
+) -> Vec<f64> {
     let mut per_seed = vec![vec![0.0f64; seeds.len()]; draws.len()];
     let mut at = 0;
     for (r, rows) in seeds.iter().enumerate() {
@@ -219,7 +231,12 @@ pub fn matched_count(
                 format!("{count} exceeds the {} rows of seed {r}", medium.len()),
             ));
         }
-        seeds.push(SeedRows { medium, full, count: count as usize, tail_shuffle: uses_tail_shuffle(medium.len() as u64, count) });
+        seeds.push(SeedRows {
+            medium,
+            full,
+            count: count as usize,
+            tail_shuffle: uses_tail_shuffle(medium.len() as u64, count),
+        });
     }
 
     let per_draw: usize = seeds.iter().map(SeedRows::draws_recorded).sum();
@@ -237,7 +254,8 @@ pub fn matched_count(
     };
     // One scratch per thread, built once: each holds copies of every seed's cost vectors.
     // More parts than threads, so work stealing evens out the thread that also records.
-    let scratches: Vec<Mutex<Option<Scratch>>> = (0..4 * rayon::current_num_threads().max(1)).map(|_| Mutex::new(None)).collect();
+    let scratches: Vec<Mutex<Option<Scratch>>> =
+        (0..4 * rayon::current_num_threads().max(1)).map(|_| Mutex::new(None)).collect();
     let mut done = 0;
     while done < draws {
         let chunk = DRAWS_PER_CHUNK.min(draws - done);

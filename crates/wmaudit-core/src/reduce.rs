@@ -98,9 +98,13 @@ unsafe fn pairwise_select_avx2(mask: &[u8], a: &[f64], b: &[f64], offset: usize,
             let bytes = _mm_loadl_epi64(mask.as_ptr().add(at).cast());
             let take_low = _mm256_castsi256_pd(_mm256_cvtepi8_epi64(bytes));
             let take_high = _mm256_castsi256_pd(_mm256_cvtepi8_epi64(_mm_srli_si128::<4>(bytes)));
-            let low = _mm256_blendv_pd(_mm256_loadu_pd(b.as_ptr().add(at)), _mm256_loadu_pd(a.as_ptr().add(at)), take_low);
-            let high =
-                _mm256_blendv_pd(_mm256_loadu_pd(b.as_ptr().add(at + 4)), _mm256_loadu_pd(a.as_ptr().add(at + 4)), take_high);
+            let low =
+                _mm256_blendv_pd(_mm256_loadu_pd(b.as_ptr().add(at)), _mm256_loadu_pd(a.as_ptr().add(at)), take_low);
+            let high = _mm256_blendv_pd(
+                _mm256_loadu_pd(b.as_ptr().add(at + 4)),
+                _mm256_loadu_pd(a.as_ptr().add(at + 4)),
+                take_high,
+            );
             (low, high)
         };
         let (mut low, mut high) = group(0);
@@ -162,16 +166,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn short_and_blocked_sums_follow_numpy_order() {
-        // 1e16 + 1 + 1 ... loses the ones left to right but not in eight lanes.
-        let mut a = vec![1e16];
-        a.extend(std::iter::repeat(1.0).take(15));
-        // lanes: r0 = 1e16 + 1, r1..r7 = 2 each -> ((1e16+1+2) + 4) + 8 = exact-ish ordering
-        let lanes = [1e16 + 1.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0];
-        let want = ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
-        assert_eq!(sum(&a), want);
+    fn sums_start_from_positive_zero() {
+        // NumPy adds the pairwise sum to the identity 0.0, so all-negative-zero sums are +0.0.
         assert_eq!(sum(&[-0.0]).to_bits(), 0.0f64.to_bits());
+        assert_eq!(sum(&[-0.0; 20]).to_bits(), 0.0f64.to_bits());
         assert_eq!(sum(&[]), 0.0);
+        // Eight lanes: 1e16 + 1 rounds away in lane 0, the other lanes keep their ones.
+        let mut a = vec![1e16];
+        a.extend(std::iter::repeat_n(1.0, 15));
+        assert_eq!(sum(&a), 1e16 + 14.0);
     }
 
     #[test]

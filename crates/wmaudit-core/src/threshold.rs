@@ -14,9 +14,8 @@ pub enum Thresholds<'a, S: AsRef<str>> {
 fn parse_f64(argument: &str, text: &str) -> Result<f64> {
     // Python's float() ignores surrounding white space; Rust's parser does not.
     let trimmed = text.trim();
-    let value: f64 = trimmed
-        .parse()
-        .map_err(|_| InvalidInput::new(argument, format!("cannot parse {text:?} as a number")))?;
+    let value: f64 =
+        trimmed.parse().map_err(|_| InvalidInput::new(argument, format!("cannot parse {text:?} as a number")))?;
     if value.is_nan() {
         return Err(InvalidInput::new(argument, format!("{text:?} is NaN")));
     }
@@ -31,7 +30,9 @@ pub fn parse_threshold(text: &str) -> Result<f32> {
 fn check_scores(scores: &[f32]) -> Result<()> {
     match scores.iter().position(|s| !s.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(InvalidInput::new("scores", format!("contains a non-finite value ({}) at index {i}", scores[i]))),
+        Some(i) => {
+            Err(InvalidInput::new("scores", format!("contains a non-finite value ({}) at index {i}", scores[i])))
+        }
     }
 }
 
@@ -76,7 +77,8 @@ pub struct Divergence {
 pub fn divergence<S: AsRef<str>>(scores: &[f32], thresholds: Thresholds<S>) -> Result<Divergence> {
     check_scores(scores)?;
     let parsed = parse_all(scores.len(), thresholds)?;
-    let mut out = Divergence { rows: scores.len(), equalities: 0, flips: 0, escalations_float32: 0, escalations_float64: 0 };
+    let mut out =
+        Divergence { rows: scores.len(), equalities: 0, flips: 0, escalations_float32: 0, escalations_float64: 0 };
     for (&s, (t32, t64)) in scores.iter().zip(parsed) {
         let narrow = s > t32;
         let wide = f64::from(s) > t64;

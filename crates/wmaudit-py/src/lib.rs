@@ -31,15 +31,11 @@ fn detached<T: Send>(py: Python<'_>, work: impl FnOnce() -> Result<T, InvalidInp
 }
 
 fn contiguous<'a, T: numpy::Element>(argument: &str, array: &'a PyReadonlyArrayDyn<'_, T>) -> PyResult<&'a [T]> {
-    array
-        .as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{argument}: must be C-contiguous")))
+    array.as_slice().map_err(|_| PyValueError::new_err(format!("{argument}: must be C-contiguous")))
 }
 
 fn contiguous_1d<'a, T: numpy::Element>(argument: &str, array: &'a PyReadonlyArray1<'_, T>) -> PyResult<&'a [T]> {
-    array
-        .as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{argument}: must be C-contiguous")))
+    array.as_slice().map_err(|_| PyValueError::new_err(format!("{argument}: must be C-contiguous")))
 }
 
 fn summary_dict<'py>(py: Python<'py>, s: BootstrapSummary, keep: bool) -> PyResult<Bound<'py, PyDict>> {
@@ -66,6 +62,7 @@ fn levels(interval: (f64, f64), alpha: f64, family_size: u64) -> PyResult<Levels
 
 #[pyfunction]
 #[pyo3(signature = (effects, reps, seed, interval, alpha, family_size, keep_replicates))]
+#[allow(clippy::too_many_arguments)]
 fn bootstrap_clustered<'py>(
     py: Python<'py>,
     effects: PyReadonlyArrayDyn<'py, f64>,
@@ -105,11 +102,8 @@ fn bootstrap_banks<'py>(
     };
     let levels = levels(interval, alpha, family_size)?;
     let shapes: Vec<Vec<usize>> = banks.iter().map(|b| b.shape().to_vec()).collect();
-    let data: Vec<&[f64]> = banks
-        .iter()
-        .enumerate()
-        .map(|(i, b)| contiguous(&format!("banks[{i}]"), b))
-        .collect::<PyResult<_>>()?;
+    let data: Vec<&[f64]> =
+        banks.iter().enumerate().map(|(i, b)| contiguous(&format!("banks[{i}]"), b)).collect::<PyResult<_>>()?;
     let views: Vec<ArrayView> = data.iter().zip(&shapes).map(|(d, s)| ArrayView::new(d, s)).collect();
     let summary = detached(py, || run(&views, reps, seed, levels))?;
     summary_dict(py, summary, keep_replicates)

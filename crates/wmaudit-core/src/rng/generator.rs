@@ -156,20 +156,26 @@ impl Generator {
     /// Many Lemire draws from `[0, n)`, identical to repeated `lemire_u32`, through the
     /// fastest bulk kernel this CPU has.
     fn lemire_fill(&mut self, n: u64, out: &mut [u32]) {
-        self.bulk(out, |_| n, |bits, out, _| {
-            #[cfg(target_arch = "x86_64")]
-            {
-                if std::arch::is_x86_feature_detected!("avx512ifma") && std::arch::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the CPU has AVX-512F and IFMA (checked); 2 <= n < 2^32 here.
-                    return unsafe { kernels::avx512_ifma(bits, n, out) };
+        self.bulk(
+            out,
+            |_| n,
+            |bits, out, _| {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    if std::arch::is_x86_feature_detected!("avx512ifma")
+                        && std::arch::is_x86_feature_detected!("avx512f")
+                    {
+                        // SAFETY: the CPU has AVX-512F and IFMA (checked); 2 <= n < 2^32 here.
+                        return unsafe { kernels::avx512_ifma(bits, n, out) };
+                    }
+                    if std::arch::is_x86_feature_detected!("avx2") {
+                        // SAFETY: the CPU has AVX2 (checked); 2 <= n < 2^32 here.
+                        return unsafe { kernels::avx2(bits, n, out) };
+                    }
                 }
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU has AVX2 (checked); 2 <= n < 2^32 here.
-                    return unsafe { kernels::avx2(bits, n, out) };
-                }
-            }
-            kernels::scalar(bits, out, |_| n)
-        });
+                kernels::scalar(bits, out, |_| n)
+            },
+        );
     }
 
     /// `out[k]` drawn from `[0, modulus(k))` for every `k`, in order, identical to calling
@@ -222,7 +228,9 @@ impl Generator {
             let mut seen = std::collections::HashSet::with_capacity(size as usize);
             for j in (population - size)..population {
                 let val = self.bounded_inclusive(j);
-                let pick = if seen.insert(val) { val } else {
+                let pick = if seen.insert(val) {
+                    val
+                } else {
                     seen.insert(j);
                     j
                 };

@@ -58,7 +58,13 @@ impl<T> Worker<T> {
         Self { scratch: init(), draws: vec![0u32; program.iter().map(|s| s.count).sum()] }
     }
 
-    fn run<R>(&mut self, mut gen: Generator, program: &[Segment], units: usize, work: &impl Fn(&mut T, &[u32]) -> R) -> Part<R> {
+    fn run<R>(
+        &mut self,
+        mut gen: Generator,
+        program: &[Segment],
+        units: usize,
+        work: &impl Fn(&mut T, &[u32]) -> R,
+    ) -> Part<R> {
         let start = gen.taken_u32();
         let mut results = Vec::with_capacity(units);
         for _ in 0..units {
@@ -235,11 +241,8 @@ mod tests {
     #[test]
     fn parallel_equals_sequential_with_frequent_rejections() {
         // n close to 2^31 rejects about half the time: every guessed start is wrong.
-        let program = [
-            Segment { n: (1u64 << 31) + 1, count: 3 },
-            Segment { n: 1, count: 2 },
-            Segment { n: 7, count: 5 },
-        ];
+        let program =
+            [Segment { n: (1u64 << 31) + 1, count: 3 }, Segment { n: 1, count: 2 }, Segment { n: 7, count: 5 }];
         for threads in [1, 2, 3] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             let (want, want_gen) = sequential(42, &program, 5000);
