@@ -24,6 +24,14 @@ def test_demo_checks_itself_and_writes_json(tmp_path, capsys):
     assert sorted(p.name for p in out.parent.iterdir()) == ["demo.json"]
 
 
+def test_demo_keeps_a_verifiable_release(tmp_path, capsys):
+    release = tmp_path / "release"
+    assert main(["demo", "--states", "40", "--reps", "200", "--draws", "20", "--release", str(release)]) == 0
+    assert "verified: 22 checks passed, 0 failed" in capsys.readouterr().out
+    assert main(["verify", str(release / "manifest.json")]) == 0
+    assert main(["demo", "--states", "40", "--reps", "200", "--draws", "20", "--release", str(release)]) == 2
+
+
 def test_bootstrap_npz_banks_matches_api(tmp_path, capsys):
     rng = np.random.default_rng(4)
     banks = {f"bank{b}": rng.standard_normal((3, 40, 5)) for b in range(3)}

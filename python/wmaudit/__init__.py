@@ -16,8 +16,12 @@ from wmaudit.stats import (
     serialize_threshold,
 )
 
+from wmaudit.release import VerifyReport, verify  # noqa: E402  (after the core names it uses)
+
 __all__ = [
     "RNG_IDENTITY",
+    "VerifyReport",
+    "verify",
     "BootstrapResult",
     "Divergence",
     "MatchedCountResult",

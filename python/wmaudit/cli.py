@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -49,6 +50,8 @@ def synthetic_audit(seed: int, states: int) -> dict[str, Any]:
 
 
 def run_demo(args: argparse.Namespace) -> dict[str, Any]:
+    if args.release is not None and args.release.exists():
+        raise ValueError(f"{args.release}: already exists; a release is written once")
     data = synthetic_audit(args.seed, args.states)
     checks: dict[str, bool] = {}
     report: dict[str, Any] = {"synthetic": True, "seed": args.seed, "states": args.states, "rng": wmaudit.RNG_IDENTITY}
@@ -74,6 +77,8 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     checks["matched_count"] = np.array_equal(
         matched.draw_costs, ref.matched_count_draws(data["medium"], data["full"], counts, args.draws, args.seed))
 
+    report["release"] = release_demo(args, data, threshold)
+    checks["release_verified"] = report["release"]["ok"]
     report.update(
         clustered=clustered.to_dict(), stratified=stratified.to_dict(), crossed=crossed.to_dict(),
         threshold={"serialized": threshold, "escalations": int(mask.sum()), "rows": int(mask.size),
@@ -82,6 +87,37 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         identical_to_numpy_reference=checks, seconds=round(time.perf_counter() - started, 3),
     )
     return report
+
+
+def release_demo(args: argparse.Namespace, data: dict[str, Any], threshold: str) -> dict[str, Any]:
+    """Write the synthetic audit as a wmaudit-release/1 directory and verify it."""
+    from wmaudit.release import ComparisonSpec, FixedPolicy, GateSpec, ThresholdPolicy, verify, write_release
+
+    keep = args.release is not None
+    parent = Path(tempfile.mkdtemp(prefix="wmaudit-demo-")) if not keep else None
+    target = args.release if keep else parent / "release"
+    try:
+        manifest = write_release(
+            target, banks=[("synthetic", args.states)], checkpoints=3, tasks=39,
+            columns={"medium.cost": np.concatenate(data["medium"]), "full.cost": np.concatenate(data["full"]),
+                     "router.score": data["scores"]},
+            policies=[FixedPolicy("fixed-medium", "medium.cost"), FixedPolicy("fixed-full", "full.cost"),
+                      ThresholdPolicy("router", "router.score", threshold, "full.cost", "medium.cost")],
+            comparisons=[ComparisonSpec("router-vs-full", "router", "fixed-full", "state-clustered",
+                                        seed=args.seed, reps=args.reps, family_size=2),
+                         ComparisonSpec("router-vs-medium", "router", "fixed-medium", "state-clustered",
+                                        seed=args.seed + 1, reps=args.reps, family_size=2)],
+            gates=[GateSpec("router-vs-full-upper", "router-vs-full", "upper_below"),
+                   GateSpec("router-vs-medium-upper", "router-vs-medium", "upper_below")],
+            study={"protocol": "wmaudit-demo (synthetic)"},
+        )
+        result = verify(manifest)
+        failed = sum(not c.ok for c in result.checks)
+        return {"manifest": str(manifest) if keep else None, "ok": result.ok,
+                "checks": len(result.checks), "failed": failed}
+    finally:
+        if parent is not None:
+            shutil.rmtree(parent, ignore_errors=True)
 
 
 def print_demo(report: dict[str, Any]) -> None:
@@ -98,8 +134,12 @@ def print_demo(report: dict[str, Any]) -> None:
     m = report["matched_count"]
     print(f"matched-count random routing: expected cost {m['expected_cost']:.6f} vs candidate {m['candidate_cost']:.6f}, "
           f"plus-one tail fraction {m['tail_fraction']:.4f} over {m['draws']} draws")
+    r = report["release"]
+    where = f" at {r['manifest']}" if r["manifest"] else " (in a temporary directory; keep it with --release DIR)"
+    print(f"release written{where} and verified: {r['checks'] - r['failed']} checks passed, {r['failed']} failed")
     same = report["identical_to_numpy_reference"]
-    print("identical to the NumPy reference: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in same.items()))
+    print("identical to the NumPy reference: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in same.items()
+                                                           if k != "release_verified"))
     print(f"done in {report['seconds']} s")
 
 
@@ -136,6 +176,25 @@ def run_bootstrap(args: argparse.Namespace) -> dict[str, Any]:
     return {"input": str(args.path), **result.to_dict()}
 
 
+def run_verify(args: argparse.Namespace) -> int:
+    """Exit 0 when every check passes, 1 when any fails, 2 when the input is unusable."""
+    from wmaudit.release import ManifestError, verify
+
+    try:
+        report = verify(args.manifest)
+    except ManifestError as err:
+        print(f"wmaudit: error: {err}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        for check in report.checks:
+            print(check.line())
+        failed = sum(not c.ok for c in report.checks)
+        print(f"{len(report.checks) - failed} passed, {failed} failed")
+    return 0 if report.ok else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="wmaudit", description="Paired exact-reset audits of world-model cascades.")
     parser.add_argument("--version", action="version", version=f"wmaudit {wmaudit.__version__}")
@@ -147,6 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--reps", type=int, default=20_000)
     demo.add_argument("--draws", type=int, default=2_000)
     demo.add_argument("--out", type=Path, help="also write the summary as JSON here")
+    demo.add_argument("--release", type=Path, help="keep the demo's wmaudit-release/1 directory here (must not exist)")
 
     boot = commands.add_parser("bootstrap", help="bootstrap released effect arrays (.npy, or .npz with one array per bank)")
     boot.add_argument("path", type=Path)
@@ -157,13 +217,19 @@ def main(argv: list[str] | None = None) -> int:
     boot.add_argument("--family-size", type=int, default=1)
     boot.add_argument("--out", type=Path, help="write the result as JSON here instead of stdout")
 
+    check = commands.add_parser("verify", help="re-audit a wmaudit-release/1 directory from its arrays alone")
+    check.add_argument("manifest", type=Path, help="the release's manifest.json (or its directory)")
+    check.add_argument("--json", action="store_true", help="print the report as JSON")
+
     args = parser.parse_args(argv)
+    if args.command == "verify":
+        return run_verify(args)
     try:
         if args.command == "demo":
             report = run_demo(args)
             print_demo(report)
             if not all(report["identical_to_numpy_reference"].values()):
-                print("wmaudit: error: the core disagreed with the NumPy reference", file=sys.stderr)
+                print("wmaudit: error: a self-check failed (see above)", file=sys.stderr)
                 return 1
         else:
             report = run_bootstrap(args)

@@ -1,0 +1,134 @@
+"""``wmaudit verify``: re-audit a release from its arrays alone.
+
+Every check prints what the manifest records, what was recomputed, and PASS or FAIL.
+Unusable input (a malformed or hostile manifest, an unreadable rows table) is a
+:class:`ManifestError`, never a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from wmaudit import RNG_IDENTITY
+from wmaudit.release import compute
+from wmaudit.release.manifest import Manifest, ManifestError, load_manifest, safe_path
+from wmaudit.release.write import sha256_file
+from wmaudit.stats import mask_digest
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    expected: str
+    recomputed: str
+    ok: bool
+
+    def line(self) -> str:
+        return f"{'PASS' if self.ok else 'FAIL'}  {self.name}: expected {self.expected}, recomputed {self.recomputed}"
+
+
+@dataclass
+class VerifyReport:
+    manifest: Path
+    checks: list[Check] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.checks) and all(c.ok for c in self.checks)
+
+    def add(self, name: str, expected: Any, recomputed: Any, ok: bool | None = None) -> bool:
+        passed = expected == recomputed if ok is None else ok
+        self.checks.append(Check(name, str(expected), str(recomputed), bool(passed)))
+        return bool(passed)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"manifest": str(self.manifest), "ok": self.ok,
+                "checks": [{"name": c.name, "expected": c.expected, "recomputed": c.recomputed, "ok": c.ok} for c in self.checks]}
+
+
+def _check_files(m: Manifest, report: VerifyReport) -> None:
+    for k, entry in enumerate(m.files):
+        path = safe_path(m.root, f"files[{k}].path", entry.path)
+        if not path.is_file():
+            raise ManifestError(f"files[{k}].path: {entry.path!r} is not a regular file in the release")
+        size = path.stat().st_size
+        if report.add(f"file {entry.path} bytes", entry.bytes, size):
+            report.add(f"file {entry.path} sha256", entry.sha256, sha256_file(path))
+        else:
+            report.add(f"file {entry.path} sha256", entry.sha256, "not computed (size differs)", ok=False)
+
+
+def _read_rows(m: Manifest) -> pl.DataFrame:
+    path = safe_path(m.root, "rows", m.rows)
+    try:
+        return pl.read_parquet(path)
+    except Exception as err:  # polars raises several types for corrupt files
+        raise ManifestError(f"rows: {m.rows!r} is not a readable Parquet table ({type(err).__name__})") from None
+
+
+def verify(path: str | os.PathLike[str]) -> VerifyReport:
+    """Recompute every recorded check of the release at ``path`` (its ``manifest.json`` or
+    its directory). Raises :class:`ManifestError` when the input is unusable."""
+    m = load_manifest(Path(path))
+    report = VerifyReport(m.root / "manifest.json")
+    _check_files(m, report)
+    rows = _read_rows(m)
+    try:
+        compute.check_keys(rows, m.banks, m.checkpoints, m.tasks)
+    except ManifestError as err:
+        report.add("rows keys", "complete design in canonical order", str(err), ok=False)
+        return report
+    report.add("rows keys", f"{rows.height} rows", f"{rows.height} rows", ok=True)
+
+    costs: dict[str, np.ndarray] = {}
+    for p in m.policies:
+        try:
+            released = compute.value_column(rows, p.cost, np.float64)
+            if p.routed:
+                mask = compute.escalation_mask(compute.value_column(rows, p.score, np.float32), p.threshold)
+                report.add(f"policy {p.name} mask sha256", p.mask_sha256, mask_digest(mask))
+                report.add(f"policy {p.name} escalations", p.escalations, int(mask.sum()))
+                routed = compute.routed_cost(
+                    mask, compute.value_column(rows, p.escalated, np.float64), compute.value_column(rows, p.default, np.float64)
+                )
+                same = bool(np.array_equal(routed.view(np.uint64), released.view(np.uint64)))
+                differing = int(np.sum(routed.view(np.uint64) != released.view(np.uint64)))
+                report.add(f"policy {p.name} cost", f"column {p.cost}", "identical" if same else f"{differing} rows differ", ok=same)
+            else:
+                report.add(f"policy {p.name} cost", f"column {p.cost}", f"column {p.cost}", ok=True)
+            costs[p.name] = released
+        except (ManifestError, ValueError, TypeError) as err:
+            report.add(f"policy {p.name}", "recomputable", str(err), ok=False)
+
+    results = {}
+    for c in m.comparisons:
+        if c.candidate not in costs or c.reference not in costs:
+            report.add(f"comparison {c.name}", "recomputable", "a policy it compares failed", ok=False)
+            continue
+        if not report.add(f"comparison {c.name} rng", c.rng, RNG_IDENTITY):
+            continue
+        diff = compute.difference_banks(costs[c.candidate], costs[c.reference], m.banks, m.checkpoints, m.tasks)
+        try:
+            result = compute.run_comparison(c, diff)
+        except (ManifestError, ValueError, TypeError) as err:
+            report.add(f"comparison {c.name}", "recomputable", str(err), ok=False)
+            continue
+        if not report.add(f"comparison {c.name} scheme", c.scheme, result.scheme):
+            continue
+        for key in ("point", "low", "high", "upper"):
+            report.add(f"comparison {c.name} {key}", repr(c.recorded[key]), repr(getattr(result, key)))
+        results[c.name] = (result, diff)
+
+    for g in m.gates:
+        if g.comparison not in results:
+            report.add(f"gate {g.name}", g.verdict, "not recomputable (its comparison failed)", ok=False)
+            continue
+        passes = compute.gate_passes(g, *results[g.comparison])
+        report.add(f"gate {g.name} ({g.kind} {g.bound!r})", g.verdict, "pass" if passes else "fail")
+    return report

@@ -1,0 +1,181 @@
+"""Write a ``wmaudit-release/1`` directory: one Parquet rows table and ``manifest.json``.
+
+The directory is assembled in a staging directory beside the target and renamed into place,
+so a reader never sees a half-written release.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+from numpy.typing import ArrayLike
+
+import wmaudit
+from wmaudit.release import compute
+from wmaudit.release.manifest import FORMAT, KEY_COLUMNS, Comparison, Gate, ManifestError, load_manifest
+from wmaudit.stats import mask_digest, serialize_threshold
+
+ROWS_FILE = "arrays/rows.parquet"
+
+
+@dataclass(frozen=True)
+class FixedPolicy:
+    """A policy whose per-row cost is given (Fixed Medium, Fixed Full, clairvoyant, ...)."""
+
+    name: str
+    cost: str
+
+
+@dataclass(frozen=True)
+class ThresholdPolicy:
+    """A router that escalates a row when ``score > float32(threshold)``; its cost is the
+    ``escalated`` column there and the ``default`` column elsewhere."""
+
+    name: str
+    score: str
+    threshold: str
+    escalated: str
+    default: str
+
+    @property
+    def cost(self) -> str:
+        return f"{self.name}.cost"
+
+
+@dataclass(frozen=True)
+class ComparisonSpec:
+    name: str
+    candidate: str
+    reference: str
+    scheme: str
+    seed: int
+    reps: int = 20_000
+    interval: tuple[float, float] = (0.025, 0.975)
+    alpha: float = 0.05
+    family_size: int = 1
+
+
+@dataclass(frozen=True)
+class GateSpec:
+    name: str
+    comparison: str
+    kind: str
+    bound: float = 0.0
+
+
+def sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def write_release(
+    out_dir: str | os.PathLike[str],
+    *,
+    banks: Sequence[tuple[str, int]],
+    checkpoints: int,
+    tasks: int,
+    columns: Mapping[str, ArrayLike],
+    policies: Sequence[FixedPolicy | ThresholdPolicy],
+    comparisons: Sequence[ComparisonSpec],
+    gates: Sequence[GateSpec] = (),
+    study: Mapping[str, str] | None = None,
+) -> Path:
+    """Compute every recorded statistic from ``columns`` (one value per row, rows in the
+    canonical order bank, checkpoint, state, task) and write the release; returns the
+    manifest path. ``out_dir`` must not exist yet."""
+    out = Path(out_dir)
+    if out.exists():
+        raise FileExistsError(f"{out}: already exists; a release is written once")
+    rows = compute.expected_keys(banks, checkpoints, tasks)
+    for name, values in columns.items():
+        if name in KEY_COLUMNS:
+            raise ValueError(f"columns: {name!r} is a key column")
+        array = np.asarray(values)
+        if array.shape != (rows.height,):
+            raise ValueError(f"columns[{name!r}]: needs one value per row ({rows.height}), got shape {array.shape}")
+        rows = rows.with_columns(pl.Series(name, array))
+
+    recorded_policies, costs = [], {}
+    for policy in policies:
+        if isinstance(policy, ThresholdPolicy):
+            threshold = policy.threshold if isinstance(policy.threshold, str) else serialize_threshold(policy.threshold)
+            mask = compute.escalation_mask(compute.value_column(rows, policy.score, np.float32), threshold)
+            cost = compute.routed_cost(
+                mask,
+                compute.value_column(rows, policy.escalated, np.float64),
+                compute.value_column(rows, policy.default, np.float64),
+            )
+            rows = rows.with_columns(pl.Series(policy.cost, cost))
+            recorded_policies.append(
+                {"name": policy.name, "cost": policy.cost, "score": policy.score, "threshold": threshold,
+                 "escalated": policy.escalated, "default": policy.default,
+                 "mask_sha256": mask_digest(mask), "escalations": int(mask.sum())}
+            )
+        else:
+            cost = compute.value_column(rows, policy.cost, np.float64)
+            recorded_policies.append({"name": policy.name, "cost": policy.cost})
+        costs[policy.name] = cost
+
+    recorded_comparisons, results = [], {}
+    for spec in comparisons:
+        comparison = Comparison(spec.name, spec.candidate, spec.reference, spec.scheme, spec.seed, spec.reps,
+                                tuple(spec.interval), spec.alpha, spec.family_size, wmaudit.RNG_IDENTITY, {})
+        if spec.candidate not in costs or spec.reference not in costs:
+            raise ValueError(f"comparison {spec.name}: candidate and reference must be listed policies")
+        diff = compute.difference_banks(costs[spec.candidate], costs[spec.reference], banks, checkpoints, tasks)
+        result = compute.run_comparison(comparison, diff)
+        results[spec.name] = (result, diff)
+        recorded_comparisons.append(
+            {"name": spec.name, "candidate": spec.candidate, "reference": spec.reference, "scheme": result.scheme,
+             "seed": spec.seed, "reps": spec.reps, "interval": list(spec.interval), "alpha": spec.alpha,
+             "family_size": spec.family_size, "rng": result.rng,
+             "recorded": {"point": result.point, "low": result.low, "high": result.high, "upper": result.upper}}
+        )
+
+    recorded_gates = []
+    for gate in gates:
+        if gate.comparison not in results:
+            raise ValueError(f"gate {gate.name}: {gate.comparison!r} is not a listed comparison")
+        result, diff = results[gate.comparison]
+        verdict = compute.gate_passes(Gate(gate.name, gate.comparison, gate.kind, gate.bound, "pass"), result, diff)
+        recorded_gates.append({"name": gate.name, "comparison": gate.comparison, "kind": gate.kind,
+                               "bound": gate.bound, "verdict": "pass" if verdict else "fail"})
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
+    try:
+        (staging / "arrays").mkdir()
+        rows.write_parquet(staging / ROWS_FILE)
+        manifest = {
+            "format": FORMAT,
+            "created_by": {"package": "wmaudit", "version": wmaudit.__version__},
+            "study": dict(study or {}),
+            "files": [{"path": ROWS_FILE, "bytes": (staging / ROWS_FILE).stat().st_size, "sha256": sha256_file(staging / ROWS_FILE)}],
+            "rows": ROWS_FILE,
+            "design": {"checkpoints": checkpoints, "tasks": tasks, "banks": [{"name": n, "states": s} for n, s in banks]},
+            "policies": recorded_policies,
+            "comparisons": recorded_comparisons,
+            "gates": recorded_gates,
+        }
+        (staging / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        load_manifest(staging / "manifest.json")  # what we write must pass our own schema
+        os.replace(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return out / "manifest.json"
+
+
+__all__ = ["ComparisonSpec", "FixedPolicy", "GateSpec", "ManifestError", "ThresholdPolicy", "write_release"]

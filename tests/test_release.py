@@ -1,0 +1,207 @@
+"""Releases: write, verify from the arrays alone, catch tampering, refuse hostile manifests."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+import wmaudit
+from wmaudit.release import ComparisonSpec, FixedPolicy, GateSpec, ManifestError, ThresholdPolicy, write_release
+
+R, T = 3, 4
+
+
+def make_release(root: Path, banks=(("pusht", 40),), scheme="state-clustered") -> Path:
+    rng = np.random.default_rng(11)
+    n = sum(R * s * T for _, s in banks)
+    medium = rng.gamma(2.0, 0.05, n)
+    full = medium * rng.uniform(0.6, 1.1, n) + 0.002
+    score = (medium - full + rng.normal(0, 0.01, n)).astype(np.float32)
+    return write_release(
+        root / "release",
+        banks=list(banks), checkpoints=R, tasks=T,
+        columns={"medium.cost": medium, "full.cost": full, "router.score": score},
+        policies=[
+            FixedPolicy("fixed-medium", "medium.cost"),
+            FixedPolicy("fixed-full", "full.cost"),
+            ThresholdPolicy("router", "router.score", wmaudit.serialize_threshold(0.0), "full.cost", "medium.cost"),
+        ],
+        comparisons=[
+            ComparisonSpec("router-vs-full", "router", "fixed-full", scheme, seed=7, reps=800, family_size=2),
+            ComparisonSpec("router-vs-medium", "router", "fixed-medium", "crossed-seed-state", seed=8, reps=300),
+        ],
+        gates=[GateSpec("upper", "router-vs-full", "upper_below"), GateSpec("every-checkpoint", "router-vs-full", "every_checkpoint_point_below")],
+        study={"protocol": "synthetic-test"},
+    )
+
+
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "wmaudit.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def edit_manifest(path: Path, change) -> None:
+    manifest = json.loads(path.read_text())
+    change(manifest)
+    path.write_text(json.dumps(manifest))
+
+
+def test_round_trip_verifies(tmp_path):
+    manifest = make_release(tmp_path)
+    report = wmaudit.verify(manifest)
+    assert report.ok and len(report.checks) > 15
+    assert wmaudit.verify(manifest.parent).ok
+    run = cli("verify", manifest)
+    assert run.returncode == 0, run.stdout
+    assert run.stdout.splitlines()[-1].endswith(" passed, 0 failed")
+    assert json.loads(cli("verify", manifest, "--json").stdout)["ok"] is True
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["release"]
+
+
+def test_stratified_release_with_several_banks(tmp_path):
+    manifest = make_release(tmp_path, banks=(("b0", 30), ("b1", 25), ("b2", 20)), scheme="bank-stratified")
+    assert wmaudit.verify(manifest).ok
+
+
+def failing(manifest: Path) -> list[str]:
+    run = cli("verify", manifest)
+    assert run.returncode == 1, run.stdout + run.stderr
+    return [line for line in run.stdout.splitlines() if line.startswith("FAIL")]
+
+
+def test_changed_threshold_string_is_caught(tmp_path):
+    manifest = make_release(tmp_path)
+    edit_manifest(manifest, lambda m: m["policies"][2].update(threshold="0.001"))
+    lines = failing(manifest)
+    assert any("policy router mask sha256" in line for line in lines)
+    assert any("policy router cost" in line for line in lines)
+
+
+def test_changed_recorded_statistic_and_verdict_are_caught(tmp_path):
+    manifest = make_release(tmp_path)
+
+    def change(m):
+        m["comparisons"][0]["recorded"]["upper"] = np.nextafter(m["comparisons"][0]["recorded"]["upper"], 1.0)
+        m["gates"][0]["verdict"] = "fail" if m["gates"][0]["verdict"] == "pass" else "pass"
+
+    edit_manifest(manifest, change)
+    lines = failing(manifest)
+    assert any("comparison router-vs-full upper" in line for line in lines)
+    assert any(line.startswith("FAIL  gate upper") for line in lines)
+
+
+def test_flipped_array_byte_is_caught(tmp_path):
+    manifest = make_release(tmp_path)
+    rows = manifest.parent / "arrays" / "rows.parquet"
+    data = bytearray(rows.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    rows.write_bytes(bytes(data))
+    run = cli("verify", manifest)
+    assert run.returncode in (1, 2)
+    if run.returncode == 1:
+        assert "FAIL  file arrays/rows.parquet sha256" in run.stdout
+
+
+def test_rewritten_costs_with_fresh_hash_are_caught(tmp_path):
+    """An edit that also updates the file hash still changes the recomputed statistics."""
+    manifest = make_release(tmp_path)
+    rows_path = manifest.parent / "arrays" / "rows.parquet"
+    rows = pl.read_parquet(rows_path)
+    rows = rows.with_columns((pl.col("full.cost") * 1.0001).alias("full.cost"))
+    rows.write_parquet(rows_path)
+    from wmaudit.release.write import sha256_file
+
+    edit_manifest(manifest, lambda m: m["files"][0].update(bytes=rows_path.stat().st_size, sha256=sha256_file(rows_path)))
+    lines = failing(manifest)
+    assert any("policy router cost" in line for line in lines)
+    assert any("comparison router-vs-full point" in line for line in lines)
+
+
+def test_writer_refuses_existing_directory_and_leaves_no_staging(tmp_path):
+    make_release(tmp_path)
+    with pytest.raises(FileExistsError):
+        make_release(tmp_path)
+    with pytest.raises(ValueError, match=r"columns\['x'\]: needs one value per row"):
+        write_release(tmp_path / "other", banks=[("b", 2)], checkpoints=1, tasks=1, columns={"x": [1.0]}, policies=[], comparisons=[])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["release"]
+
+
+def hostile_cases(release: Path):
+    """(name, how to damage the release) pairs; every one must be refused with exit 2."""
+    outside = release.parent / "outside.parquet"
+
+    def manifest_edit(change):
+        return lambda m: edit_manifest(m, change)
+
+    def write_text(text):
+        return lambda m: m.write_text(text)
+
+    def symlink_escape(m):
+        outside.write_bytes((release / "arrays" / "rows.parquet").read_bytes())
+        (release / "arrays" / "link.parquet").symlink_to(outside)
+        edit_manifest(m, lambda d: (d["files"][0].update(path="arrays/link.parquet"), d.update(rows="arrays/link.parquet")))
+
+    return [
+        ("not json", write_text("{not json")),
+        ("json array", write_text("[1, 2, 3]")),
+        ("nan constant", write_text('{"format": NaN}')),
+        ("deeply nested", write_text("[" * 100_000 + "]" * 100_000)),
+        ("not utf-8", lambda m: m.write_bytes(b"\xff\xfe{}")),
+        ("too large", lambda m: m.write_bytes(b" " * (16 * 2**20 + 1))),
+        ("wrong format", manifest_edit(lambda d: d.update(format="wmaudit-release/999"))),
+        ("unknown key", manifest_edit(lambda d: d.update(extra=1))),
+        ("missing key", manifest_edit(lambda d: d.pop("comparisons"))),
+        ("absolute path", manifest_edit(lambda d: d["files"][0].update(path="/etc/passwd"))),
+        ("parent path", manifest_edit(lambda d: d["files"][0].update(path="../outside.parquet"))),
+        ("dot path", manifest_edit(lambda d: d["files"][0].update(path="./arrays/rows.parquet"))),
+        ("backslash path", manifest_edit(lambda d: d["files"][0].update(path="arrays\\rows.parquet"))),
+        ("symlink escape", symlink_escape),
+        ("rows not listed", manifest_edit(lambda d: d.update(rows="arrays/other.parquet"))),
+        ("missing file", lambda m: (release / "arrays" / "rows.parquet").unlink()),
+        ("directory as file", lambda m: ((release / "arrays" / "rows.parquet").unlink(), (release / "arrays" / "rows.parquet").mkdir())),
+        ("unreadable parquet", lambda m: ((release / "arrays" / "rows.parquet").write_bytes(b"PAR1garbage"),
+                                          edit_manifest(m, lambda d: d["files"][0].update(bytes=11)))),
+        ("bytes not int", manifest_edit(lambda d: d["files"][0].update(bytes="19")),),
+        ("bytes too large", manifest_edit(lambda d: d["files"][0].update(bytes=2**62))),
+        ("bad sha", manifest_edit(lambda d: d["files"][0].update(sha256="abc"))),
+        ("duplicate file", manifest_edit(lambda d: d["files"].append(dict(d["files"][0])))),
+        ("too many files", manifest_edit(lambda d: d.update(files=[dict(d["files"][0], path=f"f{k}") for k in range(100)]))),
+        ("unknown scheme", manifest_edit(lambda d: d["comparisons"][0].update(scheme="bayesian"))),
+        ("negative seed", manifest_edit(lambda d: d["comparisons"][0].update(seed=-1))),
+        ("bool reps", manifest_edit(lambda d: d["comparisons"][0].update(reps=True))),
+        ("huge reps", manifest_edit(lambda d: d["comparisons"][0].update(reps=10**12))),
+        ("infinite bound", lambda m: m.write_text(m.read_text().replace('"bound": 0.0', '"bound": 1e999', 1))),
+        ("unknown policy", manifest_edit(lambda d: d["comparisons"][0].update(candidate="nobody"))),
+        ("half a router", manifest_edit(lambda d: d["policies"][2].pop("threshold"))),
+        ("key column as cost", manifest_edit(lambda d: d["policies"][0].update(cost="state"))),
+        ("odd name", manifest_edit(lambda d: d["policies"][0].update(name="../../x"))),
+        ("unknown gate kind", manifest_edit(lambda d: d["gates"][0].update(kind="vibes"))),
+        ("bad verdict", manifest_edit(lambda d: d["gates"][0].update(verdict="maybe"))),
+        ("no banks", manifest_edit(lambda d: d["design"].update(banks=[]))),
+        ("study not strings", manifest_edit(lambda d: d.update(study={"a": [1]}))),
+        ("no manifest", lambda m: m.unlink()),
+    ]
+
+
+@pytest.mark.parametrize("case", [name for name, _ in hostile_cases(Path("x"))])
+def test_hostile_or_malformed_input_exits_2_with_one_line(tmp_path, case):
+    manifest = make_release(tmp_path)
+    damage = dict(hostile_cases(manifest.parent))[case]
+    damage(manifest)
+    run = cli("verify", manifest)
+    assert run.returncode == 2, (case, run.stdout, run.stderr)
+    assert run.stdout == "" and run.stderr.count("\n") == 1 and run.stderr.startswith("wmaudit: error: ")
+    assert "Traceback" not in run.stderr
+    with pytest.raises(ManifestError):
+        wmaudit.verify(manifest)
+
+
+def test_design_mismatch_is_a_failed_check(tmp_path):
+    manifest = make_release(tmp_path)
+    edit_manifest(manifest, lambda d: d["design"]["banks"][0].update(states=39))
+    lines = failing(manifest)
+    assert any(line.startswith("FAIL  rows keys") for line in lines)
