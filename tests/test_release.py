@@ -174,6 +174,8 @@ def hostile_cases(release: Path):
         ("negative seed", manifest_edit(lambda d: d["comparisons"][0].update(seed=-1))),
         ("bool reps", manifest_edit(lambda d: d["comparisons"][0].update(reps=True))),
         ("huge reps", manifest_edit(lambda d: d["comparisons"][0].update(reps=10**12))),
+        ("work budget", manifest_edit(lambda d: (d["comparisons"][0].update(reps=10**7), d["design"]["banks"][0].update(states=10**4)))),
+        ("long threshold", manifest_edit(lambda d: d["policies"][2].update(threshold="0" * 100))),
         ("infinite bound", lambda m: m.write_text(m.read_text().replace('"bound": 0.0', '"bound": 1e999', 1))),
         ("unknown policy", manifest_edit(lambda d: d["comparisons"][0].update(candidate="nobody"))),
         ("half a router", manifest_edit(lambda d: d["policies"][2].pop("threshold"))),

@@ -19,6 +19,8 @@ MAX_MANIFEST_BYTES = 16 * 2**20
 MAX_FILES = 64
 MAX_FILE_BYTES = 8 * 2**30
 MAX_ENTRIES = 10_000
+# reps × states a comparison may ask verify to draw (about a minute of work on two cores).
+MAX_RESAMPLED_INDICES = 5 * 10**10
 SCHEMES = ("state-clustered", "bank-stratified", "crossed-seed-state")
 GATE_KINDS = ("point_below", "upper_below", "every_checkpoint_point_below")
 KEY_COLUMNS = ("bank", "checkpoint", "state", "task")
@@ -46,9 +48,11 @@ def _object(where: str, value: Any, required: set[str], optional: set[str] = fro
     return value
 
 
-def _str(where: str, value: Any, pattern: re.Pattern[str] | None = None) -> str:
+def _str(where: str, value: Any, pattern: re.Pattern[str] | None = None, longest: int = 4096) -> str:
     if not isinstance(value, str):
         raise _fail(where, f"must be a string, got {type(value).__name__}")
+    if len(value) > longest:
+        raise _fail(where, f"is {len(value)} characters long, more than the limit of {longest}")
     if pattern is not None and not pattern.match(value):
         raise _fail(where, f"{value[:80]!r} is not allowed here")
     return value
@@ -225,13 +229,17 @@ def _validate(root: Path, raw: Any) -> Manifest:
     if len(set(compared)) != len(compared):
         raise _fail("comparisons", "names a comparison twice")
     gates = [_gate(k, g, set(compared)) for k, g in enumerate(_list("gates", top["gates"]))]
+    states = sum(b[1] for b in banks)
+    for k, c in enumerate(comparisons):
+        if c.reps * states > MAX_RESAMPLED_INDICES:
+            raise _fail(f"comparisons[{k}].reps", f"{c.reps} replicates of {states} states exceed the verification budget of {MAX_RESAMPLED_INDICES:.0e} draws")
 
     study_raw = top.get("study", {})
     if not isinstance(study_raw, dict) or len(study_raw) > 256:
         raise _fail("study", "must be an object of at most 256 string entries")
-    study = {_str("study key", key, _NAME): _str(f"study.{key}", value)[:4096] for key, value in study_raw.items()}
+    study = {_str("study key", key, _NAME): _str(f"study.{key}", value) for key, value in study_raw.items()}
     created_raw = _object("created_by", top.get("created_by", {}), set(), {"package", "version"})
-    created_by = {k: _str(f"created_by.{k}", v)[:256] for k, v in created_raw.items()}
+    created_by = {k: _str(f"created_by.{k}", v, longest=256) for k, v in created_raw.items()}
     return Manifest(
         root=root.resolve(),
         files=tuple(files),
@@ -267,7 +275,7 @@ def _policy(k: int, raw: Any) -> Policy:
         name=_str(f"{where}.name", p["name"], _NAME),
         cost=_column(f"{where}.cost", p["cost"]),
         score=_column(f"{where}.score", p["score"]),
-        threshold=_str(f"{where}.threshold", p["threshold"])[:64],
+        threshold=_str(f"{where}.threshold", p["threshold"], longest=64),
         escalated=_column(f"{where}.escalated", p["escalated"]),
         default=_column(f"{where}.default", p["default"]),
         mask_sha256=_str(f"{where}.mask_sha256", p["mask_sha256"], _SHA256),
