@@ -77,3 +77,37 @@ def test_threshold_arrays_of_strings_are_accepted():
 def test_edge_texts_match_numpy(text):
     scores = np.array([-np.inf, -1.0, 0.0, 1.0, 3.0], dtype=np.float32)[1:4]
     np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, text), ref.replay_thresholds(scores, text))
+
+
+@given(
+    data=st.data(),
+    n=st.integers(1, 300),
+    quantiles=st.sampled_from([0, 1, 2, 11, 101]),
+)
+def test_threshold_selection_matches_reference(data, n, quantiles):
+    scores = data.draw(arrays(np.float32, n, elements=st.floats(-3, 3, width=32) | st.sampled_from([0.0, 1.0])))
+    escalated = data.draw(arrays(np.float64, n, elements=st.floats(0, 1)))
+    default = data.draw(arrays(np.float64, n, elements=st.floats(0, 1)))
+    got = wmaudit.select_threshold(scores, escalated, default, quantiles=quantiles)
+    index, candidates, costs = ref.select_threshold(scores, escalated, default, quantiles)
+    assert got.index == index
+    assert [np.float32(t) for t in got.candidates] == candidates
+    assert got.costs.tolist() == costs
+    mask = wmaudit.replay_thresholds(scores, got.threshold)
+    assert int(mask.sum()) == got.escalations
+    assert np.where(mask, escalated, default).mean() == got.cost
+
+
+def test_threshold_selection_prefers_endpoints_on_ties_and_finds_the_gain():
+    rng = np.random.default_rng(0)
+    benefit = rng.normal(0, 1, 5000)
+    default = rng.gamma(2, 0.05, 5000)
+    escalated = default - 0.01 * benefit
+    scores = (benefit + rng.normal(0, 0.5, 5000)).astype(np.float32)
+    sel = wmaudit.select_threshold(scores, escalated, default)
+    assert len(sel.candidates) == 103 and sel.candidates[:2] == ("inf", "-inf")
+    assert 0 < sel.escalation_rate < 1 and sel.cost < min(default.mean(), escalated.mean())
+    flat = wmaudit.select_threshold(scores, default, default)
+    assert (flat.index, flat.threshold, flat.escalations) == (0, "inf", 0)
+    with pytest.raises(ValueError, match="cost_default: has 4999 rows"):
+        wmaudit.select_threshold(scores, escalated, default[1:])

@@ -6,6 +6,7 @@ from wmaudit.stats import (
     BootstrapResult,
     Divergence,
     MatchedCountResult,
+    ThresholdSelection,
     bootstrap_clustered,
     bootstrap_crossed,
     bootstrap_stratified,
@@ -13,6 +14,7 @@ from wmaudit.stats import (
     matched_count_benchmark,
     replay_divergence,
     replay_thresholds,
+    select_threshold,
     serialize_threshold,
 )
 
@@ -32,5 +34,7 @@ __all__ = [
     "matched_count_benchmark",
     "replay_divergence",
     "replay_thresholds",
+    "select_threshold",
     "serialize_threshold",
+    "ThresholdSelection",
 ]

@@ -10,6 +10,7 @@ pub mod error;
 pub mod matched;
 pub mod quantile;
 pub mod reduce;
+pub mod selection;
 pub mod rng;
 pub mod threshold;
 

@@ -10,7 +10,7 @@ use pyo3::types::PyDict;
 
 use wmaudit_core::bootstrap::{self, ArrayView, BootstrapSummary, Levels};
 use wmaudit_core::threshold::{self, Thresholds};
-use wmaudit_core::{digest, matched, quantile, rng, InvalidInput};
+use wmaudit_core::{digest, matched, quantile, rng, selection, InvalidInput};
 
 fn value_error(err: InvalidInput) -> PyErr {
     PyValueError::new_err(err.to_string())
@@ -187,6 +187,27 @@ fn replay_divergence<'py>(
 }
 
 #[pyfunction]
+#[pyo3(signature = (scores, cost_escalated, cost_default, quantiles))]
+fn select_threshold<'py>(
+    py: Python<'py>,
+    scores: PyReadonlyArray1<'py, f32>,
+    cost_escalated: PyReadonlyArray1<'py, f64>,
+    cost_default: PyReadonlyArray1<'py, f64>,
+    quantiles: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let scores = contiguous_1d("scores", &scores)?;
+    let escalated = contiguous_1d("cost_escalated", &cost_escalated)?;
+    let default = contiguous_1d("cost_default", &cost_default)?;
+    let s = detached(py, || selection::select_threshold(scores, escalated, default, quantiles))?;
+    let out = PyDict::new(py);
+    out.set_item("chosen", s.chosen)?;
+    out.set_item("candidates", PyArray1::from_vec(py, s.candidates))?;
+    out.set_item("costs", PyArray1::from_vec(py, s.costs))?;
+    out.set_item("escalations", PyArray1::from_vec(py, s.escalations.into_iter().map(|e| e as i64).collect()))?;
+    Ok(out)
+}
+
+#[pyfunction]
 fn parse_threshold(text: &str) -> PyResult<f32> {
     threshold::parse_threshold(text).map_err(value_error)
 }
@@ -254,6 +275,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(replay_thresholds, m)?)?;
     m.add_function(wrap_pyfunction!(replay_divergence, m)?)?;
     m.add_function(wrap_pyfunction!(parse_threshold, m)?)?;
+    m.add_function(wrap_pyfunction!(select_threshold, m)?)?;
     m.add_function(wrap_pyfunction!(mask_digest, m)?)?;
     m.add_function(wrap_pyfunction!(sha256_hex, m)?)?;
     m.add_function(wrap_pyfunction!(quantiles, m)?)?;

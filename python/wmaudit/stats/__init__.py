@@ -2,7 +2,15 @@
 
 from wmaudit.stats.benchmark import MatchedCountResult, matched_count_benchmark
 from wmaudit.stats.bootstrap import BootstrapResult, bootstrap_clustered, bootstrap_crossed, bootstrap_stratified
-from wmaudit.stats.thresholds import Divergence, mask_digest, replay_divergence, replay_thresholds, serialize_threshold
+from wmaudit.stats.thresholds import (
+    Divergence,
+    ThresholdSelection,
+    mask_digest,
+    replay_divergence,
+    replay_thresholds,
+    select_threshold,
+    serialize_threshold,
+)
 
 __all__ = [
     "BootstrapResult",
@@ -15,5 +23,7 @@ __all__ = [
     "matched_count_benchmark",
     "replay_divergence",
     "replay_thresholds",
+    "select_threshold",
     "serialize_threshold",
+    "ThresholdSelection",
 ]

@@ -131,5 +131,15 @@ def replay_divergence(scores: NDArray[np.float32], thresholds: str | Sequence[st
     }
 
 
+def select_threshold(
+    scores: NDArray[np.float32], cost_escalated: NDArray[np.float64], cost_default: NDArray[np.float64], quantiles: int = 101
+) -> tuple[int, list[np.float32], list[float]]:
+    """Endpoints (+inf never escalates, -inf always does), then float32 quantiles; first minimum."""
+    candidates = [np.float32(np.inf), np.float32(-np.inf)]
+    candidates += [np.float32(q) for q in np.quantile(scores.astype(np.float64), np.linspace(0, 1, quantiles))]
+    costs = [float(np.where(scores > t, cost_escalated, cost_default).mean()) for t in candidates]
+    return int(np.argmin(costs)), candidates, costs
+
+
 def mask_digest(mask: NDArray[np.bool_]) -> str:
     return hashlib.sha256(mask.astype(np.uint8).tobytes()).hexdigest()

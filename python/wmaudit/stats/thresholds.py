@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wmaudit import _core
-from wmaudit.stats._inputs import as_float32_scores, as_mask, as_thresholds
+from wmaudit.stats._inputs import as_count, as_float32_scores, as_float64, as_mask, as_thresholds
 
 
 @dataclass(frozen=True)
@@ -25,6 +25,56 @@ class Divergence:
     flips: int
     escalations_float32: int
     escalations_float64: int
+
+
+@dataclass(frozen=True)
+class ThresholdSelection:
+    """The validation-chosen threshold of a score router, with every candidate it beat.
+
+    ``candidates[0]`` is ``inf`` (never escalate), ``candidates[1]`` is ``-inf`` (always
+    escalate), then the float32 quantiles; ``costs[k]`` is candidate ``k``'s mean priced cost.
+    """
+
+    threshold: str
+    value: np.float32
+    index: int
+    cost: float
+    escalations: int
+    rows: int
+    candidates: tuple[str, ...]
+    costs: NDArray[np.float64]
+    candidate_escalations: NDArray[np.int64]
+
+    @property
+    def escalation_rate(self) -> float:
+        return self.escalations / self.rows
+
+
+def select_threshold(
+    scores: ArrayLike, cost_escalated: ArrayLike, cost_default: ArrayLike, *, quantiles: int = 101
+) -> ThresholdSelection:
+    """Pick a router threshold on validation rows only.
+
+    Candidates: the two constant endpoints, then ``np.quantile(scores, np.linspace(0, 1,
+    quantiles))`` rounded to float32. A candidate's cost is the mean over rows of
+    ``cost_escalated`` where ``score > threshold`` (float32, strict) and ``cost_default``
+    elsewhere; the first lowest-cost candidate wins. The threshold comes back serialized, ready
+    for :func:`replay_thresholds`.
+    """
+    s = as_float32_scores("scores", scores)
+    escalated = as_float64("cost_escalated", cost_escalated)
+    default = as_float64("cost_default", cost_default)
+    for name, costs in (("cost_escalated", escalated), ("cost_default", default)):
+        if costs.ndim != 1:
+            raise ValueError(f"{name}: must be 1-D (one cost per row), got shape {costs.shape}")
+    raw = _core.select_threshold(s, escalated, default, as_count("quantiles", quantiles, minimum=0))
+    texts = tuple(serialize_threshold(v) for v in raw["candidates"])
+    k = raw["chosen"]
+    return ThresholdSelection(
+        threshold=texts[k], value=raw["candidates"][k], index=k, cost=float(raw["costs"][k]),
+        escalations=int(raw["escalations"][k]), rows=int(s.size), candidates=texts, costs=raw["costs"],
+        candidate_escalations=raw["escalations"],
+    )
 
 
 def serialize_threshold(value: float | np.floating) -> str:
