@@ -195,6 +195,19 @@ def run_verify(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
+def run_protocol_check(args: argparse.Namespace) -> int:
+    from wmaudit.protocol import ProtocolError, load_protocol
+
+    status = 0
+    for path in args.files:
+        try:
+            print(f"ok  {load_protocol(path).summary()}")
+        except ProtocolError as err:
+            print(f"wmaudit: error: {err}", file=sys.stderr)
+            status = 2
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="wmaudit", description="Paired exact-reset audits of world-model cascades.")
     parser.add_argument("--version", action="version", version=f"wmaudit {wmaudit.__version__}")
@@ -221,9 +234,16 @@ def main(argv: list[str] | None = None) -> int:
     check.add_argument("manifest", type=Path, help="the release's manifest.json (or its directory)")
     check.add_argument("--json", action="store_true", help="print the report as JSON")
 
+    proto = commands.add_parser("protocol", help="declared audit protocols (audit/*.toml)")
+    proto_commands = proto.add_subparsers(dest="protocol_command", required=True)
+    proto_check = proto_commands.add_parser("check", help="validate protocol files against the wmaudit-protocol/1 schema")
+    proto_check.add_argument("files", type=Path, nargs="+")
+
     args = parser.parse_args(argv)
     if args.command == "verify":
         return run_verify(args)
+    if args.command == "protocol":
+        return run_protocol_check(args)
     try:
         if args.command == "demo":
             report = run_demo(args)

@@ -1,0 +1,68 @@
+"""Declared protocols: the shipped files validate; bad ones name the file and the key."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from wmaudit.protocol import ProtocolError, load_protocol
+
+AUDIT = Path(__file__).resolve().parents[1] / "audit"
+SHIPPED = ["pusht-demo.toml", "pusht-v106.toml", "pusht-v107.toml", "pybullet-v104e.toml"]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_protocols_validate(name):
+    protocol = load_protocol(AUDIT / name)
+    assert protocol.id == name.removesuffix(".toml")
+
+
+def test_family_sizes_give_the_protocols_upper_quantiles():
+    assert load_protocol(AUDIT / "pusht-v106.toml").upper_level == 1 - 0.05 / 5
+    v107 = load_protocol(AUDIT / "pusht-v107.toml")
+    assert v107.upper_level == 0.95 and v107.bootstrap_seed == 107031 and v107.development_from == "pusht-v106"
+    v104e = load_protocol(AUDIT / "pybullet-v104e.toml")
+    assert v104e.upper_level == 1 - 0.05 / 4 and len(v104e.regimes) == 6 and v104e.scheme == "bank-stratified"
+
+
+BAD = [
+    ("unknown top-level key", lambda t: t + "\n[extra]\nx = 1\n", "extra: unknown key"),
+    ("unknown nested key", lambda t: t.replace("horizon = 30", "horizon = 30\nbakend = 1"), "environment.bakend: unknown key"),
+    ("missing key", lambda t: t.replace("horizon = 30\n", ""), "environment.horizon: missing"),
+    ("wrong format", lambda t: t.replace("wmaudit-protocol/1", "wmaudit-protocol/2"), "protocol.format"),
+    ("bad backend", lambda t: t.replace('backend = "rapier"', 'backend = "pybullet"'), "environment.backend: 'pybullet' is not one of"),
+    ("bool for int", lambda t: t.replace("candidates = 5", "candidates = true"), "environment.candidates: must be an integer"),
+    ("price not in grid", lambda t: t.replace("primary = 0.002", "primary = 0.003"), "prices.primary: 0.003 is not in prices.grid"),
+    ("grid unsorted", lambda t: t.replace("grid = [0.0, 0.002", "grid = [0.002, 0.0"), "prices.grid: must be increasing"),
+    ("audit overlaps development", lambda t: t.replace("audit = [4, 5]", "audit = [3, 4]"), "shards.audit: shard 3 is also a development shard"),
+    ("too many development states", lambda t: t.replace("training_states = 280", "training_states = 900"), "shards.training_states"),
+    ("regimes for pusht", lambda t: t.replace("horizon = 30", 'horizon = 30\nregimes = ["in-distribution"]'), "environment.regimes: PushT has no regimes"),
+    ("wrong scheme", lambda t: t.replace('scheme = "state-clustered"', 'scheme = "bank-stratified"'), "inference.scheme"),
+    ("interval reversed", lambda t: t.replace("interval = [0.025, 0.975]", "interval = [0.975, 0.025]"), "inference.interval"),
+    ("unknown policy", lambda t: t.replace('reference = "fixed-medium"', 'reference = "oracle"'), "comparisons[0].reference: 'oracle' is not one of"),
+    ("self comparison", lambda t: t.replace('reference = "fixed-medium"', 'reference = "prediction-router"'), "comparisons[0].reference: compares"),
+    ("gate on unknown comparison", lambda t: t.replace('comparisons = ["prediction-vs-fixed-medium",', 'comparisons = ["nope",'), "gates[0].comparisons: 'nope'"),
+    ("unknown gate kind", lambda t: t.replace('kind = "upper_below"', 'kind = "vibes"'), "gates[0].kind"),
+    ("transformer without heads", lambda t: t.replace('medium = { architecture = "residual-mlp"', 'medium = { architecture = "token-transformer"'), "models.medium.heads: missing"),
+    ("not toml", lambda t: t + "\n[[[broken", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("case,change,words", BAD, ids=[b[0] for b in BAD])
+def test_bad_protocols_name_file_and_key(tmp_path, case, change, words):
+    path = tmp_path / "bad.toml"
+    path.write_text(change((AUDIT / "pusht-demo.toml").read_text()))
+    with pytest.raises(ProtocolError) as info:
+        load_protocol(path)
+    message = str(info.value)
+    assert message.startswith(str(path)) and words in message, message
+
+
+def test_protocol_check_cli(tmp_path):
+    ok = subprocess.run([sys.executable, "-m", "wmaudit.cli", "protocol", "check", *(AUDIT / n for n in SHIPPED)], capture_output=True, text=True)
+    assert ok.returncode == 0 and ok.stdout.count("\nok  ") == 3
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[protocol]\n")
+    run = subprocess.run([sys.executable, "-m", "wmaudit.cli", "protocol", "check", str(bad)], capture_output=True, text=True)
+    assert run.returncode == 2 and run.stderr.count("\n") == 1 and str(bad) in run.stderr
