@@ -58,10 +58,13 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
 
     started = time.perf_counter()
     clustered = wmaudit.bootstrap_clustered(data["effects"], reps=args.reps, seed=args.seed, family_size=3, keep_replicates=True)
+    assert clustered.replicates is not None
     checks["clustered"] = np.array_equal(clustered.replicates, ref.clustered_replicates(data["effects"], args.reps, args.seed, chunk=500))
     stratified = wmaudit.bootstrap_stratified(data["banks"], reps=args.reps // 4, seed=args.seed, keep_replicates=True)
+    assert stratified.replicates is not None
     checks["stratified"] = np.array_equal(stratified.replicates, ref.stratified_replicates(data["banks"], args.reps // 4, args.seed))
     crossed = wmaudit.bootstrap_crossed(data["banks"], reps=args.reps // 4, seed=args.seed, keep_replicates=True)
+    assert crossed.replicates is not None
     checks["crossed"] = np.array_equal(crossed.replicates, ref.crossed_replicates(data["banks"], args.reps // 4, args.seed))
 
     threshold = wmaudit.serialize_threshold(np.quantile(data["scores"], 0.55))
@@ -94,8 +97,8 @@ def release_demo(args: argparse.Namespace, data: dict[str, Any], threshold: str)
     from wmaudit.release import ComparisonSpec, FixedPolicy, GateSpec, ThresholdPolicy, verify, write_release
 
     keep = args.release is not None
-    parent = Path(tempfile.mkdtemp(prefix="wmaudit-demo-")) if not keep else None
-    target = args.release if keep else parent / "release"
+    parent = None if keep else Path(tempfile.mkdtemp(prefix="wmaudit-demo-"))
+    target: Path = args.release if parent is None else parent / "release"
     try:
         manifest = write_release(
             target, banks=[("synthetic", args.states)], checkpoints=3, tasks=39,

@@ -28,7 +28,7 @@ POLICIES = (
 )
 ROUTERS = ("prediction-router", "task-only-router", "current-state-actions-router")
 PYBULLET_REGIMES = ("in-distribution", "longer-horizon", "faster-pusher", "more-obstacles", "horizon+velocity", "all-three")
-ENVIRONMENTS = {
+ENVIRONMENTS: dict[str, dict[str, Any]] = {
     "pusht": {"backends": ("rapier", "pymunk"), "tasks": "pusht-39", "scheme": "state-clustered"},
     "pybullet": {"backends": ("pybullet",), "tasks": "pybullet-81", "scheme": "bank-stratified"},
 }
@@ -46,7 +46,8 @@ class _Reader:
     def __init__(self, where: str, table: Any):
         if not isinstance(table, dict):
             raise ProtocolError(f"{where}: must be a table")
-        self.where, self.table, self.used = where, table, set()
+        self.where, self.table = where, table
+        self.used: set[str] = set()
 
     def _get(self, key: str, default: Any = ...) -> Any:
         self.used.add(key)

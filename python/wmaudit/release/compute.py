@@ -72,14 +72,14 @@ def difference_banks(
 
 
 def run_comparison(c: Comparison, banks: list[NDArray[np.float64]]) -> BootstrapResult:
-    levels = dict(reps=c.reps, seed=c.seed, interval=c.interval, alpha=c.alpha, family_size=c.family_size)
     if c.scheme == "state-clustered":
         if len(banks) != 1:
             raise ManifestError(f"comparison {c.name}: the state-clustered scheme takes one bank, the design has {len(banks)}")
-        return bootstrap_clustered(banks[0], **levels)
-    if c.scheme == "bank-stratified":
-        return bootstrap_stratified(banks, **levels)
-    return bootstrap_crossed(banks, **levels)
+        return bootstrap_clustered(
+            banks[0], reps=c.reps, seed=c.seed, interval=c.interval, alpha=c.alpha, family_size=c.family_size
+        )
+    scheme = bootstrap_stratified if c.scheme == "bank-stratified" else bootstrap_crossed
+    return scheme(banks, reps=c.reps, seed=c.seed, interval=c.interval, alpha=c.alpha, family_size=c.family_size)
 
 
 def checkpoint_points(banks: list[NDArray[np.float64]]) -> list[float]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -36,13 +37,13 @@ def _fail(where: str, problem: str) -> ManifestError:
     return ManifestError(f"{where}: {problem}")
 
 
-def _object(where: str, value: Any, required: set[str], optional: set[str] = frozenset()) -> dict[str, Any]:
+def _object(where: str, value: Any, required: Collection[str], optional: Collection[str] = frozenset()) -> dict[str, Any]:
     if not isinstance(value, dict):
         raise _fail(where, f"must be an object, got {type(value).__name__}")
-    missing = sorted(required - value.keys())
+    missing = sorted(set(required) - value.keys())
     if missing:
         raise _fail(where, f"missing key {missing[0]!r}")
-    unknown = sorted(value.keys() - required - optional)
+    unknown = sorted(value.keys() - set(required) - set(optional))
     if unknown:
         raise _fail(where, f"unknown key {unknown[0]!r}")
     return value

@@ -90,7 +90,7 @@ def verify(path: str | os.PathLike[str]) -> VerifyReport:
     for p in m.policies:
         try:
             released = compute.value_column(rows, p.cost, np.float64)
-            if p.routed:
+            if p.score is not None and p.threshold is not None and p.escalated is not None and p.default is not None:
                 mask = compute.escalation_mask(compute.value_column(rows, p.score, np.float32), p.threshold)
                 report.add(f"policy {p.name} mask sha256", p.mask_sha256, mask_digest(mask))
                 report.add(f"policy {p.name} escalations", p.escalations, int(mask.sum()))

@@ -131,7 +131,7 @@ def write_release(
     recorded_comparisons, results = [], {}
     for spec in comparisons:
         comparison = Comparison(spec.name, spec.candidate, spec.reference, spec.scheme, spec.seed, spec.reps,
-                                tuple(spec.interval), spec.alpha, spec.family_size, wmaudit.RNG_IDENTITY, {})
+                                (spec.interval[0], spec.interval[1]), spec.alpha, spec.family_size, wmaudit.RNG_IDENTITY, {})
         if spec.candidate not in costs or spec.reference not in costs:
             raise ValueError(f"comparison {spec.name}: candidate and reference must be listed policies")
         diff = compute.difference_banks(costs[spec.candidate], costs[spec.reference], banks, checkpoints, tasks)
