@@ -198,6 +198,26 @@ def run_verify(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
+def run_bank(args: argparse.Namespace) -> int:
+    from wmaudit.banks import BankConfig, BankError, generate_bank
+    from wmaudit.envs.kinematic import KinematicPush
+
+    for name in ("states", "shards", "candidates", "horizon", "workers"):
+        if getattr(args, name) < 1:
+            print(f"wmaudit: error: --{name}: must be at least 1", file=sys.stderr)
+            return 2
+    config = BankConfig(f"cli-{args.environment}", args.seed, args.states, args.candidates, args.horizon)
+    try:
+        manifests = generate_bank(KinematicPush, config, args.out, range(args.shards), workers=args.workers)
+    except (BankError, OSError) as err:
+        print(f"wmaudit: error: {err}", file=sys.stderr)
+        return 1
+    checked = sum(m["duplicate_replay"]["checked"] for m in manifests)
+    print(f"{len(manifests)} shards in {args.out}: {sum(m['rows'] for m in manifests)} states, "
+          f"{checked} duplicate replays bit-identical")
+    return 0
+
+
 def run_protocol_check(args: argparse.Namespace) -> int:
     from wmaudit.protocol import ProtocolError, load_protocol
 
@@ -237,6 +257,16 @@ def main(argv: list[str] | None = None) -> int:
     check.add_argument("manifest", type=Path, help="the release's manifest.json (or its directory)")
     check.add_argument("--json", action="store_true", help="print the report as JSON")
 
+    bank = commands.add_parser("bank", help="generate a candidate-complete exact-reset bank (Parquet shards)")
+    bank.add_argument("environment", choices=["kinematic"], help="environment (PushT and PyBullet backends are not built yet)")
+    bank.add_argument("--states", type=int, required=True, help="states per shard")
+    bank.add_argument("--shards", type=int, required=True)
+    bank.add_argument("--seed", type=int, required=True)
+    bank.add_argument("--candidates", type=int, default=5)
+    bank.add_argument("--horizon", type=int, default=30)
+    bank.add_argument("--workers", type=int, default=1)
+    bank.add_argument("--out", type=Path, required=True)
+
     proto = commands.add_parser("protocol", help="declared audit protocols (audit/*.toml)")
     proto_commands = proto.add_subparsers(dest="protocol_command", required=True)
     proto_check = proto_commands.add_parser("check", help="validate protocol files against the wmaudit-protocol/1 schema")
@@ -247,6 +277,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_verify(args)
     if args.command == "protocol":
         return run_protocol_check(args)
+    if args.command == "bank":
+        return run_bank(args)
     try:
         if args.command == "demo":
             report = run_demo(args)

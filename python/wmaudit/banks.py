@@ -1,0 +1,199 @@
+"""Candidate-complete paired banks on disk (format ``wmaudit-bank-shard/1``).
+
+A bank is a directory of shards. A shard is a Parquet table with one row per state — its id,
+seed, base state, every candidate's actions and every candidate's outcome, all executed from the
+same exactly restored state — plus a JSON manifest with the bank's configuration, the row count
+and the SHA-256 of the table. Shards are written to staging files and renamed into place
+(table first, manifest last), so a manifest exists only for a complete shard; a rerun skips
+shards whose manifest and hash match and regenerates the rest. See ``docs/bank-format.md``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from wmaudit.envs.base import ExactResetEnv
+
+FORMAT = "wmaudit-bank-shard/1"
+EnvFactory = Callable[[], ExactResetEnv]
+
+
+class BankError(RuntimeError):
+    """A shard that cannot be trusted (replay mismatch, corruption); names shard and state."""
+
+
+@dataclass(frozen=True)
+class BankConfig:
+    protocol: str
+    seed: int
+    states_per_shard: int
+    candidates: int
+    horizon: int
+    duplicate_replay: bool = True
+
+
+def state_seed(bank_seed: int, shard: int, index: int) -> int:
+    """The 64-bit seed of state ``index`` of ``shard``: NumPy SeedSequence with spawn key
+    ``(shard, index)`` under the bank seed."""
+    words = np.random.SeedSequence(bank_seed, spawn_key=(shard, index)).generate_state(2, np.uint32)
+    return int(words[0]) | (int(words[1]) << 32)
+
+
+def shard_name(shard: int) -> str:
+    return f"shard-{shard:05d}"
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _header(env: ExactResetEnv, config: BankConfig) -> dict[str, Any]:
+    return {
+        **asdict(config),
+        "environment": env.name,
+        "version": env.version,
+        "state_dim": env.state_dim,
+        "action_dim": env.action_dim,
+        "outcome_fields": list(env.outcome_fields),
+    }
+
+
+def generate_shard(env: ExactResetEnv, config: BankConfig, out_dir: Path, shard: int) -> dict[str, Any]:
+    """Generate one shard and move it into place; returns its manifest."""
+    rows: dict[str, list[Any]] = {"state_id": [], "state_seed": [], "base_state": [], "actions": [], "outcomes": []}
+    checked = 0
+    for index in range(config.states_per_shard):
+        seed = state_seed(config.seed, shard, index)
+        state = np.asarray(env.sample_state(seed), dtype=np.float64)
+        actions = np.asarray(env.candidates(state, seed, config.candidates, config.horizon), dtype=np.float64)
+        expected = (config.candidates, config.horizon, env.action_dim)
+        if actions.shape != expected:
+            raise BankError(f"shard {shard} state {index}: candidates have shape {actions.shape}, expected {expected}")
+        outcomes = np.stack([np.asarray(env.execute(state.copy(), a), dtype=np.float64) for a in actions])
+        if config.duplicate_replay:
+            c = index % config.candidates
+            again = np.asarray(env.execute(state.copy(), actions[c]), dtype=np.float64)
+            if again.tobytes() != outcomes[c].tobytes():
+                raise BankError(
+                    f"shard {shard} state {index} (seed {seed}): candidate {c} replayed from the restored state "
+                    "gave a different outcome; the environment does not reset exactly"
+                )
+            checked += 1
+        rows["state_id"].append(shard * config.states_per_shard + index)
+        rows["state_seed"].append(seed)
+        rows["base_state"].append(state)
+        rows["actions"].append(actions.ravel())
+        rows["outcomes"].append(outcomes.ravel())
+    table = pl.DataFrame(
+        {
+            "state_id": pl.Series(rows["state_id"], dtype=pl.Int64),
+            "state_seed": pl.Series(rows["state_seed"], dtype=pl.UInt64),
+            "base_state": pl.Series(np.stack(rows["base_state"])),
+            "actions": pl.Series(np.stack(rows["actions"])),
+            "outcomes": pl.Series(np.stack(rows["outcomes"])),
+        }
+    )
+    name = shard_name(shard)
+    table_path, manifest_path = out_dir / f"{name}.parquet", out_dir / f"{name}.json"
+    staging = out_dir / f".{name}.parquet.staging-{os.getpid()}"
+    table.write_parquet(staging)
+    manifest = {
+        "format": FORMAT,
+        "bank": _header(env, config),
+        "shard": shard,
+        "rows": table.height,
+        "file": {"path": table_path.name, "bytes": staging.stat().st_size, "sha256": _sha256(staging)},
+        "duplicate_replay": {"checked": checked, "mismatches": 0},
+    }
+    manifest_staging = out_dir / f".{name}.json.staging-{os.getpid()}"
+    manifest_staging.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    os.replace(staging, table_path)
+    os.replace(manifest_staging, manifest_path)
+    return manifest
+
+
+def check_shard(out_dir: Path, shard: int, header: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The shard's manifest if its table matches it (and ``header``, when given); else raise."""
+    name = shard_name(shard)
+    manifest_path = out_dir / f"{name}.json"
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except (OSError, ValueError) as err:
+        raise BankError(f"{manifest_path}: no readable shard manifest ({err})") from None
+    if manifest.get("format") != FORMAT:
+        raise BankError(f"{manifest_path}: not a {FORMAT} manifest")
+    if header is not None and manifest.get("bank") != header:
+        raise BankError(f"{manifest_path}: written for another bank configuration")
+    table = out_dir / manifest["file"]["path"]
+    if not table.is_file() or table.stat().st_size != manifest["file"]["bytes"] or _sha256(table) != manifest["file"]["sha256"]:
+        raise BankError(f"{table}: missing, truncated or corrupted (size or SHA-256 differs from {manifest_path.name})")
+    return manifest
+
+
+def _worker(factory: EnvFactory, config: BankConfig, out_dir: str, shard: int) -> dict[str, Any]:
+    return generate_shard(factory(), config, Path(out_dir), shard)
+
+
+def generate_bank(
+    factory: EnvFactory,
+    config: BankConfig,
+    out_dir: str | os.PathLike[str],
+    shards: Iterable[int],
+    *,
+    workers: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Generate the missing or stale ``shards`` of a bank; up-to-date shards are skipped.
+
+    ``factory`` builds the environment in each worker process (it must be picklable for
+    ``workers > 1``). Shard bytes do not depend on ``workers``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".shard-*.staging-*"):
+        stale.unlink()
+    say = progress or (lambda line: print(line, file=sys.stderr))
+    header = _header(factory(), config)
+    todo, done = [], {}
+    for shard in sorted(set(shards)):
+        try:
+            done[shard] = check_shard(out, shard, header)
+            say(f"shard {shard}: up to date, skipped")
+        except BankError:
+            todo.append(shard)
+    started = time.perf_counter()
+    if workers <= 1 or len(todo) <= 1:
+        for shard in todo:
+            done[shard] = generate_shard(factory(), config, out, shard)
+            say(f"shard {shard}: {config.states_per_shard} states written ({time.perf_counter() - started:.1f} s)")
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {shard: pool.submit(_worker, factory, config, str(out), shard) for shard in todo}
+            for shard, future in futures.items():
+                done[shard] = future.result()
+                say(f"shard {shard}: {config.states_per_shard} states written ({time.perf_counter() - started:.1f} s)")
+    return [done[s] for s in sorted(done)]
+
+
+def read_shard(out_dir: str | os.PathLike[str], shard: int) -> tuple[dict[str, Any], pl.DataFrame]:
+    """A verified shard: its manifest and its table."""
+    out = Path(out_dir)
+    manifest = check_shard(out, shard)
+    return manifest, pl.read_parquet(out / manifest["file"]["path"])
