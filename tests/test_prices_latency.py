@@ -1,0 +1,75 @@
+"""The decision ledger's prices and the latency measurement protocol."""
+
+import numpy as np
+import pytest
+
+from wmaudit.latency import Ledger, measure
+from wmaudit.prices import Latencies, clairvoyant_cost, fixed_cost, net_benefit, sequential_cost
+
+LAT = Latencies(medium=0.3, full=0.9, sequential=0.364, escalation=0.9)
+
+
+def test_sequential_cost_is_the_ledger_identity():
+    rng = np.random.default_rng(0)
+    lm, lf = rng.gamma(2, 0.05, 1000), rng.gamma(2, 0.04, 1000)
+    mask = rng.random(1000) < 0.4
+    cost = sequential_cost(lm, lf, mask, LAT, 0.002)
+    # C_G(pi) = L_M + λ s_G − pi B, with B = L_M − L_F − λ d_F.
+    np.testing.assert_allclose(cost, lm + 0.002 * LAT.sequential - mask * net_benefit(lm, lf, LAT, 0.002), rtol=0, atol=1e-15)
+    assert LAT.kappa == pytest.approx(0.364)
+    # Accounting identity against Fixed Full: gain = E[(-b)+] - λ κ for the oracle rule on realized B.
+    b = net_benefit(lm, lf, LAT, 0.002)
+    oracle = sequential_cost(lm, lf, b > 0, LAT, 0.002)
+    gain = fixed_cost(lf, LAT.full, 0.002).mean() - oracle.mean()
+    assert gain == pytest.approx(np.maximum(-b, 0).mean() - 0.002 * LAT.kappa)
+
+
+def test_clairvoyant_bound_is_below_every_policy():
+    rng = np.random.default_rng(1)
+    lm, lf = rng.gamma(2, 0.05, 500), rng.gamma(2, 0.04, 500)
+    bound = clairvoyant_cost(lm, lf, LAT, 0.01)
+    for mask in (np.zeros(500, bool), np.ones(500, bool), rng.random(500) < 0.5):
+        assert np.all(bound <= sequential_cost(lm, lf, mask, LAT, 0.01) + 1e-15)
+    assert np.all(bound <= fixed_cost(lm, LAT.medium, 0.01)) and np.all(bound <= fixed_cost(lf, LAT.full, 0.01))
+
+
+@pytest.mark.parametrize("call,words", [
+    (lambda: Latencies(0.3, -1.0, 0.4, 0.9), "latencies.full"),
+    (lambda: sequential_cost([0.1], [0.1, 0.2], [True], LAT, 0.002), "regret_full: shape"),
+    (lambda: sequential_cost([0.1], [0.1], [1], LAT, 0.002), "escalate: must be a boolean array"),
+    (lambda: fixed_cost([0.1], 0.3, -0.002), "price: must be a finite number"),
+    (lambda: clairvoyant_cost([np.nan], [0.1], LAT, 0.002), "regret_medium: contains NaN"),
+])
+def test_bad_ledger_input(call, words):
+    with pytest.raises((ValueError, TypeError), match=words):
+        call()
+
+
+def test_measure_follows_the_protocol_with_a_known_clock(tmp_path):
+    ticks = iter(range(0, 10**9, 1000))  # every timed call takes exactly 1000 ns
+    calls = []
+    component = measure("task", calls.append, queries=5, warmups=3, rounds=2, repeats=4, clock=lambda: next(ticks))
+    assert calls == [0, 1, 2] + [0, 1, 2, 3, 4, 0, 1, 2]
+    assert component.median_ms == component.p90_ms == 0.001 and component.round_medians_ms == (0.001, 0.001)
+    ledger = Ledger({"task": component})
+    assert ledger.machine["threads"] >= 1 and "numpy" in ledger.machine["libraries"]
+    back = Ledger.load(ledger.save(tmp_path / "ledger.json"))
+    assert back.components == ledger.components
+
+
+def test_measure_times_real_work():
+    x = np.random.default_rng(0).standard_normal((64, 64))
+    component = measure("matmul", lambda q: x @ x, queries=8, warmups=5, rounds=3, repeats=20)
+    assert 0 < component.median_ms <= component.p90_ms * 1.0000001 and len(component.round_medians_ms) == 3
+    with pytest.raises(ValueError, match="repeats: must be at least 1"):
+        measure("x", lambda q: None, queries=1, repeats=0)
+
+
+def test_bad_ledger_files_name_the_file(tmp_path):
+    path = tmp_path / "ledger.json"
+    path.write_text('{"format": "something-else"}')
+    with pytest.raises(ValueError, match=r"ledger.json: format: expected"):
+        Ledger.load(path)
+    path.write_text('{"format": "wmaudit-latency-ledger/1", "components": {"task": {"name": "task"}}}')
+    with pytest.raises(ValueError, match=r"ledger.json: components: malformed"):
+        Ledger.load(path)
