@@ -69,38 +69,60 @@ def _header(env: ExactResetEnv, config: BankConfig) -> dict[str, Any]:
         **asdict(config),
         "environment": env.name,
         "version": env.version,
+        "reset": getattr(env, "reset_method", "unspecified"),
         "state_dim": env.state_dim,
         "action_dim": env.action_dim,
         "outcome_fields": list(env.outcome_fields),
     }
 
 
+def _state_rows(env: ExactResetEnv, config: BankConfig, shard: int, index: int) -> tuple[int, Any, Any, Any, bool]:
+    """One state's row; the last item says whether the duplicate replay matched."""
+    seed = state_seed(config.seed, shard, index)
+    state = np.asarray(env.sample_state(seed), dtype=np.float64)
+    actions = np.asarray(env.candidates(state, seed, config.candidates, config.horizon), dtype=np.float64)
+    expected = (config.candidates, config.horizon, env.action_dim)
+    if actions.shape != expected:
+        raise BankError(f"shard {shard} state {index}: candidates have shape {actions.shape}, expected {expected}")
+    outcomes = np.stack([np.asarray(env.execute(state.copy(), a), dtype=np.float64) for a in actions])
+    matched = True
+    if config.duplicate_replay:
+        c = index % config.candidates
+        again = np.asarray(env.execute(state.copy(), actions[c]), dtype=np.float64)
+        matched = again.tobytes() == outcomes[c].tobytes()
+    return seed, state, actions, outcomes, matched
+
+
 def generate_shard(env: ExactResetEnv, config: BankConfig, out_dir: Path, shard: int) -> dict[str, Any]:
-    """Generate one shard and move it into place; returns its manifest."""
-    rows: dict[str, list[Any]] = {"state_id": [], "state_seed": [], "base_state": [], "actions": [], "outcomes": []}
-    checked = 0
-    for index in range(config.states_per_shard):
-        seed = state_seed(config.seed, shard, index)
-        state = np.asarray(env.sample_state(seed), dtype=np.float64)
-        actions = np.asarray(env.candidates(state, seed, config.candidates, config.horizon), dtype=np.float64)
-        expected = (config.candidates, config.horizon, env.action_dim)
-        if actions.shape != expected:
-            raise BankError(f"shard {shard} state {index}: candidates have shape {actions.shape}, expected {expected}")
-        outcomes = np.stack([np.asarray(env.execute(state.copy(), a), dtype=np.float64) for a in actions])
-        if config.duplicate_replay:
-            c = index % config.candidates
-            again = np.asarray(env.execute(state.copy(), actions[c]), dtype=np.float64)
-            if again.tobytes() != outcomes[c].tobytes():
-                raise BankError(
-                    f"shard {shard} state {index} (seed {seed}): candidate {c} replayed from the restored state "
-                    "gave a different outcome; the environment does not reset exactly"
-                )
-            checked += 1
-        rows["state_id"].append(shard * config.states_per_shard + index)
-        rows["state_seed"].append(seed)
-        rows["base_state"].append(state)
-        rows["actions"].append(actions.ravel())
-        rows["outcomes"].append(outcomes.ravel())
+    """Generate one shard and move it into place; returns its manifest.
+
+    A replay mismatch stops generation, unless the environment can fall back to a slower exact
+    reset (``fallback_to_rebuild()``): then the shard restarts with it, and the manifest's
+    ``bank.reset`` says so.
+    """
+    while True:
+        rows: dict[str, list[Any]] = {"state_id": [], "state_seed": [], "base_state": [], "actions": [], "outcomes": []}
+        mismatch = None
+        for index in range(config.states_per_shard):
+            seed, state, actions, outcomes, matched = _state_rows(env, config, shard, index)
+            if not matched:
+                mismatch = (index, seed)
+                break
+            rows["state_id"].append(shard * config.states_per_shard + index)
+            rows["state_seed"].append(seed)
+            rows["base_state"].append(state)
+            rows["actions"].append(actions.ravel())
+            rows["outcomes"].append(outcomes.ravel())
+        if mismatch is None:
+            break
+        index, seed = mismatch
+        fallback = getattr(env, "fallback_to_rebuild", None)
+        if fallback is None or not fallback(f"shard {shard} state {index}"):
+            raise BankError(
+                f"shard {shard} state {index} (seed {seed}): candidate {index % config.candidates} replayed from the "
+                "restored state gave a different outcome; the environment does not reset exactly"
+            )
+    checked = len(rows["state_id"]) if config.duplicate_replay else 0
     table = pl.DataFrame(
         {
             "state_id": pl.Series(rows["state_id"], dtype=pl.Int64),
@@ -116,7 +138,7 @@ def generate_shard(env: ExactResetEnv, config: BankConfig, out_dir: Path, shard:
     table.write_parquet(staging)
     manifest = {
         "format": FORMAT,
-        "bank": _header(env, config),
+        "bank": _header(env, config),  # after generation: records a reset fallback
         "shard": shard,
         "rows": table.height,
         "file": {"path": table_path.name, "bytes": staging.stat().st_size, "sha256": _sha256(staging)},
@@ -139,7 +161,8 @@ def check_shard(out_dir: Path, shard: int, header: dict[str, Any] | None = None)
         raise BankError(f"{manifest_path}: no readable shard manifest ({err})") from None
     if manifest.get("format") != FORMAT:
         raise BankError(f"{manifest_path}: not a {FORMAT} manifest")
-    if header is not None and manifest.get("bank") != header:
+    recorded = {k: v for k, v in (manifest.get("bank") or {}).items() if k != "reset"}
+    if header is not None and recorded != {k: v for k, v in header.items() if k != "reset"}:
         raise BankError(f"{manifest_path}: written for another bank configuration")
     table = out_dir / manifest["file"]["path"]
     if not table.is_file() or table.stat().st_size != manifest["file"]["bytes"] or _sha256(table) != manifest["file"]["sha256"]:

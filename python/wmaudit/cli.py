@@ -199,22 +199,41 @@ def run_verify(args: argparse.Namespace) -> int:
 
 
 def run_bank(args: argparse.Namespace) -> int:
-    from wmaudit.banks import BankConfig, BankError, generate_bank
+    import functools
+
+    from wmaudit.banks import BankConfig, BankError, EnvFactory, generate_bank
     from wmaudit.envs.kinematic import KinematicPush
 
-    for name in ("states", "shards", "candidates", "horizon", "workers"):
-        if getattr(args, name) < 1:
+    factory: EnvFactory = KinematicPush
+    horizon = args.horizon or 30
+    if args.environment == "pybullet":
+        try:
+            from wmaudit.envs.pybullet_push import REGIMES, PyBulletPush
+        except ImportError:
+            print("wmaudit: error: the pybullet environment needs the extra: pip install 'wmaudit[pybullet]'", file=sys.stderr)
+            return 2
+        if args.regime not in REGIMES:
+            print(f"wmaudit: error: --regime: {args.regime!r} is not one of {', '.join(REGIMES)}", file=sys.stderr)
+            return 2
+        factory = functools.partial(PyBulletPush, regime=args.regime)
+        horizon = args.horizon or REGIMES[args.regime].horizon
+    for name, value in (("states", args.states), ("shards", args.shards), ("candidates", args.candidates),
+                        ("horizon", horizon), ("workers", args.workers)):
+        if value < 1:
             print(f"wmaudit: error: --{name}: must be at least 1", file=sys.stderr)
             return 2
-    config = BankConfig(f"cli-{args.environment}", args.seed, args.states, args.candidates, args.horizon)
+    config = BankConfig(f"cli-{args.environment}", args.seed, args.states, args.candidates, horizon)
+    started = time.perf_counter()
     try:
-        manifests = generate_bank(KinematicPush, config, args.out, range(args.shards), workers=args.workers)
+        manifests = generate_bank(factory, config, args.out, range(args.shards), workers=args.workers)
     except (BankError, OSError) as err:
         print(f"wmaudit: error: {err}", file=sys.stderr)
         return 1
     checked = sum(m["duplicate_replay"]["checked"] for m in manifests)
+    resets = sorted({m["bank"]["reset"] for m in manifests})
     print(f"{len(manifests)} shards in {args.out}: {sum(m['rows'] for m in manifests)} states, "
-          f"{checked} duplicate replays bit-identical")
+          f"{checked} duplicate replays bit-identical, reset: {'; '.join(resets)} "
+          f"({time.perf_counter() - started:.1f} s)")
     return 0
 
 
@@ -258,12 +277,13 @@ def main(argv: list[str] | None = None) -> int:
     check.add_argument("--json", action="store_true", help="print the report as JSON")
 
     bank = commands.add_parser("bank", help="generate a candidate-complete exact-reset bank (Parquet shards)")
-    bank.add_argument("environment", choices=["kinematic"], help="environment (PushT and PyBullet backends are not built yet)")
+    bank.add_argument("environment", choices=["kinematic", "pybullet"], help="environment (the PushT backends are not built yet)")
+    bank.add_argument("--regime", default="in-distribution", help="PyBullet regime (one bank per regime)")
     bank.add_argument("--states", type=int, required=True, help="states per shard")
     bank.add_argument("--shards", type=int, required=True)
     bank.add_argument("--seed", type=int, required=True)
     bank.add_argument("--candidates", type=int, default=5)
-    bank.add_argument("--horizon", type=int, default=30)
+    bank.add_argument("--horizon", type=int, help="control steps (default: 30, or the PyBullet regime's)")
     bank.add_argument("--workers", type=int, default=1)
     bank.add_argument("--out", type=Path, required=True)
 

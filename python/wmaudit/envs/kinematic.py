@@ -20,6 +20,8 @@ class KinematicPush:
     state_dim: int = 4  # pusher x, y, disc x, y
     action_dim: int = 2
     outcome_fields: tuple[str, ...] = ("disc_x", "disc_y", "pusher_x", "pusher_y", "disc_travel")
+    #: The state vector is the whole world, so every execution starts from it exactly.
+    reset_method: str = "stateless"
 
     def __init__(self, radius: float = 1.0, max_step: float = 0.5, arena: float = 10.0):
         self.radius, self.max_step, self.arena = radius, max_step, arena

@@ -1,0 +1,39 @@
+"""The common shape of a task family, and decisions and regret over it."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class TaskFamily:
+    name: str
+    #: One name per task, e.g. ``"target-3/isotropic"``.
+    tasks: tuple[str, ...]
+    #: ``(n_tasks, n_features)``: what a router sees of each task.
+    descriptors: NDArray[np.float64]
+    #: Outcome field names the losses read, in the environment's order.
+    outcome_fields: tuple[str, ...]
+    #: ``outcomes[..., n_fields] -> losses[..., n_tasks]``.
+    loss: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+
+    def losses(self, outcomes: NDArray[np.float64]) -> NDArray[np.float64]:
+        outcomes = np.asarray(outcomes, dtype=np.float64)
+        if outcomes.shape[-1] != len(self.outcome_fields):
+            raise ValueError(f"outcomes: last axis must hold {len(self.outcome_fields)} fields {self.outcome_fields}, got {outcomes.shape}")
+        return self.loss(outcomes)
+
+
+def decisions(losses: NDArray[np.float64], axis: int = -2) -> NDArray[np.intp]:
+    """First candidate with the minimum loss (``argmin``) along the candidate axis."""
+    return np.argmin(losses, axis=axis)
+
+
+def regret(true_losses: NDArray[np.float64], chosen: NDArray[np.intp], axis: int = -2) -> NDArray[np.float64]:
+    """``true_loss(chosen) − min over candidates``; zero for the oracle choice, never negative."""
+    picked = np.take_along_axis(true_losses, np.expand_dims(chosen, axis), axis=axis).squeeze(axis)
+    return picked - true_losses.min(axis=axis)
