@@ -1,7 +1,6 @@
 """Releases: write, verify from the arrays alone, catch tampering, refuse hostile manifests."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -113,7 +112,7 @@ def test_rewritten_costs_with_fresh_hash_are_caught(tmp_path):
     rows = pl.read_parquet(rows_path)
     rows = rows.with_columns((pl.col("full.cost") * 1.0001).alias("full.cost"))
     rows.write_parquet(rows_path)
-    from wmaudit.release.write import sha256_file
+    from wmaudit._files import sha256_file
 
     edit_manifest(manifest, lambda m: m["files"][0].update(bytes=rows_path.stat().st_size, sha256=sha256_file(rows_path)))
     lines = failing(manifest)

@@ -10,7 +10,6 @@ shards whose manifest and hash match and regenerates the rest. See ``docs/bank-f
 
 from __future__ import annotations
 
-import hashlib
 import json
 import multiprocessing
 import os
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from wmaudit._files import sha256_file
 from wmaudit.envs.base import ExactResetEnv
 
 FORMAT = "wmaudit-bank-shard/1"
@@ -54,14 +54,6 @@ def state_seed(bank_seed: int, shard: int, index: int) -> int:
 
 def shard_name(shard: int) -> str:
     return f"shard-{shard:05d}"
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _header(env: ExactResetEnv, config: BankConfig) -> dict[str, Any]:
@@ -141,7 +133,7 @@ def generate_shard(env: ExactResetEnv, config: BankConfig, out_dir: Path, shard:
         "bank": _header(env, config),  # after generation: records a reset fallback
         "shard": shard,
         "rows": table.height,
-        "file": {"path": table_path.name, "bytes": staging.stat().st_size, "sha256": _sha256(staging)},
+        "file": {"path": table_path.name, "bytes": staging.stat().st_size, "sha256": sha256_file(staging)},
         "duplicate_replay": {"checked": checked, "mismatches": 0},
     }
     manifest_staging = out_dir / f".{name}.json.staging-{os.getpid()}"
@@ -165,7 +157,7 @@ def check_shard(out_dir: Path, shard: int, header: dict[str, Any] | None = None)
     if header is not None and recorded != {k: v for k, v in header.items() if k != "reset"}:
         raise BankError(f"{manifest_path}: written for another bank configuration")
     table = out_dir / manifest["file"]["path"]
-    if not table.is_file() or table.stat().st_size != manifest["file"]["bytes"] or _sha256(table) != manifest["file"]["sha256"]:
+    if not table.is_file() or table.stat().st_size != manifest["file"]["bytes"] or sha256_file(table) != manifest["file"]["sha256"]:
         raise BankError(f"{table}: missing, truncated or corrupted (size or SHA-256 differs from {manifest_path.name})")
     return manifest
 

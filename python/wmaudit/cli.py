@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import sys
 import tempfile
@@ -19,21 +18,12 @@ from typing import Any
 import numpy as np
 
 import wmaudit
+from wmaudit._files import write_text_atomically
 from wmaudit.stats import reference as ref
 
 
 def write_json_atomically(path: Path, payload: dict[str, Any]) -> None:
-    """Write to a staging file beside ``path`` and rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, staging = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".staging", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(payload, handle, indent=2, sort_keys=True)
-            handle.write("\n")
-        os.replace(staging, path)
-    except BaseException:
-        Path(staging).unlink(missing_ok=True)
-        raise
+    write_text_atomically(path, json.dumps(payload, indent=2, sort_keys=True) + "\n")
 
 
 def synthetic_audit(seed: int, states: int) -> dict[str, Any]:

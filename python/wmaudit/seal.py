@@ -13,13 +13,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import wmaudit
+from wmaudit._files import sha256_file, write_text_atomically
 
 FORMAT = "wmaudit-seal/1"
 OUTPUT_MARKER = "sealed-by.json"
@@ -27,14 +27,6 @@ OUTPUT_MARKER = "sealed-by.json"
 
 class SealError(RuntimeError):
     """The seal does not hold: the message names the artifact that changed."""
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def code_fingerprint() -> dict[str, str]:
@@ -103,10 +95,7 @@ def write_seal(
     target = run_dir / "seal.json"
     if target.exists():
         raise FileExistsError(f"{target}: already sealed; a seal is written once")
-    fd, staging = tempfile.mkstemp(prefix=".seal.", suffix=".staging", dir=run_dir)
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text)
-    os.replace(staging, target)
+    write_text_atomically(target, text)
     return Seal(target, hashlib.sha256(text.encode()).hexdigest(), record)
 
 

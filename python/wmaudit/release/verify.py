@@ -18,7 +18,7 @@ import polars as pl
 from wmaudit import RNG_IDENTITY
 from wmaudit.release import compute
 from wmaudit.release.manifest import Manifest, ManifestError, load_manifest, safe_path
-from wmaudit.release.write import sha256_file
+from wmaudit._files import sha256_file
 from wmaudit.stats import mask_digest
 
 

@@ -6,7 +6,6 @@ so a reader never sees a half-written release.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -20,6 +19,7 @@ import polars as pl
 from numpy.typing import ArrayLike
 
 import wmaudit
+from wmaudit._files import sha256_file
 from wmaudit.release import compute
 from wmaudit.release.manifest import FORMAT, KEY_COLUMNS, Comparison, Gate, ManifestError, load_manifest
 from wmaudit.stats import mask_digest, serialize_threshold
@@ -70,14 +70,6 @@ class GateSpec:
     comparison: str
     kind: str
     bound: float = 0.0
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def write_release(
