@@ -71,7 +71,7 @@ def test_task_family_regret_and_the_safety_loss_sees_obstacles():
         state = env.sample_state(seed)
         outcomes = np.stack([env.execute(state, a) for a in env.candidates(state, seed, 5, env.regime.horizon)])
         touched += int(np.sum(outcomes[:, 5] < 0.05))
-        losses = FAMILY.losses(outcomes)  # (5, 81)
+        losses = FAMILY.losses(outcomes, state)  # (5, 81)
         chosen = decisions(losses, axis=0)
         r = regret(losses, chosen, axis=0)
         assert np.all(r == 0)  # deciding on the true consequence is the oracle

@@ -207,6 +207,16 @@ def run_bank(args: argparse.Namespace) -> int:
             return 2
         factory = functools.partial(PyBulletPush, regime=args.regime)
         horizon = args.horizon or REGIMES[args.regime].horizon
+    if args.environment == "pusht":
+        if args.backend == "rapier":
+            print("wmaudit: error: --backend rapier: the rapier2d replica is not built yet; use --backend pymunk", file=sys.stderr)
+            return 2
+        try:
+            from wmaudit.envs.pusht_pymunk import PushTPymunk
+        except ImportError:
+            print("wmaudit: error: the pymunk PushT backend needs the extra: pip install 'wmaudit[pusht]'", file=sys.stderr)
+            return 2
+        factory = PushTPymunk
     for name, value in (("states", args.states), ("shards", args.shards), ("candidates", args.candidates),
                         ("horizon", horizon), ("workers", args.workers)):
         if value < 1:
@@ -267,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
     check.add_argument("--json", action="store_true", help="print the report as JSON")
 
     bank = commands.add_parser("bank", help="generate a candidate-complete exact-reset bank (Parquet shards)")
-    bank.add_argument("environment", choices=["kinematic", "pybullet"], help="environment (the PushT backends are not built yet)")
+    bank.add_argument("environment", choices=["kinematic", "pybullet", "pusht"], help="environment")
+    bank.add_argument("--backend", choices=["pymunk", "rapier"], default="pymunk", help="PushT backend (the rapier replica is not built yet)")
     bank.add_argument("--regime", default="in-distribution", help="PyBullet regime (one bank per regime)")
     bank.add_argument("--states", type=int, required=True, help="states per shard")
     bank.add_argument("--shards", type=int, required=True)

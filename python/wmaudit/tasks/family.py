@@ -18,14 +18,18 @@ class TaskFamily:
     descriptors: NDArray[np.float64]
     #: Outcome field names the losses read, in the environment's order.
     outcome_fields: tuple[str, ...]
-    #: ``outcomes[..., n_fields] -> losses[..., n_tasks]``.
-    loss: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+    #: ``(outcomes[..., n_fields], states[..., state_dim]) -> losses[..., n_tasks]``; the base
+    #: state broadcasts against the outcomes (targets may be relative to it).
+    loss: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
-    def losses(self, outcomes: NDArray[np.float64]) -> NDArray[np.float64]:
+    def losses(self, outcomes: NDArray[np.float64], states: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Losses of ``outcomes`` shaped ``(..., candidates, fields)`` for base ``states``
+        shaped ``(..., state_dim)``: returns ``(..., candidates, tasks)``."""
         outcomes = np.asarray(outcomes, dtype=np.float64)
         if outcomes.shape[-1] != len(self.outcome_fields):
             raise ValueError(f"outcomes: last axis must hold {len(self.outcome_fields)} fields {self.outcome_fields}, got {outcomes.shape}")
-        return self.loss(outcomes)
+        states = np.asarray(states, dtype=np.float64)[..., None, :]
+        return self.loss(outcomes, states)
 
 
 def decisions(losses: NDArray[np.float64], axis: int = -2) -> NDArray[np.intp]:

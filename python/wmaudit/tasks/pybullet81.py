@@ -34,7 +34,8 @@ TARGETS = np.array([(x, y) for y in (-0.2, 0.0, 0.2) for x in (-0.2, 0.0, 0.2)])
 SAFETY_MARGIN = 0.05
 
 
-def _loss(outcomes: NDArray[np.float64]) -> NDArray[np.float64]:
+def _loss(outcomes: NDArray[np.float64], states: NDArray[np.float64]) -> NDArray[np.float64]:
+    del states  # targets are absolute
     box = outcomes[..., None, 0:2]  # (..., 1, 2)
     d = box - TARGETS  # (..., 9, 2)
     dx, dy = d[..., 0], d[..., 1]
