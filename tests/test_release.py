@@ -206,3 +206,45 @@ def test_design_mismatch_is_a_failed_check(tmp_path):
     edit_manifest(manifest, lambda d: d["design"]["banks"][0].update(states=39))
     lines = failing(manifest)
     assert any(line.startswith("FAIL  rows keys") for line in lines)
+
+
+
+
+def test_random_manifest_mutations_never_raise_anything_but_manifest_error(tmp_path):
+    """Fuzz: replace any field of a valid manifest with arbitrary JSON; verify either runs or
+    raises ManifestError (exit 2) — never another exception."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    manifest = make_release(tmp_path)
+    original = json.loads(manifest.read_text())
+
+    def paths(node, prefix=()):
+        yield prefix
+        if isinstance(node, dict):
+            for k, v in node.items():
+                yield from paths(v, (*prefix, k))
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                yield from paths(v, (*prefix, i))
+
+    all_paths = [p for p in paths(original) if p]
+    leaves = st.one_of(st.none(), st.booleans(), st.integers(-(2**70), 2**70), st.floats(allow_nan=False, allow_infinity=False),
+                       st.text(max_size=20), st.sampled_from(["../x", "/etc/passwd", "arrays/rows.parquet", "0" * 64]))
+    values = st.recursive(leaves, lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=8)
+
+    @settings(max_examples=150, deadline=None, derandomize=True)
+    @given(where=st.sampled_from(all_paths), value=values)
+    def mutate(where, value):
+        doc = json.loads(json.dumps(original))
+        node = doc
+        for key in where[:-1]:
+            node = node[key]
+        node[where[-1]] = value
+        manifest.write_text(json.dumps(doc))
+        try:
+            wmaudit.verify(manifest)
+        except ManifestError:
+            pass
+
+    mutate()
