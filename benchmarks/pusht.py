@@ -1,9 +1,8 @@
 """PushT rollouts per second at horizon 30 from a reset: gym-pusht (the public simulator, the
-reference) against wmaudit's pymunk backend (same physics, exact reset), one process and two.
+reference) against wmaudit's pymunk backend (same physics, exact reset) and the rapier2d replica
+(batched in Rust), on one thread and two.
 
     python benchmarks/pusht.py [--rollouts 300]
-
-The rapier2d replica is not built yet; its column will join this table.
 """
 
 from __future__ import annotations
@@ -69,6 +68,32 @@ def ours_two_processes(work: list[tuple[np.ndarray, np.ndarray]]) -> float:
     return done / (time.perf_counter() - start)
 
 
+def rapier(work: list[tuple[np.ndarray, np.ndarray]], threads: int) -> float:
+    """The replica's batched call in a subprocess with RAYON_NUM_THREADS set."""
+    import json
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    states = np.stack([s for s, _ in work])
+    actions = np.stack([a for _, a in work])[:, None]
+    with tempfile.TemporaryDirectory() as tmp:
+        np.save(f"{tmp}/s.npy", states)
+        np.save(f"{tmp}/a.npy", actions)
+        code = (
+            "import json, time, numpy as np\n"
+            "from wmaudit import _core\n"
+            f"s, a = np.load('{tmp}/s.npy'), np.load('{tmp}/a.npy')\n"
+            "_core.pusht_rapier_rollouts(s[:4], a[:4])\n"
+            "t = time.perf_counter(); _core.pusht_rapier_rollouts(s, a)\n"
+            "print(json.dumps(len(s) / (time.perf_counter() - t)))\n"
+        )
+        env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    return float(json.loads(out))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rollouts", type=int, default=300)
@@ -76,11 +101,14 @@ def main() -> None:
     work = queries(args.rollouts)
     reference = gym_pusht(work)
     single, double = ours(work), ours_two_processes(work)
+    replica1, replica2 = rapier(work, 1), rapier(work, 2)
     print("| implementation | rollouts/s (horizon 30, from a reset) | × gym-pusht |")
     print("|---|---|---|")
     print(f"| gym-pusht 0.1.8 (reference) | {reference:.0f} | 1.0 |")
     print(f"| wmaudit pusht-pymunk, 1 process | {single:.0f} | {single / reference:.1f} |")
     print(f"| wmaudit pusht-pymunk, 2 processes | {double:.0f} | {double / reference:.1f} |")
+    print(f"| wmaudit pusht-rapier replica, 1 thread | {replica1:.0f} | {replica1 / reference:.1f} |")
+    print(f"| wmaudit pusht-rapier replica, 2 threads | {replica2:.0f} | {replica2 / reference:.1f} |")
 
 
 if __name__ == "__main__":

@@ -40,17 +40,22 @@ def test_requested_pose_is_the_pose_obtained_and_replay_is_exact():
 
 
 def test_coverage_matches_gym_pusht_definition():
+    from gym_pusht.envs.pusht import PushTEnv, pymunk_to_shapely
+
+    from wmaudit.envs import pusht_geometry as geometry
+
     env = PushTPymunk()
     for seed in range(4):
         state = env.sample_state(seed)
         space, _, block = env._world(state)
-        goal = env._env_cls.get_goal_pose_body(np.array([256.0, 256.0, np.pi / 4]))
-        g = env._to_shapely(goal, block.shapes)
-        want = g.intersection(env._block_geometry(block)).area / g.area
-        assert env._coverage(block) == pytest.approx(want, abs=1e-12)
-    goal_state = np.array([100.0, 100.0, 256.0, 256.0, np.pi / 4])
-    space, _, block = env._world(goal_state)
-    assert env._coverage(block) == pytest.approx(1.0, abs=1e-9)
+        goal = PushTEnv.get_goal_pose_body(np.array([256.0, 256.0, np.pi / 4]))
+        g = pymunk_to_shapely(goal, block.shapes)
+        want = g.intersection(pymunk_to_shapely(block, block.shapes)).area / g.area
+        assert geometry.coverage((block.position.x, block.position.y, block.angle)) == pytest.approx(want, abs=1e-12)
+        ours = sorted(v for part in geometry.t_polygons((block.position.x, block.position.y, block.angle)) for v in part)
+        theirs = sorted(tuple(block.local_to_world(v)) for shape in block.shapes for v in shape.get_vertices())
+        np.testing.assert_allclose(ours, theirs, atol=1e-9)  # pymunk keeps shapes in a set and reorders vertices
+    assert geometry.coverage((256.0, 256.0, np.pi / 4)) == pytest.approx(1.0, abs=1e-12)
 
 
 def test_39_tasks_regret_and_descriptors():
@@ -91,4 +96,5 @@ def test_pusht_bank_cli(tmp_path, capsys):
     out = tmp_path / "bank"
     assert main(["bank", "pusht", "--backend", "pymunk", "--states", "4", "--shards", "1", "--seed", "2", "--out", str(out)]) == 0
     assert "4 states, 4 duplicate replays bit-identical" in capsys.readouterr().out
-    assert main(["bank", "pusht", "--backend", "rapier", "--states", "4", "--shards", "1", "--seed", "2", "--out", str(out)]) == 2
+    assert main(["bank", "pusht", "--backend", "rapier", "--states", "4", "--shards", "1", "--seed", "2", "--out", str(tmp_path / "r")]) == 0
+    assert main(["sim", "fidelity", "--queries", "0"]) == 2

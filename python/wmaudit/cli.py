@@ -207,10 +207,11 @@ def run_bank(args: argparse.Namespace) -> int:
             return 2
         factory = functools.partial(PyBulletPush, regime=args.regime)
         horizon = args.horizon or REGIMES[args.regime].horizon
-    if args.environment == "pusht":
-        if args.backend == "rapier":
-            print("wmaudit: error: --backend rapier: the rapier2d replica is not built yet; use --backend pymunk", file=sys.stderr)
-            return 2
+    if args.environment == "pusht" and args.backend == "rapier":
+        from wmaudit.envs.pusht_rapier import PushTRapier
+
+        factory = PushTRapier
+    elif args.environment == "pusht":
         try:
             from wmaudit.envs.pusht_pymunk import PushTPymunk
         except ImportError:
@@ -234,6 +235,19 @@ def run_bank(args: argparse.Namespace) -> int:
     print(f"{len(manifests)} shards in {args.out}: {sum(m['rows'] for m in manifests)} states, "
           f"{checked} duplicate replays bit-identical, reset: {'; '.join(resets)} "
           f"({time.perf_counter() - started:.1f} s)")
+    return 0
+
+
+def run_fidelity(args: argparse.Namespace) -> int:
+    try:
+        from wmaudit.envs.fidelity import compare_pusht_backends
+    except ImportError:
+        print("wmaudit: error: the fidelity check needs the pymunk backend: pip install 'wmaudit[pusht]'", file=sys.stderr)
+        return 2
+    if args.queries < 1:
+        print("wmaudit: error: --queries: must be at least 1", file=sys.stderr)
+        return 2
+    print(compare_pusht_backends(args.queries, args.seed).table())
     return 0
 
 
@@ -278,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
 
     bank = commands.add_parser("bank", help="generate a candidate-complete exact-reset bank (Parquet shards)")
     bank.add_argument("environment", choices=["kinematic", "pybullet", "pusht"], help="environment")
-    bank.add_argument("--backend", choices=["pymunk", "rapier"], default="pymunk", help="PushT backend (the rapier replica is not built yet)")
+    bank.add_argument("--backend", choices=["rapier", "pymunk"], default="rapier", help="PushT backend")
     bank.add_argument("--regime", default="in-distribution", help="PyBullet regime (one bank per regime)")
     bank.add_argument("--states", type=int, required=True, help="states per shard")
     bank.add_argument("--shards", type=int, required=True)
@@ -287,6 +301,12 @@ def main(argv: list[str] | None = None) -> int:
     bank.add_argument("--horizon", type=int, help="control steps (default: 30, or the PyBullet regime's)")
     bank.add_argument("--workers", type=int, default=1)
     bank.add_argument("--out", type=Path, required=True)
+
+    sim = commands.add_parser("sim", help="simulator checks")
+    sim_commands = sim.add_subparsers(dest="sim_command", required=True)
+    fidelity = sim_commands.add_parser("fidelity", help="rapier replica against pymunk on random PushT queries")
+    fidelity.add_argument("--queries", type=int, default=500)
+    fidelity.add_argument("--seed", type=int, default=0)
 
     proto = commands.add_parser("protocol", help="declared audit protocols (audit/*.toml)")
     proto_commands = proto.add_subparsers(dest="protocol_command", required=True)
@@ -300,6 +320,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_protocol_check(args)
     if args.command == "bank":
         return run_bank(args)
+    if args.command == "sim":
+        return run_fidelity(args)
     try:
         if args.command == "demo":
             report = run_demo(args)

@@ -229,6 +229,31 @@ fn quantiles<'py>(py: Python<'py>, values: PyReadonlyArray1<'py, f64>, levels: V
     detached(py, || quantile::quantiles(values, &levels))
 }
 
+/// Outcomes `(states, candidates, 5)` of the rapier2d PushT replica for `actions` shaped
+/// `(states, candidates, horizon, 2)`; parallel over states.
+#[pyfunction]
+fn pusht_rapier_rollouts<'py>(
+    py: Python<'py>,
+    states: PyReadonlyArrayDyn<'py, f64>,
+    actions: PyReadonlyArrayDyn<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (s_shape, a_shape) = (states.shape().to_vec(), actions.shape().to_vec());
+    if s_shape.len() != 2 || s_shape[1] != 5 {
+        return Err(PyValueError::new_err(format!("states: must be (n_states, 5), got {s_shape:?}")));
+    }
+    if a_shape.len() != 4 || a_shape[0] != s_shape[0] || a_shape[3] != 2 {
+        return Err(PyValueError::new_err(format!("actions: must be (n_states, candidates, horizon, 2), got {a_shape:?}")));
+    }
+    let flat = contiguous("states", &states)?;
+    let acts = contiguous("actions", &actions)?;
+    if flat.iter().chain(acts).any(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err("states/actions: contain NaN or infinite values"));
+    }
+    let rows: Vec<[f64; 5]> = flat.chunks_exact(5).map(|c| [c[0], c[1], c[2], c[3], c[4]]).collect();
+    let out = detached(py, || Ok(wmaudit_pusht::rollouts(&rows, acts, a_shape[1], a_shape[2])))?;
+    Ok(PyArray1::from_vec(py, out.into_iter().flatten().collect()))
+}
+
 /// NumPy's `default_rng(seed)` for the integer methods the core uses; exposed so the RNG
 /// contract can be tested draw by draw against NumPy.
 #[pyclass(name = "Generator", module = "wmaudit._core")]
@@ -279,5 +304,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mask_digest, m)?)?;
     m.add_function(wrap_pyfunction!(sha256_hex, m)?)?;
     m.add_function(wrap_pyfunction!(quantiles, m)?)?;
+    m.add_function(wrap_pyfunction!(pusht_rapier_rollouts, m)?)?;
     Ok(())
 }
