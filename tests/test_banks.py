@@ -110,3 +110,15 @@ def test_bank_cli(tmp_path):
     assert main(["bank", "kinematic", "--states", "10", "--shards", "2", "--seed", "3", "--horizon", "8", "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["shard-00000.json", "shard-00000.parquet", "shard-00001.json", "shard-00001.parquet"]
     assert main(["bank", "kinematic", "--states", "0", "--shards", "2", "--seed", "3", "--out", str(out)]) == 2
+
+
+def test_ray_executor_writes_the_same_bytes_as_the_local_one(tmp_path):
+    pytest.importorskip("ray")
+    generate_bank(KinematicPush, CONFIG, tmp_path / "local", range(3), progress=quiet)
+    lines = []
+    generate_bank(KinematicPush, CONFIG, tmp_path / "ray", range(3), workers=2, executor="ray", progress=lines.append)
+    assert sum("(ray)" in line for line in lines) == 3
+    for name in sorted(p.name for p in (tmp_path / "local").iterdir()):
+        assert (tmp_path / "local" / name).read_bytes() == (tmp_path / "ray" / name).read_bytes(), name
+    with pytest.raises(ValueError, match="executor: must be"):
+        generate_bank(KinematicPush, CONFIG, tmp_path / "x", [0], executor="dask", progress=quiet)

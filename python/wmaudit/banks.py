@@ -10,6 +10,7 @@ shards whose manifest and hash match and regenerates the rest. See ``docs/bank-f
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing
 import os
@@ -166,6 +167,52 @@ def _worker(factory: EnvFactory, config: BankConfig, out_dir: str, shard: int) -
     return generate_shard(factory(), config, Path(out_dir), shard)
 
 
+def _detached_shard(factory: EnvFactory, config: BankConfig, shard: int) -> tuple[bytes, dict[str, Any]]:
+    """Generate a shard on any machine and return its bytes, so the driver writes it: Ray
+    workers need no shared filesystem with the output directory."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as scratch:
+        manifest = generate_shard(factory(), config, Path(scratch), shard)
+        return (Path(scratch) / manifest["file"]["path"]).read_bytes(), manifest
+
+
+def _place_shard(out_dir: Path, table: bytes, manifest: dict[str, Any]) -> dict[str, Any]:
+    name = shard_name(manifest["shard"])
+    if len(table) != manifest["file"]["bytes"] or hashlib.sha256(table).hexdigest() != manifest["file"]["sha256"]:
+        raise BankError(f"shard {manifest['shard']}: bytes received from the worker do not match its manifest")
+    staging = out_dir / f".{name}.parquet.staging-{os.getpid()}"
+    staging.write_bytes(table)
+    manifest_staging = out_dir / f".{name}.json.staging-{os.getpid()}"
+    manifest_staging.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    os.replace(staging, out_dir / manifest["file"]["path"])
+    os.replace(manifest_staging, out_dir / f"{name}.json")
+    return manifest
+
+
+def _run_on_ray(factory: EnvFactory, config: BankConfig, out: Path, todo: list[int], workers: int,
+                say: Callable[[str], None]) -> dict[int, dict[str, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise BankError("executor ray: Ray is not installed (pip install 'wmaudit[ray]')") from None
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(_detached_shard)
+        pending = {shard: remote.remote(factory, config, shard) for shard in todo}
+        done = {}
+        for shard, ref in pending.items():
+            table, manifest = ray.get(ref)
+            done[shard] = _place_shard(out, table, manifest)
+            say(f"shard {shard}: {config.states_per_shard} states written (ray)")
+        return done
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
 def generate_bank(
     factory: EnvFactory,
     config: BankConfig,
@@ -173,13 +220,18 @@ def generate_bank(
     shards: Iterable[int],
     *,
     workers: int = 1,
+    executor: str = "local",
     progress: Callable[[str], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Generate the missing or stale ``shards`` of a bank; up-to-date shards are skipped.
 
-    ``factory`` builds the environment in each worker process (it must be picklable for
-    ``workers > 1``). Shard bytes do not depend on ``workers``.
+    ``factory`` builds the environment in each worker (it must be picklable for ``workers > 1``
+    or Ray). ``executor`` is ``"local"`` (a process pool of ``workers``) or ``"ray"`` (tasks on
+    the Ray cluster the process is connected to, or a local one with ``workers`` CPUs; workers
+    send shard bytes back and the driver writes them). Shard bytes depend on neither.
     """
+    if executor not in ("local", "ray"):
+        raise ValueError(f"executor: must be 'local' or 'ray', got {executor!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.glob(".shard-*.staging-*"):
@@ -194,7 +246,9 @@ def generate_bank(
         except BankError:
             todo.append(shard)
     started = time.perf_counter()
-    if workers <= 1 or len(todo) <= 1:
+    if executor == "ray" and todo:
+        done.update(_run_on_ray(factory, config, out, todo, workers, say))
+    elif workers <= 1 or len(todo) <= 1:
         for shard in todo:
             done[shard] = generate_shard(factory(), config, out, shard)
             say(f"shard {shard}: {config.states_per_shard} states written ({time.perf_counter() - started:.1f} s)")

@@ -226,7 +226,7 @@ def run_bank(args: argparse.Namespace) -> int:
     config = BankConfig(f"cli-{args.environment}", args.seed, args.states, args.candidates, horizon)
     started = time.perf_counter()
     try:
-        manifests = generate_bank(factory, config, args.out, range(args.shards), workers=args.workers)
+        manifests = generate_bank(factory, config, args.out, range(args.shards), workers=args.workers, executor=args.executor)
     except (BankError, OSError) as err:
         print(f"wmaudit: error: {err}", file=sys.stderr)
         return 1
@@ -300,6 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     bank.add_argument("--candidates", type=int, default=5)
     bank.add_argument("--horizon", type=int, help="control steps (default: 30, or the PyBullet regime's)")
     bank.add_argument("--workers", type=int, default=1)
+    bank.add_argument("--executor", choices=["local", "ray"], default="local", help="local process pool or Ray (extra 'ray')")
     bank.add_argument("--out", type=Path, required=True)
 
     sim = commands.add_parser("sim", help="simulator checks")

@@ -161,7 +161,20 @@ pub fn rollouts(states: &[[f64; 5]], actions: &[f64], candidates: usize, horizon
     states
         .par_iter()
         .zip(actions.par_chunks(per_state.max(1)))
-        .flat_map_iter(|(state, acts)| acts.chunks(horizon * 2).map(|a| rollout(*state, a)).collect::<Vec<_>>())
+        .flat_map_iter(|(state, acts)| {
+            // Build the state's world once; every candidate starts from its exact snapshot.
+            let mut world = World::new(*state);
+            let base = world.snapshot();
+            acts.chunks(horizon * 2)
+                .map(|a| {
+                    world.restore(&base);
+                    for target in a.chunks_exact(2) {
+                        world.control([target[0], target[1]]);
+                    }
+                    world.observe()
+                })
+                .collect::<Vec<_>>()
+        })
         .collect()
 }
 

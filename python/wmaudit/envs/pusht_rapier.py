@@ -1,8 +1,9 @@
 """PushT on wmaudit's rapier2d replica (crate ``wmaudit-pusht``): the same world, states,
 candidates, coverage and rendering as the pymunk backend, a different engine.
 
-Rollouts run in Rust, parallel over states, with the GIL released; each candidate starts from a
-freshly built world (the crate also snapshots and restores worlds exactly). The engines differ
+Rollouts run in Rust, parallel over states, with the GIL released; each state's world is built
+once and every candidate starts from its exact snapshot (restoring is tested to give the same
+bits as a fresh build). The engines differ
 (solver, contact model), so outcomes agree with pymunk statistically, not bit for bit.
 """
 
@@ -21,7 +22,7 @@ class PushTRapier:
     state_dim: int = 5
     action_dim: int = 2
     outcome_fields: tuple[str, ...] = ("block_x", "block_y", "block_angle", "agent_x", "agent_y", "coverage")
-    reset_method: str = "rebuild"
+    reset_method: str = "snapshot-restore"
 
     def sample_state(self, seed: int) -> NDArray[np.float64]:
         return geometry.sample_state(seed)
