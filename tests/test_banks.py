@@ -58,6 +58,7 @@ def test_rerun_skips_good_shards_and_regenerates_damaged_ones_identically(tmp_pa
     lines = []
     generate_bank(KinematicPush, CONFIG, tmp_path, range(3), progress=lines.append)
     assert sum("skipped" in line for line in lines) == 1
+    assert "shard 1: 10/20 states" in lines and "shard 2: 20/20 states" in lines
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == original
 
 
@@ -72,7 +73,7 @@ def test_a_changed_configuration_regenerates(tmp_path):
     generate_bank(KinematicPush, CONFIG, tmp_path, [0], progress=quiet)
     lines = []
     generate_bank(KinematicPush, BankConfig("test", 8, 20, 5, 12), tmp_path, [0], progress=lines.append)
-    assert "written" in lines[0]
+    assert "written" in lines[-1] and not any("skipped" in line for line in lines)
     assert json.loads((tmp_path / "shard-00000.json").read_text())["bank"]["seed"] == 8
 
 

@@ -86,7 +86,9 @@ def _state_rows(env: ExactResetEnv, config: BankConfig, shard: int, index: int) 
     return seed, state, actions, outcomes, matched
 
 
-def generate_shard(env: ExactResetEnv, config: BankConfig, out_dir: Path, shard: int) -> dict[str, Any]:
+def generate_shard(
+    env: ExactResetEnv, config: BankConfig, out_dir: Path, shard: int, progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
     """Generate one shard and move it into place; returns its manifest.
 
     A replay mismatch stops generation, unless the environment can fall back to a slower exact
@@ -106,6 +108,8 @@ def generate_shard(env: ExactResetEnv, config: BankConfig, out_dir: Path, shard:
             rows["base_state"].append(state)
             rows["actions"].append(actions.ravel())
             rows["outcomes"].append(outcomes.ravel())
+            if progress is not None and (index + 1) % max(1, config.states_per_shard // 10) == 0:
+                progress(f"shard {shard}: {index + 1}/{config.states_per_shard} states")
         if mismatch is None:
             break
         index, seed = mismatch
@@ -250,7 +254,7 @@ def generate_bank(
         done.update(_run_on_ray(factory, config, out, todo, workers, say))
     elif workers <= 1 or len(todo) <= 1:
         for shard in todo:
-            done[shard] = generate_shard(factory(), config, out, shard)
+            done[shard] = generate_shard(factory(), config, out, shard, progress=say)
             say(f"shard {shard}: {config.states_per_shard} states written ({time.perf_counter() - started:.1f} s)")
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
