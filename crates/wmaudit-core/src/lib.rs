@@ -10,8 +10,8 @@ pub mod error;
 pub mod matched;
 pub mod quantile;
 pub mod reduce;
-pub mod selection;
 pub mod rng;
+pub mod selection;
 pub mod threshold;
 
 pub use error::{InvalidInput, Result};

@@ -47,18 +47,23 @@ pub struct World {
 
 impl World {
     pub fn new(state: [f64; 5]) -> Self {
-        let mut params = IntegrationParameters::default();
-        params.dt = DT;
-        params.length_unit = 100.0;
-        params.max_ccd_substeps = 0;
+        let params = IntegrationParameters { dt: DT, length_unit: 100.0, max_ccd_substeps: 0, ..Default::default() };
         let mut bodies = RigidBodySet::new();
         let mut colliders = ColliderSet::new();
-        for (a, b) in [((5.0, 506.0), (5.0, 5.0)), ((5.0, 5.0), (506.0, 5.0)), ((506.0, 5.0), (506.0, 506.0)), ((5.0, 506.0), (506.0, 506.0))] {
+        for (a, b) in [
+            ((5.0, 506.0), (5.0, 5.0)),
+            ((5.0, 5.0), (506.0, 5.0)),
+            ((506.0, 5.0), (506.0, 506.0)),
+            ((5.0, 506.0), (506.0, 506.0)),
+        ] {
             colliders.insert(
-                ColliderBuilder::capsule_from_endpoints(Vector::new(a.0, a.1), Vector::new(b.0, b.1), 2.0).friction(0.0).build(),
+                ColliderBuilder::capsule_from_endpoints(Vector::new(a.0, a.1), Vector::new(b.0, b.1), 2.0)
+                    .friction(0.0)
+                    .build(),
             );
         }
-        let agent = bodies.insert(RigidBodyBuilder::kinematic_velocity_based().translation(Vector::new(state[0], state[1])).build());
+        let agent = bodies
+            .insert(RigidBodyBuilder::kinematic_velocity_based().translation(Vector::new(state[0], state[1])).build());
         colliders.insert_with_parent(ColliderBuilder::ball(15.0).friction(0.0).build(), agent, &mut bodies);
         let block = bodies.insert(
             RigidBodyBuilder::dynamic()
@@ -157,7 +162,11 @@ pub fn rollout(state: [f64; 5], actions: &[f64]) -> [f64; 5] {
 /// horizon, 2)` in C order. Parallel over states; the same bits for any thread count.
 pub fn rollouts(states: &[[f64; 5]], actions: &[f64], candidates: usize, horizon: usize) -> Vec<[f64; 5]> {
     let per_state = candidates * horizon * 2;
-    assert_eq!(actions.len(), states.len() * per_state, "actions: shape does not match states × candidates × horizon × 2");
+    assert_eq!(
+        actions.len(),
+        states.len() * per_state,
+        "actions: shape does not match states × candidates × horizon × 2"
+    );
     states
         .par_iter()
         .zip(actions.par_chunks(per_state.max(1)))
@@ -226,9 +235,16 @@ mod tests {
 
     #[test]
     fn batches_are_identical_for_any_thread_count() {
-        let states: Vec<[f64; 5]> = (0..6).map(|i| [120.0 + i as f64, 200.0, 256.0, 230.0 + i as f64, 0.1 * i as f64]).collect();
+        let states: Vec<[f64; 5]> =
+            (0..6).map(|i| [120.0 + i as f64, 200.0, 256.0, 230.0 + i as f64, 0.1 * i as f64]).collect();
         let actions: Vec<f64> = states.iter().flat_map(|s| [push(*s, 8), push(*s, 8)].concat()).collect();
-        let run = |threads| rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| rollouts(&states, &actions, 2, 8));
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| rollouts(&states, &actions, 2, 8))
+        };
         assert_eq!(run(1), run(2));
         assert_eq!(run(1)[3], rollout(states[1], &actions[2 * 16 + 16..2 * 16 + 32]));
     }

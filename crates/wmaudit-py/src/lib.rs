@@ -242,7 +242,9 @@ fn pusht_rapier_rollouts<'py>(
         return Err(PyValueError::new_err(format!("states: must be (n_states, 5), got {s_shape:?}")));
     }
     if a_shape.len() != 4 || a_shape[0] != s_shape[0] || a_shape[3] != 2 {
-        return Err(PyValueError::new_err(format!("actions: must be (n_states, candidates, horizon, 2), got {a_shape:?}")));
+        return Err(PyValueError::new_err(format!(
+            "actions: must be (n_states, candidates, horizon, 2), got {a_shape:?}"
+        )));
     }
     let flat = contiguous("states", &states)?;
     let acts = contiguous("actions", &actions)?;

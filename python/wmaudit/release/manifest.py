@@ -118,10 +118,6 @@ class Policy:
     mask_sha256: str | None = None
     escalations: int | None = None
 
-    @property
-    def routed(self) -> bool:
-        return self.score is not None
-
 
 @dataclass(frozen=True)
 class Comparison:
