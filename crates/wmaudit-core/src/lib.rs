@@ -7,6 +7,7 @@
 pub mod bootstrap;
 pub mod digest;
 pub mod error;
+pub mod linalg;
 pub mod matched;
 pub mod quantile;
 pub mod reduce;

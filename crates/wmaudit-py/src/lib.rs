@@ -1,16 +1,18 @@
 //! `wmaudit._core`: converts Python/NumPy arguments, releases the GIL, calls wmaudit-core and
 //! maps its errors to Python exceptions. No numerics live here.
 
+use std::borrow::Cow;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use wmaudit_core::bootstrap::{self, ArrayView, BootstrapSummary, Levels};
 use wmaudit_core::threshold::{self, Thresholds};
-use wmaudit_core::{digest, matched, quantile, rng, selection, InvalidInput};
+use wmaudit_core::{digest, linalg, matched, quantile, rng, selection, InvalidInput};
 
 fn value_error(err: InvalidInput) -> PyErr {
     PyValueError::new_err(err.to_string())
@@ -31,6 +33,10 @@ fn detached<T: Send>(py: Python<'_>, work: impl FnOnce() -> Result<T, InvalidInp
 }
 
 fn contiguous<'a, T: numpy::Element>(argument: &str, array: &'a PyReadonlyArrayDyn<'_, T>) -> PyResult<&'a [T]> {
+    // `as_slice` also accepts Fortran order (memory order); the core reads rows first.
+    if !array.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!("{argument}: must be C-contiguous")));
+    }
     array.as_slice().map_err(|_| PyValueError::new_err(format!("{argument}: must be C-contiguous")))
 }
 
@@ -256,6 +262,131 @@ fn pusht_rapier_rollouts<'py>(
     Ok(PyArray1::from_vec(py, out.into_iter().flatten().collect()))
 }
 
+/// A float64 array of exactly `ndim` dimensions as a row-major slice. Anything not C-contiguous
+/// (strided, or Fortran-ordered: `as_slice` accepts those too, in memory order) is copied in
+/// logical (row-major) order.
+fn row_major<'a>(
+    argument: &str,
+    array: &'a PyReadonlyArrayDyn<'_, f64>,
+    ndim: usize,
+    what: &str,
+) -> PyResult<Cow<'a, [f64]>> {
+    if array.ndim() != ndim {
+        return Err(PyValueError::new_err(format!("{argument}: must be {what}, got shape {:?}", array.shape())));
+    }
+    if array.is_c_contiguous() {
+        if let Ok(slice) = array.as_slice() {
+            return Ok(Cow::Borrowed(slice));
+        }
+    }
+    Ok(Cow::Owned(array.as_array().iter().copied().collect()))
+}
+
+fn matrix_out<'py>(py: Python<'py>, rows: usize, cols: usize, values: Vec<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let array = Array2::from_shape_vec((rows, cols), values)
+        .map_err(|e| PyRuntimeError::new_err(format!("internal error in wmaudit core (please report): {e}")))?;
+    Ok(array.into_pyarray(py))
+}
+
+type RidgeParts<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
+
+type PcaParts<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>);
+
+/// PCA of `x` (n_samples, n_features): `(mean (d,), components (k, d), explained_variance (k,))`.
+#[pyfunction]
+fn pca_fit<'py>(py: Python<'py>, x: PyReadonlyArrayDyn<'py, f64>, k: usize) -> PyResult<PcaParts<'py>> {
+    let shape = x.shape().to_vec();
+    let data = row_major("x", &x, 2, "2-D (n_samples, n_features)")?;
+    let pca = detached(py, || linalg::pca_fit(&data, shape[0], shape[1], k))?;
+    Ok((
+        PyArray1::from_vec(py, pca.mean),
+        matrix_out(py, pca.n_components, pca.n_features, pca.components)?,
+        PyArray1::from_vec(py, pca.explained_variance),
+    ))
+}
+
+/// `(x - mean) @ components.T` as (n_samples, k).
+#[pyfunction]
+fn pca_transform<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArrayDyn<'py, f64>,
+    mean: PyReadonlyArrayDyn<'py, f64>,
+    components: PyReadonlyArrayDyn<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (x_shape, c_shape) = (x.shape().to_vec(), components.shape().to_vec());
+    let data = row_major("x", &x, 2, "2-D (n_samples, n_features)")?;
+    let mean_values = row_major("mean", &mean, 1, "1-D (n_features,)")?;
+    let comps = row_major("components", &components, 2, "2-D (k, n_features)")?;
+    if c_shape[1] != mean_values.len() {
+        return Err(PyValueError::new_err(format!(
+            "components: has {} columns but mean has {} features",
+            c_shape[1],
+            mean_values.len()
+        )));
+    }
+    if x_shape[1] != mean_values.len() {
+        return Err(PyValueError::new_err(format!(
+            "x: has {} features (columns) but the PCA was fitted on {}",
+            x_shape[1],
+            mean_values.len()
+        )));
+    }
+    let out = detached(py, || linalg::project(&data, x_shape[0], &mean_values, &comps))?;
+    matrix_out(py, x_shape[0], c_shape[0], out)
+}
+
+/// Ridge regression of `y` (n_samples,) or (n_samples, m) on `x` (n_samples, d):
+/// `(coef (d, m), intercept (m,))`; a 1-D `y` is one target (m = 1).
+#[pyfunction]
+fn ridge_fit<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArrayDyn<'py, f64>,
+    y: PyReadonlyArrayDyn<'py, f64>,
+    alpha: f64,
+) -> PyResult<RidgeParts<'py>> {
+    let (x_shape, y_shape) = (x.shape().to_vec(), y.shape().to_vec());
+    let data = row_major("x", &x, 2, "2-D (n_samples, n_features)")?;
+    let targets = match y_shape.len() {
+        1 => row_major("y", &y, 1, "1-D or 2-D")?,
+        _ => row_major("y", &y, 2, "1-D (n_samples,) or 2-D (n_samples, n_targets)")?,
+    };
+    if y_shape[0] != x_shape[0] {
+        return Err(PyValueError::new_err(format!("y: has {} samples (rows) but x has {}", y_shape[0], x_shape[0])));
+    }
+    let m = if y_shape.len() == 1 { 1 } else { y_shape[1] };
+    let ridge = detached(py, || linalg::ridge_fit(&data, x_shape[0], x_shape[1], &targets, m, alpha))?;
+    Ok((matrix_out(py, ridge.n_features, ridge.n_targets, ridge.coef)?, PyArray1::from_vec(py, ridge.intercept)))
+}
+
+/// `x @ coef + intercept` as (n_samples, m).
+#[pyfunction]
+fn ridge_predict<'py>(
+    py: Python<'py>,
+    x: PyReadonlyArrayDyn<'py, f64>,
+    coef: PyReadonlyArrayDyn<'py, f64>,
+    intercept: PyReadonlyArrayDyn<'py, f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (x_shape, c_shape) = (x.shape().to_vec(), coef.shape().to_vec());
+    let data = row_major("x", &x, 2, "2-D (n_samples, n_features)")?;
+    let coef_values = row_major("coef", &coef, 2, "2-D (n_features, n_targets)")?;
+    let intercept_values = row_major("intercept", &intercept, 1, "1-D (n_targets,)")?;
+    if c_shape[1] != intercept_values.len() {
+        return Err(PyValueError::new_err(format!(
+            "intercept: has {} targets but coef has {} columns",
+            intercept_values.len(),
+            c_shape[1]
+        )));
+    }
+    if x_shape[1] != c_shape[0] {
+        return Err(PyValueError::new_err(format!(
+            "x: has {} features (columns) but coef has {} rows",
+            x_shape[1], c_shape[0]
+        )));
+    }
+    let out = detached(py, || linalg::predict(&data, x_shape[0], &coef_values, &intercept_values))?;
+    matrix_out(py, x_shape[0], c_shape[1], out)
+}
+
 /// NumPy's `default_rng(seed)` for the integer methods the core uses; exposed so the RNG
 /// contract can be tested draw by draw against NumPy.
 #[pyclass(name = "Generator", module = "wmaudit._core")]
@@ -307,5 +438,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sha256_hex, m)?)?;
     m.add_function(wrap_pyfunction!(quantiles, m)?)?;
     m.add_function(wrap_pyfunction!(pusht_rapier_rollouts, m)?)?;
+    m.add_function(wrap_pyfunction!(pca_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(pca_transform, m)?)?;
+    m.add_function(wrap_pyfunction!(ridge_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(ridge_predict, m)?)?;
     Ok(())
 }
