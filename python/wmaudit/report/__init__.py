@@ -1,0 +1,122 @@
+"""The audit report: ``report.md`` plus ``figures/*.png`` and ``figures/*.svg`` from a
+``wmaudit-results/1`` mapping (``docs/results-format.md``).
+
+``write_report(results, out_dir)`` checks the results, renders everything into a staging
+directory beside ``out_dir``, scans the text for wording the protocol's claim guardrails rule
+out, and only then moves the staging directory into place; an existing report at ``out_dir`` is
+replaced only after the new one is complete, and is left untouched when anything fails.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from wmaudit.report.figures import FIGURES, render_figures
+from wmaudit.report.markdown import FORMAT, ResultsError, check_results, render_markdown
+from wmaudit.report.wording import FORBIDDEN_PHRASES, conclusions, find_forbidden
+
+REPORT_FILE = "report.md"
+FIGURE_DIR = "figures"
+
+
+class ReportError(RuntimeError):
+    """The report could not be written (the existing one, if any, is unchanged)."""
+
+
+@dataclass(frozen=True)
+class ReportPaths:
+    """Where :func:`write_report` put the report: ``markdown`` is ``out_dir/report.md``,
+    ``figures`` the PNG and SVG files under ``out_dir/figures`` in figure order."""
+
+    markdown: Path
+    figures: list[Path] = field(default_factory=list)
+
+
+def load_results(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read ``results.json`` and check it; raises :class:`ResultsError` naming the file."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise ResultsError(f"{path}: {exc}") from None
+    try:
+        check_results(data)
+    except ResultsError as exc:
+        raise ResultsError(f"{path}: {exc}") from None
+    return data  # type: ignore[no-any-return]
+
+
+def _is_replaceable(out: Path) -> bool:
+    """Only an earlier report (or an empty directory) is ever replaced, never an arbitrary one."""
+    return out.is_dir() and not out.is_symlink() and ((out / REPORT_FILE).is_file() or not any(out.iterdir()))
+
+
+def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> ReportPaths:
+    """Write ``out_dir/report.md`` and ``out_dir/figures/{forest,heterogeneity,regret_latency,
+    price_sensitivity}.{png,svg}`` for ``results``.
+
+    The same ``results`` give byte-identical files. Raises :class:`ResultsError` for input that
+    does not follow ``wmaudit-results/1``, and :class:`ReportError` when the text would contain a
+    phrase from :data:`FORBIDDEN_PHRASES` (for instance through a policy label) or ``out_dir``
+    exists and is not a report directory. Nothing at ``out_dir`` changes unless the whole new
+    report was rendered.
+    """
+    check_results(results)
+    out = Path(out_dir)
+    if out.exists() or out.is_symlink():
+        if not _is_replaceable(out):
+            raise ReportError(f"{out}: exists and is not a report directory (no {REPORT_FILE}); refusing to replace it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
+    try:
+        os.chmod(staging, 0o755)  # mkdtemp makes it private; a report is meant to be read
+        text = render_markdown(results, FIGURES)
+        bad = find_forbidden(text)
+        if bad:
+            raise ReportError(f"{out}: the report text would contain {', '.join(repr(b) for b in bad)}, which the "
+                              f"claim guardrails rule out; check the labels and descriptions in the results")
+        written = render_figures(results, staging / FIGURE_DIR)
+        (staging / REPORT_FILE).write_text(text, encoding="utf-8")
+        _move_into_place(staging, out)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return ReportPaths(markdown=out / REPORT_FILE, figures=[out / FIGURE_DIR / p.name for p in written])
+
+
+def _move_into_place(staging: Path, out: Path) -> None:
+    """Rename ``staging`` to ``out``. An existing ``out`` is first renamed aside, then removed
+    once the new directory is in place; if the second rename fails it is renamed back."""
+    if not out.exists():
+        os.replace(staging, out)
+        return
+    aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
+    os.replace(out, aside)  # onto an empty directory: allowed by rename(2)
+    try:
+        os.replace(staging, out)
+    except BaseException:
+        os.replace(aside, out)
+        raise
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+__all__ = [
+    "FIGURES",
+    "FORBIDDEN_PHRASES",
+    "FORMAT",
+    "ReportError",
+    "ReportPaths",
+    "ResultsError",
+    "check_results",
+    "conclusions",
+    "find_forbidden",
+    "load_results",
+    "render_markdown",
+    "write_report",
+]
