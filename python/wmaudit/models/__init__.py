@@ -1,0 +1,1 @@
+"""Frozen world models: the Medium and Full latent predictors the audits compare."""
