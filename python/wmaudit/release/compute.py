@@ -49,8 +49,20 @@ def value_column(rows: pl.DataFrame, name: str, dtype: type) -> NDArray:
     return values
 
 
-def escalation_mask(scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]:
-    return replay_thresholds(scores, threshold)
+def escalation_mask(
+    scores: NDArray[np.float32], threshold: str | Sequence[str], checkpoint: NDArray[np.int64] | None = None
+) -> NDArray[np.bool_]:
+    """``score > float32(threshold)``; a per-checkpoint list applies entry ``r`` to the rows whose
+    ``checkpoint`` is ``r``."""
+    if isinstance(threshold, str):
+        return replay_thresholds(scores, threshold)
+    if checkpoint is None:
+        raise ValueError("escalation_mask: per-checkpoint thresholds need the checkpoint column")
+    mask = np.zeros(scores.shape, dtype=np.bool_)
+    for r, text in enumerate(threshold):
+        rows = checkpoint == r
+        mask[rows] = replay_thresholds(np.ascontiguousarray(scores[rows]), text)
+    return mask
 
 
 def routed_cost(mask: NDArray[np.bool_], escalated: NDArray[np.float64], default: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -112,7 +112,8 @@ class Policy:
     name: str
     cost: str
     score: str | None = None
-    threshold: str | None = None
+    #: One threshold for every row, or one per checkpoint (applied to that checkpoint's rows).
+    threshold: str | tuple[str, ...] | None = None
     escalated: str | None = None
     default: str | None = None
     mask_sha256: str | None = None
@@ -226,6 +227,10 @@ def _validate(root: Path, raw: Any) -> Manifest:
     if len(set(compared)) != len(compared):
         raise _fail("comparisons", "names a comparison twice")
     gates = [_gate(k, g, set(compared)) for k, g in enumerate(_list("gates", top["gates"]))]
+    checkpoints = _int("design.checkpoints", design["checkpoints"], 1, 1024)
+    for k, p in enumerate(policies):
+        if isinstance(p.threshold, tuple) and len(p.threshold) != checkpoints:
+            raise _fail(f"policies[{k}].threshold", f"lists {len(p.threshold)} thresholds for {checkpoints} checkpoints")
     states = sum(b[1] for b in banks)
     for k, c in enumerate(comparisons):
         if c.reps * states > MAX_RESAMPLED_INDICES:
@@ -241,7 +246,7 @@ def _validate(root: Path, raw: Any) -> Manifest:
         root=root.resolve(),
         files=tuple(files),
         rows=rows,
-        checkpoints=_int("design.checkpoints", design["checkpoints"], 1, 1024),
+        checkpoints=checkpoints,
         tasks=_int("design.tasks", design["tasks"], 1, 100_000),
         banks=tuple(banks),
         policies=tuple(policies),
@@ -259,6 +264,15 @@ def _column(where: str, value: Any) -> str:
     return name
 
 
+def _threshold(where: str, value: Any) -> str | tuple[str, ...]:
+    if isinstance(value, list):
+        items = _list(where, value, 1024)
+        if not items:
+            raise _fail(where, "a per-checkpoint threshold list needs at least one entry")
+        return tuple(_str(f"{where}[{k}]", v, longest=64) for k, v in enumerate(items))
+    return _str(where, value, longest=64)
+
+
 def _policy(k: int, raw: Any) -> Policy:
     where = f"policies[{k}]"
     routed_keys = {"score", "threshold", "escalated", "default", "mask_sha256", "escalations"}
@@ -272,7 +286,7 @@ def _policy(k: int, raw: Any) -> Policy:
         name=_str(f"{where}.name", p["name"], _NAME),
         cost=_column(f"{where}.cost", p["cost"]),
         score=_column(f"{where}.score", p["score"]),
-        threshold=_str(f"{where}.threshold", p["threshold"], longest=64),
+        threshold=_threshold(f"{where}.threshold", p["threshold"]),
         escalated=_column(f"{where}.escalated", p["escalated"]),
         default=_column(f"{where}.default", p["default"]),
         mask_sha256=_str(f"{where}.mask_sha256", p["mask_sha256"], _SHA256),

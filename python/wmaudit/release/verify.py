@@ -91,7 +91,9 @@ def verify(path: str | os.PathLike[str]) -> VerifyReport:
         try:
             released = compute.value_column(rows, p.cost, np.float64)
             if p.score is not None and p.threshold is not None and p.escalated is not None and p.default is not None:
-                mask = compute.escalation_mask(compute.value_column(rows, p.score, np.float32), p.threshold)
+                mask = compute.escalation_mask(
+                    compute.value_column(rows, p.score, np.float32), p.threshold, rows["checkpoint"].cast(pl.Int64).to_numpy()
+                )
                 report.add(f"policy {p.name} mask sha256", p.mask_sha256, mask_digest(mask))
                 report.add(f"policy {p.name} escalations", p.escalations, int(mask.sum()))
                 routed = compute.routed_cost(

@@ -42,7 +42,8 @@ class ThresholdPolicy:
 
     name: str
     score: str
-    threshold: str
+    #: One serialized threshold, or one per checkpoint.
+    threshold: str | Sequence[str]
     escalated: str
     default: str
 
@@ -102,8 +103,16 @@ def write_release(
     recorded_policies, costs = [], {}
     for policy in policies:
         if isinstance(policy, ThresholdPolicy):
-            threshold = policy.threshold if isinstance(policy.threshold, str) else serialize_threshold(policy.threshold)
-            mask = compute.escalation_mask(compute.value_column(rows, policy.score, np.float32), threshold)
+            threshold: str | list[str]
+            if isinstance(policy.threshold, str):
+                threshold = policy.threshold
+            else:
+                threshold = [t if isinstance(t, str) else serialize_threshold(t) for t in policy.threshold]
+                if len(threshold) != checkpoints:
+                    raise ValueError(f"policy {policy.name}: {len(threshold)} thresholds for {checkpoints} checkpoints")
+            mask = compute.escalation_mask(
+                compute.value_column(rows, policy.score, np.float32), threshold, rows["checkpoint"].to_numpy()
+            )
             cost = compute.routed_cost(
                 mask,
                 compute.value_column(rows, policy.escalated, np.float64),
