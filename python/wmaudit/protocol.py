@@ -162,14 +162,22 @@ class Protocol:
     training_states: int
     validation_states: int
     calibration_states: int
+    predictor_training_states: int
+    predictor_validation_states: int
     task_family: str
     encoder: str
     pca_dim: int
+    encoder_input_size: int
     medium: Model
     full: Model
     checkpoint_seeds: tuple[int, ...]
+    training: dict[str, Any]
     router_candidate: str
     router_hidden: tuple[int, ...]
+    router_max_iter: int
+    router_early_stopping: bool
+    #: Score routers to fit beyond those the comparisons use (a later confirmation may reuse them).
+    router_fit: tuple[str, ...]
     threshold_quantiles: int
     price_grid: tuple[float, ...]
     primary_price: float
@@ -262,15 +270,27 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     training = shards.integer("training_states", 0)
     validation = shards.integer("validation_states", 0)
     calibration = shards.integer("calibration_states", 0)
+    predictor_validation = shards.integer("predictor_validation_states", 0, default=validation)
+    predictor_training = shards.integer("predictor_training_states", 0, default=max(0, training - calibration))
     shards.done()
+    if predictor_training + calibration > training:
+        raise ProtocolError(
+            f"shards.predictor_training_states: predictor training + calibration ({predictor_training + calibration}) "
+            f"exceed the {training} training states they are drawn from"
+        )
+    if predictor_validation > validation:
+        raise ProtocolError(f"shards.predictor_validation_states: more than the {validation} validation states")
+    if development_from is None and (predictor_training == 0 or predictor_validation == 0 or calibration == 0):
+        raise ProtocolError("shards.calibration_states: a protocol that develops its own models needs predictor training, "
+                            "predictor validation and calibration states")
     if not audit:
         raise ProtocolError("shards.audit: at least one sealed audit shard")
     if set(development) & set(audit):
         raise ProtocolError(f"shards.audit: shard {sorted(set(development) & set(audit))[0]} is also a development shard")
-    if development_from is None and training + validation + calibration > len(development) * states_per_shard:
+    if development_from is None and training + validation > len(development) * states_per_shard:
         raise ProtocolError(
-            f"shards.training_states: training + validation + calibration ({training + validation + calibration}) "
-            f"exceed the {len(development) * states_per_shard} development states"
+            f"shards.training_states: training + validation ({training + validation}) "
+            f"exceed the {len(development) * states_per_shard} development states per bank"
         )
     if development_from is None and (training == 0 or validation == 0):
         raise ProtocolError("shards.training_states: a protocol that develops its own routers needs training and validation states")
@@ -282,12 +302,20 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     enc = section("encoder")
     encoder = enc.string("name", ("efficientnet-lite0", "dinov2-vits14"))
     pca_dim = enc.integer("pca_dim", 1, 4096)
+    input_size = enc.integer("input_size", 0, 4096, default=0)  # 0: the encoder's default
     enc.done()
 
     models = section("models")
     medium = _model(models.table_at("medium"))
     full = _model(models.table_at("full"))
     checkpoint_seeds = models.integers("checkpoint_seeds")
+    training_setup = {
+        "epochs": models.integer("epochs", 1, 100_000, default=50),
+        "batch_size": models.integer("batch_size", 1, 1 << 20, default=256),
+        "learning_rate": models.number("learning_rate", 1e-9, 10.0, default=1e-3),
+        "weight_decay": models.number("weight_decay", 0.0, 10.0, default=1e-4),
+        "calibrator_alpha": models.number("calibrator_alpha", 0.0, 1e9, default=1.0),
+    }
     models.done()
     if not checkpoint_seeds:
         raise ProtocolError("models.checkpoint_seeds: at least one checkpoint pair")
@@ -296,6 +324,9 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     router_candidate = router.string("candidate", ROUTERS)
     hidden = router.integers("hidden", 1, 65536)
     quantiles = router.integer("threshold_quantiles", 0, 100_000)
+    max_iter = router.integer("max_iter", 1, 100_000, default=200)
+    early_stopping = router.boolean("early_stopping", default=True)
+    router_fit = router.strings("fit", ROUTERS, default=[])
     router.done()
 
     prices = section("prices")
@@ -363,9 +394,10 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
         environment=environment, backend=backend, candidates=candidates, horizon=horizon, regimes=regimes,
         states_per_shard=states_per_shard, shard_seed=shard_seed, development_shards=development, audit_shards=audit,
         training_states=training, validation_states=validation, calibration_states=calibration,
-        task_family=family, encoder=encoder, pca_dim=pca_dim, medium=medium, full=full,
-        checkpoint_seeds=checkpoint_seeds, router_candidate=router_candidate, router_hidden=hidden,
-        threshold_quantiles=quantiles, price_grid=grid, primary_price=primary_price, latency=latency,
+        predictor_training_states=predictor_training, predictor_validation_states=predictor_validation,
+        task_family=family, encoder=encoder, pca_dim=pca_dim, encoder_input_size=input_size, medium=medium, full=full,
+        checkpoint_seeds=checkpoint_seeds, training=training_setup, router_candidate=router_candidate, router_hidden=hidden,
+        router_max_iter=max_iter, router_early_stopping=early_stopping, router_fit=router_fit, threshold_quantiles=quantiles, price_grid=grid, primary_price=primary_price, latency=latency,
         scheme=scheme, reps=reps, bootstrap_seed=bootstrap_seed, interval=(interval[0], interval[1]), alpha=alpha,
         correction=correction, crossed_sensitivity=crossed, matched_count_draws=draws,
         comparisons=tuple(comparisons), gates=tuple(gates),
