@@ -59,11 +59,14 @@ def coverage(pose: tuple[float, float, float] | NDArray[np.float64]) -> float:
     return overlap / sum(polygon_area(g) for g in goal)
 
 
+def _cross2(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
 def _distance_to_polygon(point: NDArray[np.float64], polygon: list[tuple[float, float]]) -> float:
     p = np.asarray(polygon)
-    inside = all(np.cross(p[(k + 1) % 4] - p[k], point - p[k]) <= 0 for k in range(4)) or all(
-        np.cross(p[(k + 1) % 4] - p[k], point - p[k]) >= 0 for k in range(4)
-    )
+    sides = [_cross2(p[(k + 1) % 4] - p[k], point - p[k]) for k in range(4)]
+    inside = all(v <= 0 for v in sides) or all(v >= 0 for v in sides)
     if inside:
         return 0.0
     best = np.inf

@@ -1,0 +1,128 @@
+"""The audit stage: every frozen policy on the sealed audit banks.
+
+Runs only under a seal that still holds. The audit banks are generated after the seal, into a
+directory claimed for it; frozen artifacts are loaded only after their bytes match the sealed
+hashes. Router scores are float32, every escalation mask is replayed from the sealed threshold
+strings (``wmaudit.replay_thresholds``) and its digest recorded.
+
+Output: ``rows.parquet`` in the release's canonical order (bank, checkpoint, state, task) with
+both regrets, every router's score and the task's profile; ``audit.json`` with the masks.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+from numpy.typing import NDArray
+
+from wmaudit._files import write_text_atomically
+from wmaudit.adapters import Adapter
+from wmaudit.linalg import PCA, Ridge
+from wmaudit.pipeline.data import BankArrays
+from wmaudit.pipeline.develop import margin_scores, needed_policies, router_rows
+from wmaudit.pipeline.evaluate import ModelView, latents, model_view, true_losses
+from wmaudit.pipeline.log import Log
+from wmaudit.protocol import Protocol
+from wmaudit.routing import interfaces, routers
+from wmaudit.stats import mask_digest, replay_thresholds
+
+
+def sealed_hashes(seal_record: Mapping[str, Any]) -> dict[str, str]:
+    """Artifact name → sealed SHA-256."""
+    return {entry["name"]: entry["sha256"] for entry in seal_record["artifacts"]}
+
+
+def _load_json(path: Path, expected: str) -> Any:
+    import hashlib
+
+    data = path.read_bytes()
+    if hashlib.sha256(data).hexdigest() != expected:
+        raise ValueError(f"{path}: changed since the seal")
+    return json.loads(data)
+
+
+def profile_names(adapter: Adapter) -> list[str]:
+    """Each task's weight profile (PushT: its loss; PyBullet: its geometry)."""
+    return [name.split("/", 1)[1] for name in adapter.family.tasks]
+
+
+def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: Mapping[str, Any], banks: list[BankArrays],
+          out: Path, log: Log, device: str | None = None) -> dict[str, Any]:
+    from wmaudit.models.predictors import FrozenPredictor
+
+    hashes = sealed_hashes(seal_record)
+    develop = json.loads((develop_dir / "develop.json").read_text())
+    pca = PCA.from_dict(_load_json(develop_dir / "pca.json", hashes["develop/pca.json"]))
+    projection = None
+    if "develop/projection.json" in hashes:
+        projection = interfaces.StateProjection.from_dict(_load_json(develop_dir / "projection.json", hashes["develop/projection.json"]))
+    lat = [latents(adapter, pca, b) for b in banks]
+    realized = [true_losses(adapter, b) for b in banks]
+    used = needed_policies(protocol)
+    wanted: list[str] = develop["routers"]
+    thresholds = seal_record["thresholds"]
+
+    columns: dict[str, list[NDArray[Any]]] = {"regret_medium": [], "regret_full": []}
+    for policy in wanted:
+        columns[f"score.{policy}"] = []
+    if "medium-margin-router" in used:
+        columns["score.medium-margin-router"] = []
+    masks: list[dict[str, Any]] = []
+    per_seed: dict[int, dict[str, NDArray[Any]]] = {}
+    for seed in protocol.checkpoint_seeds:
+        view: dict[str, list[ModelView]] = {}
+        for capacity in ("medium", "full"):
+            name = f"models/{capacity}-{seed}.pt"
+            predictor = FrozenPredictor.load(develop_dir / name, hashes[f"develop/{name}"], device)
+            calibrator = Ridge.from_dict(_load_json(develop_dir / f"calibrators/{capacity}-{seed}.json",
+                                                    hashes[f"develop/calibrators/{capacity}-{seed}.json"]))
+            view[capacity] = [model_view(adapter, predictor, calibrator, one, b, r) for one, b, r in zip(lat, banks, realized)]
+        scores: dict[str, NDArray[np.float32]] = {}
+        for policy in wanted:
+            name = f"routers/{policy}-{seed}.pkl"
+            model = routers.load_router(develop_dir / name, hashes[f"develop/{name}"])
+            scores[policy] = np.concatenate([routers.scores(model, router_rows(policy, adapter, one, m, projection, slice(None)))
+                                             for one, m in zip(lat, view["medium"])])
+        if "medium-margin-router" in used:
+            scores["medium-margin-router"] = np.concatenate([margin_scores(m) for m in view["medium"]])
+        per_seed[seed] = {"regret_medium": np.concatenate([m.regret.ravel() for m in view["medium"]]),
+                          "regret_full": np.concatenate([f.regret.ravel() for f in view["full"]]),
+                          **{f"score.{p}": s for p, s in scores.items()}}
+        for entry in thresholds:
+            if entry["checkpoint"] != seed or entry["policy"] not in scores:
+                continue
+            mask = replay_thresholds(scores[entry["policy"]], entry["threshold"])
+            masks.append({**entry, "escalations": int(mask.sum()), "rows": int(mask.size), "mask_sha256": mask_digest(mask)})
+        log(f"audit: checkpoint pair {seed}: Medium regret {per_seed[seed]['regret_medium'].mean():.5f}, "
+            f"Full regret {per_seed[seed]['regret_full'].mean():.5f}")
+
+    # Canonical order: bank, checkpoint, state, task.
+    tasks = len(adapter.family.tasks)
+    frames = []
+    profiles = profile_names(adapter)
+    at = 0
+    for b in banks:
+        rows = b.states * tasks
+        for r, seed in enumerate(protocol.checkpoint_seeds):
+            block = {name: values[at:at + rows] for name, values in per_seed[seed].items()}
+            frames.append(pl.DataFrame({
+                "bank": [b.name] * rows, "checkpoint": np.full(rows, r, np.int64),
+                "state": np.repeat(np.arange(b.states, dtype=np.int64), tasks),
+                "task": np.tile(np.arange(tasks, dtype=np.int64), b.states),
+                "state_id": np.repeat(b.state_ids, tasks), "profile": [profiles[t] for t in range(tasks)] * b.states,
+                **block,
+            }))
+        at += rows
+    table = pl.concat(frames)
+    out.mkdir(parents=True, exist_ok=True)
+    table.write_parquet(out / "rows.parquet")
+    record = {"format": "wmaudit-audit/1", "protocol": protocol.id, "rows": table.height,
+              "banks": [{"name": b.name, "regime": b.regime, "states": b.states, "shards_sha256": list(b.shard_sha256)} for b in banks],
+              "masks": masks}
+    write_text_atomically(out / "audit.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
+    return record

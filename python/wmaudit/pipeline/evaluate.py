@@ -1,0 +1,83 @@
+"""From bank arrays to what each frozen model decides, and what that decision costs.
+
+Latents are the PCA of pooled encoder features (fit on training states). A model's calibrated
+consequence for a candidate is the ridge calibrator applied to ``[predicted future latent,
+current latent]``; decoded to outcome fields, it gives the task losses the model's decision
+minimizes (first minimum over candidates). Regret is measured on the bank's realized outcomes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from wmaudit.adapters import Adapter
+from wmaudit.linalg import PCA, Ridge
+from wmaudit.pipeline.data import BankArrays
+from wmaudit.tasks.family import decisions, regret
+
+
+@dataclass(frozen=True)
+class Latents:
+    z: NDArray[np.float32]  # (N, L) current latent
+    z_next: NDArray[np.float32]  # (N, C, L) realized future latents (training targets only)
+    actions: NDArray[np.float32]  # (N, C, p) action features
+    context: NDArray[np.float32]  # (N, c)
+
+    def take(self, rows: slice) -> Latents:
+        return Latents(self.z[rows], self.z_next[rows], self.actions[rows], self.context[rows])
+
+
+def latents(adapter: Adapter, pca: PCA, bank: BankArrays) -> Latents:
+    n, views, dim = bank.features.shape
+    projected = pca.transform(bank.features.reshape(n * views, dim).astype(np.float64)).astype(np.float32)
+    projected = projected.reshape(n, views, -1)
+    context = np.tile(adapter.context(bank.regime).astype(np.float32), (n, 1))
+    return Latents(
+        z=np.ascontiguousarray(projected[:, 0]), z_next=np.ascontiguousarray(projected[:, 1:]),
+        actions=adapter.action_features(bank.actions, bank.base).astype(np.float32), context=context,
+    )
+
+
+def true_losses(adapter: Adapter, bank: BankArrays) -> NDArray[np.float64]:
+    """(N, C, T) task losses of the realized outcomes."""
+    return adapter.family.losses(bank.outcomes, bank.base)
+
+
+def calibrator_inputs(z_pred: NDArray[np.float32], z: NDArray[np.float32]) -> NDArray[np.float64]:
+    """``[predicted future latent, current latent]`` per (state, candidate) row."""
+    n, c, dim = z_pred.shape
+    current = np.broadcast_to(z[:, None, :], (n, c, z.shape[1]))
+    return np.concatenate([z_pred, current], axis=2).reshape(n * c, -1).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class ModelView:
+    consequence: NDArray[np.float64]  # (N, C, K) calibrated predicted consequence
+    losses: NDArray[np.float64]  # (N, C, T) task losses of the calibrated prediction
+    decisions: NDArray[np.intp]  # (N, T)
+    regret: NDArray[np.float64]  # (N, T)
+
+    def take(self, rows: slice) -> ModelView:
+        return ModelView(self.consequence[rows], self.losses[rows], self.decisions[rows], self.regret[rows])
+
+
+def predicted_latents(predictor: object, lat: Latents) -> NDArray[np.float32]:
+    n, c, p = lat.actions.shape
+    z = np.repeat(lat.z, c, axis=0)
+    a = lat.actions.reshape(n * c, p)
+    context = np.repeat(lat.context, c, axis=0) if lat.context.shape[1] else None
+    out = predictor.predict(z, a, context)  # type: ignore[attr-defined]
+    return np.asarray(out, dtype=np.float32).reshape(n, c, -1)
+
+
+def model_view(adapter: Adapter, predictor: object, calibrator: Ridge, lat: Latents, bank: BankArrays,
+               realized: NDArray[np.float64]) -> ModelView:
+    z_pred = predicted_latents(predictor, lat)
+    n, c, _ = z_pred.shape
+    consequence = calibrator.predict(calibrator_inputs(z_pred, lat.z)).reshape(n, c, -1)
+    losses = adapter.family.losses(adapter.decode(consequence, bank.base), bank.base)
+    chosen = decisions(losses)
+    return ModelView(consequence, losses, chosen, regret(realized, chosen))

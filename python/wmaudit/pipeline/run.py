@@ -1,0 +1,356 @@
+"""``wmaudit run PROTOCOL --out DIR``: develop → seal → audit → infer → report → release.
+
+Layout of a run directory::
+
+    protocol.toml           the declared protocol (copied in; the seal hashes this copy)
+    banks/<bank>/           development banks (+ features/ cache)
+    develop/                frozen models, calibrators, projection, routers, latency ledger, thresholds
+    seal.json               written before any audit outcome exists
+    audit-banks/<bank>/     sealed audit banks, generated only under the seal
+    audit/                  rows.parquet (scores, regrets), audit.json (mask digests)
+    infer/results.json      every statistic (format wmaudit-results/1)
+    report/                 report.md and figures (PNG, SVG)
+    release/                the compact wmaudit-release/1 release; `wmaudit verify release/manifest.json`
+    stages/<stage>.json     what each stage consumed and produced (hashes), for skipping on rerun
+    run.log                 what was done, with timestamps
+
+Each stage builds in a staging directory and is renamed into place; on rerun a stage is skipped
+when its recorded inputs and outputs still hash the same.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from wmaudit._files import sha256_file, write_text_atomically
+from wmaudit.adapters import adapter as make_adapter
+from wmaudit.banks import state_seed
+from wmaudit.pipeline import STAGES, data
+from wmaudit.pipeline.log import Log
+from wmaudit.protocol import Protocol, load_protocol
+from wmaudit.seal import SealError, Threshold, check_seal, claim_outputs, write_seal
+
+
+
+class RunError(RuntimeError):
+    """A run that cannot go on; the message names the file or stage."""
+
+
+def _tree_hashes(root: Path) -> dict[str, str]:
+    return {p.relative_to(root).as_posix(): sha256_file(p) for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def _digest(record: Any) -> str:
+    return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
+
+
+@dataclass
+class Run:
+    protocol: Protocol
+    dir: Path
+    log: Log
+    encoder_weights: Path | None = None
+    device: str | None = None
+    workers: int = 1
+    development_from: Path | None = None
+
+    def __post_init__(self) -> None:
+        self.adapter = make_adapter(self.protocol.environment)
+        self._encoder: Any = None
+
+    # --- stage bookkeeping ---------------------------------------------------------------------
+
+    def _record_path(self, stage: str) -> Path:
+        return self.dir / "stages" / f"{stage}.json"
+
+    def up_to_date(self, stage: str, inputs: dict[str, Any]) -> bool:
+        path = self._record_path(stage)
+        if not path.is_file():
+            return False
+        try:
+            record = json.loads(path.read_text())
+        except ValueError:
+            return False
+        target = self.dir / stage
+        return record.get("inputs") == inputs and target.is_dir() and _tree_hashes(target) == record.get("outputs")
+
+    def stage(self, stage: str, inputs: dict[str, Any], build: Callable[[Path], None]) -> Path:
+        """Build ``DIR/<stage>`` in a staging directory and rename it into place, or skip it."""
+        target = self.dir / stage
+        if self.up_to_date(stage, inputs):
+            self.log(f"{stage}: up to date, skipped")
+            return target
+        staging = self.dir / f".{stage}.staging-{os.getpid()}"
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir(parents=True)
+        try:
+            build(staging)
+            outputs = _tree_hashes(staging)
+            if target.exists():
+                old = self.dir / f".{stage}.replaced-{os.getpid()}"
+                os.replace(target, old)
+                os.replace(staging, target)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(staging, target)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        write_text_atomically(self._record_path(stage), json.dumps({"stage": stage, "inputs": inputs, "outputs": outputs},
+                                                                   indent=2, sort_keys=True) + "\n")
+        self.log(f"{stage}: done ({len(outputs)} files)")
+        return target
+
+    # --- shared pieces -------------------------------------------------------------------------
+
+    @property
+    def encoder(self) -> Any:
+        if self._encoder is None:
+            from wmaudit.models.encoders import load_encoder
+
+            size = self.protocol.encoder_input_size or None
+            self._encoder = load_encoder(self.protocol.encoder, self.encoder_weights, self.device, input_size=size)
+            self.log(f"encoder: {self._encoder.name} ({self._encoder.feature_dim}-D, input {self._encoder.input_size} px, "
+                     f"weights {self._encoder.weights_sha256[:12]}…, {self._encoder.device})")
+        return self._encoder
+
+    def encoder_record(self) -> dict[str, Any]:
+        e = self.encoder
+        return {"name": e.name, "weights_sha256": e.weights_sha256, "input_size": e.input_size, "feature_dim": e.feature_dim}
+
+    def banks(self, kind: str) -> list[data.BankArrays]:
+        """Development or audit banks, generated where missing, with their features."""
+        shards = self.protocol.development_shards if kind == "development" else self.protocol.audit_shards
+        root = self.dir / ("banks" if kind == "development" else "audit-banks")
+        out = []
+        for name, regime in data.bank_names(self.protocol):
+            bank_dir = root / name
+            data.ensure_bank(self.protocol, regime, bank_dir, shards, self.log, self.workers)
+            out.append(data.load_bank(self.protocol, self.adapter, self.encoder, name, regime, bank_dir, shards,
+                                      bank_dir / "features", self.log))
+        return out
+
+    def audit_seed_manifest(self) -> dict[str, Any]:
+        p = self.protocol
+        seeds = [state_seed(p.shard_seed, shard, i) for shard in p.audit_shards for i in range(p.states_per_shard)]
+        return {"bank_seed": p.shard_seed, "shards": list(p.audit_shards), "states_per_shard": p.states_per_shard,
+                "banks": [n for n, _ in data.bank_names(p)], "states": len(seeds),
+                "state_seeds_sha256": hashlib.sha256(json.dumps(seeds).encode()).hexdigest()}
+
+    def bootstrap_record(self) -> dict[str, Any]:
+        import wmaudit
+
+        p = self.protocol
+        return {"scheme": p.scheme, "reps": p.reps, "seed": p.bootstrap_seed, "interval": list(p.interval), "alpha": p.alpha,
+                "correction": p.correction, "family_size": p.family_size, "crossed_sensitivity": p.crossed_sensitivity,
+                "matched_count_draws": p.matched_count_draws, "rng": wmaudit.RNG_IDENTITY}
+
+    def thresholds(self) -> list[dict[str, Any]]:
+        return json.loads((self.dir / "develop" / "thresholds.json").read_text())  # type: ignore[no-any-return]
+
+    def sealed_thresholds(self) -> list[Threshold]:
+        return [Threshold(t["policy"], int(t["checkpoint"]), float(t["price"]), t["threshold"]) for t in self.thresholds()]
+
+    def check_seal(self) -> Any:
+        return check_seal(self.dir / "seal.json", thresholds=self.sealed_thresholds())
+
+    # --- the stages ----------------------------------------------------------------------------
+
+    def develop(self) -> None:
+        protocol_sha = sha256_file(self.dir / "protocol.toml")
+        if self.protocol.development_from is not None:
+            self._copy_development(protocol_sha)
+            return
+        inputs = {"protocol_sha256": protocol_sha, "encoder": self.encoder_record(),
+                  "code": __import__("wmaudit.seal", fromlist=["code_fingerprint"]).code_fingerprint()}
+        if (self.dir / "seal.json").exists():
+            if not self.up_to_date("develop", inputs):
+                self.log("develop: sealed run; not redeveloped (the seal stage checks every frozen artifact)")
+            else:
+                self.log("develop: up to date, skipped")
+            return
+        if self.up_to_date("develop", inputs):
+            self.log("develop: up to date, skipped")
+            return
+        banks = self.banks("development")
+
+        def build(staging: Path) -> None:
+            from wmaudit.pipeline.develop import develop
+
+            develop(self.protocol, self.adapter, banks, self.encoder_record(), staging, self.log, self.device)
+
+        self.stage("develop", inputs, build)
+
+    def _copy_development(self, protocol_sha: str) -> None:
+        source = self.development_from
+        if source is None:
+            raise RunError(f"{self.protocol.path}: protocol.development_from is {self.protocol.development_from!r}; "
+                           "pass --development-from RUN_DIR (a finished run of that protocol)")
+        record_path = source / "develop" / "develop.json"
+        try:
+            record = json.loads(record_path.read_text())
+        except (OSError, ValueError) as err:
+            raise RunError(f"{record_path}: cannot read the development record ({err})") from None
+        if record.get("protocol") != self.protocol.development_from:
+            raise RunError(f"{record_path}: protocol is {record.get('protocol')!r}, expected {self.protocol.development_from!r}")
+        for rel, sha in record["artifacts"].items():
+            if sha256_file(source / "develop" / rel) != sha:
+                raise RunError(f"{source / 'develop' / rel}: changed since its development stage recorded it")
+        seeds = record["models"][0]["checkpoints"]
+        if list(self.protocol.checkpoint_seeds) != seeds:
+            raise RunError(f"{self.protocol.path}: models.checkpoint_seeds {list(self.protocol.checkpoint_seeds)} differ from "
+                           f"the development's {seeds}")
+        from wmaudit.pipeline.develop import needed_policies
+        from wmaudit.routing.policies import SCORE_ROUTERS
+
+        thresholds = json.loads((source / "develop" / "thresholds.json").read_text())
+        have = {(t["policy"], int(t["checkpoint"]), float(t["price"])) for t in thresholds}
+        for policy in sorted(needed_policies(self.protocol)):
+            if policy not in SCORE_ROUTERS and policy != "medium-margin-router":
+                continue
+            for seed in self.protocol.checkpoint_seeds:
+                for price in self.protocol.price_grid:
+                    if (policy, seed, price) not in have:
+                        raise RunError(f"{source / 'develop' / 'thresholds.json'}: no frozen threshold for {policy} "
+                                       f"checkpoint {seed} price {price}; the development did not fit it")
+        inputs = {"protocol_sha256": protocol_sha, "development_from": str(source.resolve()),
+                  "develop_sha256": sha256_file(record_path)}
+
+        def build(staging: Path) -> None:
+            shutil.copytree(source / "develop", staging, dirs_exist_ok=True)
+
+        self.stage("develop", inputs, build)
+
+    def seal(self) -> Any:
+        seal_path = self.dir / "seal.json"
+        if seal_path.exists():
+            sealed = self.check_seal()
+            self.log(f"seal: {seal_path} holds ({sealed.digest[:12]}…)")
+            return sealed
+        if (self.dir / "audit-banks").exists() or (self.dir / "audit").exists():
+            raise SealError(f"{self.dir}: audit outputs exist from before the seal; start a new run directory")
+        develop = self.dir / "develop"
+        artifacts = {f"develop/{rel}": develop / rel for rel in _tree_hashes(develop)}
+        sealed = write_seal(self.dir, protocol=self.dir / "protocol.toml", artifacts=artifacts,
+                            thresholds=self.sealed_thresholds(), audit_seeds=self.audit_seed_manifest(),
+                            bootstrap=self.bootstrap_record())
+        self.log(f"seal: wrote {seal_path} ({len(artifacts)} artifacts, {len(self.thresholds())} thresholds, "
+                 f"sha256 {sealed.digest[:12]}…)")
+        return sealed
+
+    def audit(self) -> Any:
+        sealed = self.check_seal()
+        inputs = {"seal_sha256": sealed.digest}
+        if (self.dir / "audit").exists() and not self.up_to_date("audit", inputs):
+            raise SealError(f"{self.dir / 'audit'}: audit outputs exist that were not produced under this seal")
+        if self.up_to_date("audit", inputs):
+            self.log("audit: up to date, skipped")
+            return sealed
+        developed = json.loads((self.dir / "develop" / "develop.json").read_text())["encoder"]
+        if developed != self.encoder_record():
+            raise SealError(f"{self.dir / 'develop' / 'develop.json'}: the encoder differs from the sealed development "
+                            f"({developed['name']} weights {developed['weights_sha256'][:12]}… sealed)")
+        claim_outputs(sealed, self.dir / "audit-banks")
+        banks = self.banks("audit")
+        check_seal(self.dir / "seal.json", thresholds=self.sealed_thresholds())  # nothing moved while generating
+
+        def build(staging: Path) -> None:
+            from wmaudit.pipeline.audit import audit
+
+            audit(self.protocol, self.adapter, self.dir / "develop", sealed.record, banks, staging, self.log, self.device)
+
+        self.stage("audit", inputs, build)
+        return sealed
+
+    def infer(self, sealed: Any) -> None:
+        self.check_seal()
+        audit_dir = self.dir / "audit"
+        inputs = {"seal_sha256": sealed.digest, "rows_sha256": sha256_file(audit_dir / "rows.parquet"),
+                  "audit_sha256": sha256_file(audit_dir / "audit.json")}
+
+        def build(staging: Path) -> None:
+            from wmaudit.pipeline.infer import infer
+
+            results = infer(self.protocol, pl.read_parquet(audit_dir / "rows.parquet"),
+                            json.loads((audit_dir / "audit.json").read_text()),
+                            json.loads((self.dir / "develop" / "develop.json").read_text()), self.thresholds(),
+                            sha256_file(self.dir / "protocol.toml"), self.log)
+            (staging / "results.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+
+        self.stage("infer", inputs, build)
+
+    def report(self) -> None:
+        results_path = self.dir / "infer" / "results.json"
+        inputs = {"results_sha256": sha256_file(results_path)}
+
+        def build(staging: Path) -> None:
+            from wmaudit.report import write_report
+
+            write_report(json.loads(results_path.read_text()), staging)
+
+        self.stage("report", inputs, build)
+
+    def release(self, sealed: Any) -> None:
+        results_path = self.dir / "infer" / "results.json"
+        inputs = {"results_sha256": sha256_file(results_path), "rows_sha256": sha256_file(self.dir / "audit" / "rows.parquet")}
+
+        def build(staging: Path) -> None:
+            from wmaudit.pipeline.publish import write_run_release
+
+            staging.rmdir()  # write_release creates its directory
+            write_run_release(self.protocol, self.dir, staging, sealed.digest)
+
+        self.stage("release", inputs, build)
+
+
+def prepare(protocol_path: Path, out: Path) -> Protocol:
+    """Copy the protocol into the run directory (refusing a directory of another protocol)."""
+    protocol = load_protocol(protocol_path)
+    out.mkdir(parents=True, exist_ok=True)
+    copy = out / "protocol.toml"
+    text = protocol_path.read_bytes()
+    if copy.exists():
+        if copy.read_bytes() != text:
+            raise RunError(f"{copy}: this run directory belongs to a different protocol text; use a new --out")
+    else:
+        staging = out / ".protocol.toml.staging"
+        staging.write_bytes(text)
+        os.replace(staging, copy)
+    return load_protocol(copy)
+
+
+def run(protocol_path: str | os.PathLike[str], out: str | os.PathLike[str], *, encoder_weights: str | None = None,
+        device: str | None = None, workers: int = 1, development_from: str | None = None, until: str = "release",
+        quiet: bool = False) -> Path:
+    """Run the protocol's stages up to ``until``; returns the run directory."""
+    if until not in STAGES:
+        raise ValueError(f"until: must be one of {', '.join(STAGES)}")
+    out_dir = Path(out)
+    protocol = prepare(Path(protocol_path), out_dir)
+    r = Run(protocol, out_dir, Log(out_dir / "run.log", quiet=quiet), Path(encoder_weights) if encoder_weights else None,
+            device, workers, Path(development_from) if development_from else None)
+    r.log(f"run: {protocol.summary()}")
+    steps = STAGES[: STAGES.index(until) + 1]
+    r.develop()
+    if "seal" not in steps:
+        return out_dir
+    sealed = r.seal()
+    if "audit" not in steps:
+        return out_dir
+    sealed = r.audit()
+    if "infer" in steps:
+        r.infer(sealed)
+    if "report" in steps:
+        r.report()
+    if "release" in steps:
+        r.release(sealed)
+    return out_dir

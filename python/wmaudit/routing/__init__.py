@@ -1,0 +1,1 @@
+"""Routers and reference policies: interfaces, learned score routers, thresholds and costs."""

@@ -1,0 +1,211 @@
+"""``wmaudit run`` end to end on tiny protocols of both environments, and the seal's teeth:
+every stage, rerun skipping, tampering caught by the right stage or by ``verify``, thresholds
+that audit rows cannot move, masks that replay to their digests, information restrictions."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("sklearn")
+
+import wmaudit  # noqa: E402
+from wmaudit.cli import main  # noqa: E402
+from wmaudit.pipeline.run import RunError, run  # noqa: E402
+from wmaudit.routing import interfaces  # noqa: E402
+from wmaudit.seal import SealError  # noqa: E402
+from wmaudit.stats import mask_digest, replay_thresholds  # noqa: E402
+
+PROTOCOLS = Path(__file__).parent / "protocols"
+TINY = PROTOCOLS / "pusht-tiny.toml"
+EVERY_PUSHT_POLICY = {"fixed-medium", "fixed-full", "prediction-router", "task-only-router", "medium-margin-router",
+                      "matched-random", "clairvoyant"}
+
+
+@pytest.fixture(scope="module")
+def pusht_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("pusht") / "run"
+    run(TINY, out, quiet=True)
+    return out
+
+
+def test_every_stage_writes_its_outputs(pusht_run: Path) -> None:
+    for stage in ("develop", "audit", "infer", "report", "release"):
+        assert (pusht_run / "stages" / f"{stage}.json").is_file()
+    assert (pusht_run / "seal.json").is_file()
+    assert (pusht_run / "report" / "report.md").read_text().strip()
+    assert {p.suffix for p in (pusht_run / "report" / "figures").iterdir()} == {".png", ".svg"}
+    assert not list(pusht_run.glob(".*staging*"))
+
+
+def test_the_release_verifies_from_its_arrays_alone(pusht_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    report = wmaudit.verify(pusht_run / "release" / "manifest.json")
+    assert report.ok, [c for c in report.checks if not c.ok]
+    assert main(["verify", str(pusht_run / "release" / "manifest.json")]) == 0
+
+
+def test_policy_table_has_every_reference_and_costs_add_up(pusht_run: Path) -> None:
+    results = json.loads((pusht_run / "infer" / "results.json").read_text())
+    policies = {p["name"]: p for p in results["policies"]}
+    assert set(policies) == EVERY_PUSHT_POLICY
+    price = results["primary_price"]
+    for p in policies.values():
+        assert p["cost"] == pytest.approx(p["regret"] + price * p["latency_ms"], rel=1e-9, abs=1e-12)
+    # The clairvoyant bound is a lower bound on every policy's cost.
+    assert all(policies["clairvoyant"]["cost"] <= p["cost"] + 1e-12 for p in policies.values())
+    assert len(results["comparisons"]) == 6 and results["matched_count"]["draws"] == 50
+
+
+def test_models_report_parameter_and_mac_counts(pusht_run: Path) -> None:
+    develop = json.loads((pusht_run / "develop" / "develop.json").read_text())
+    counts = {m["capacity"]: (m["parameters"], m["macs_per_candidate"]) for m in develop["models"]}
+    assert counts == {"medium": (99_392, 98_816), "full": (592_448, 590_848)}  # the protocol's table
+
+
+def test_replayed_masks_match_the_recorded_digests(pusht_run: Path) -> None:
+    rows = pl.read_parquet(pusht_run / "audit" / "rows.parquet")
+    masks = json.loads((pusht_run / "audit" / "audit.json").read_text())["masks"]
+    seeds = [0, 1]
+    assert masks
+    for entry in masks:
+        r = seeds.index(entry["checkpoint"])
+        scores = rows.filter(pl.col("checkpoint") == r)[f"score.{entry['policy']}"].to_numpy()
+        mask = replay_thresholds(scores, entry["threshold"])
+        assert mask_digest(mask) == entry["mask_sha256"] and int(mask.sum()) == entry["escalations"]
+
+
+def test_rerun_skips_every_stage(pusht_run: Path) -> None:
+    def stamps() -> dict[Path, int]:
+        return {p: p.stat().st_mtime_ns for p in pusht_run.rglob("*") if p.is_file() and p.name != "run.log"}
+
+    before = stamps()
+    run(TINY, pusht_run, quiet=True)
+    log = (pusht_run / "run.log").read_text()
+    for stage in ("develop", "audit", "infer", "report", "release"):
+        assert f"{stage}: up to date, skipped" in log
+    assert stamps() == before
+
+
+def _copy(run_dir: Path, tmp_path: Path) -> Path:
+    target = tmp_path / "copy"
+    shutil.copytree(run_dir, target, symlinks=True)
+    return target
+
+
+def test_changed_threshold_string_after_the_seal_is_caught(pusht_run: Path, tmp_path: Path) -> None:
+    run_dir = _copy(pusht_run, tmp_path)
+    path = run_dir / "develop" / "thresholds.json"
+    entries = json.loads(path.read_text())
+    entries[0]["threshold"] = "0.125"
+    path.write_text(json.dumps(entries))
+    shutil.rmtree(run_dir / "audit")
+    with pytest.raises(SealError, match="develop/thresholds.json"):
+        run(TINY, run_dir, quiet=True)
+
+
+def test_changed_router_after_the_seal_is_caught(pusht_run: Path, tmp_path: Path) -> None:
+    run_dir = _copy(pusht_run, tmp_path)
+    router = run_dir / "develop" / "routers" / "prediction-router-0.pkl"
+    data = bytearray(router.read_bytes())
+    data[-10] ^= 1
+    router.write_bytes(bytes(data))
+    with pytest.raises(SealError, match="prediction-router-0.pkl"):
+        run(TINY, run_dir, quiet=True)
+
+
+def test_one_changed_array_byte_fails_verify(pusht_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    release = tmp_path / "release"
+    shutil.copytree(pusht_run / "release", release)
+    table = release / "arrays" / "rows.parquet"
+    data = bytearray(table.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    table.write_bytes(bytes(data))
+    assert main(["verify", str(release / "manifest.json")]) == 1
+    assert "FAIL" in capsys.readouterr().out
+
+
+def test_audit_outputs_from_before_the_seal_are_refused(pusht_run: Path, tmp_path: Path) -> None:
+    run_dir = _copy(pusht_run, tmp_path)
+    (run_dir / "seal.json").unlink()
+    with pytest.raises(SealError, match="before the seal"):
+        run(TINY, run_dir, quiet=True)
+
+
+def test_a_sealed_run_will_not_redevelop(pusht_run: Path, tmp_path: Path) -> None:
+    run_dir = _copy(pusht_run, tmp_path)
+    (run_dir / "develop" / "pca.json").write_text("{}")
+    with pytest.raises(SealError, match="develop/pca.json"):
+        run(TINY, run_dir, quiet=True)
+    assert (run_dir / "develop" / "pca.json").read_text() == "{}"  # left as found, not silently redeveloped
+
+
+def test_another_protocol_text_is_refused_in_the_same_directory(pusht_run: Path, tmp_path: Path) -> None:
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.read_text().replace("reps = 200", "reps = 300"))
+    with pytest.raises(RunError, match="different protocol"):
+        run(other, pusht_run, quiet=True)
+
+
+def test_audit_rows_cannot_move_thresholds_or_models(pusht_run: Path, tmp_path: Path) -> None:
+    """Development with different sealed audit shards (and a different audit bank seed is
+    not even possible: the seed is shared) gives byte-identical models, routers and thresholds."""
+    other = tmp_path / "other-audit.toml"
+    other.write_text(TINY.read_text().replace("audit = [3, 4]", "audit = [5, 6, 7]"))
+    out = tmp_path / "run"
+    run(other, out, until="develop", quiet=True)
+    ours = json.loads((pusht_run / "develop" / "develop.json").read_text())["artifacts"]
+    theirs = json.loads((out / "develop" / "develop.json").read_text())["artifacts"]
+    frozen = {k: v for k, v in ours.items() if k != "latency.json" and k != "thresholds.json"}
+    assert frozen == {k: theirs[k] for k in frozen}  # training is deterministic for a seed
+    strings = lambda d: [(t["policy"], t["checkpoint"], t["price"]) for t in json.loads((d / "develop" / "thresholds.json").read_text())]  # noqa: E731
+    assert strings(pusht_run) == strings(out)
+    assert not (out / "audit-banks").exists()
+
+
+def test_restricted_interfaces_reject_forbidden_groups() -> None:
+    task = np.zeros((3, 4))
+    for forbidden in ("true_future", "realized_losses", "oracle_action", "full_prediction", "simulator_state", "regret"):
+        with pytest.raises(interfaces.InformationRestrictionError, match=forbidden):
+            interfaces.build_rows(interfaces.TASK_ONLY, {"task": task, forbidden: np.zeros((2, 5))}, states=2)
+    with pytest.raises(interfaces.InformationRestrictionError, match="full_prediction"):
+        interfaces.Interface("sneaky", ("task", "full_prediction"), routes_before_medium=False)
+
+
+def test_prediction_interface_has_the_protocols_width() -> None:
+    rows = interfaces.build_rows(
+        interfaces.PREDICTION,
+        {"task": np.zeros((39, 22)), "medium_consequence": np.zeros((2, 5, 7)), "medium_losses": np.zeros((2, 5, 39))},
+        states=2,
+    )
+    assert rows.shape == (2 * 39, 65)  # 22 task features + the 43-D Medium-derived block
+
+
+def test_pybullet_end_to_end(tmp_path: Path) -> None:
+    pytest.importorskip("pybullet")
+    out = tmp_path / "run"
+    run(PROTOCOLS / "pybullet-tiny.toml", out, quiet=True)
+    results = json.loads((out / "infer" / "results.json").read_text())
+    assert [b["name"] for b in results["design"]["banks"]] == ["in-distribution", "more-obstacles"]
+    assert results["comparisons"][0]["scheme"] == "bank-stratified"
+    assert wmaudit.verify(out / "release" / "manifest.json").ok
+
+
+def test_confirmation_reuses_the_frozen_development(pusht_run: Path, tmp_path: Path) -> None:
+    confirm = PROTOCOLS / "pusht-tiny-confirm.toml"
+    with pytest.raises(RunError, match="--development-from"):
+        run(confirm, tmp_path / "no-source", quiet=True)
+    out = tmp_path / "confirm"
+    run(confirm, out, development_from=str(pusht_run), quiet=True)
+    results = json.loads((out / "infer" / "results.json").read_text())
+    assert [c["name"] for c in results["comparisons"] if c["primary"]] == ["prediction-vs-current-state-actions"]
+    assert {g["kind"] for g in results["gates"]} == {"point_below", "upper_below", "every_checkpoint_point_below"}
+    ours = json.loads((pusht_run / "develop" / "develop.json").read_text())["artifacts"]
+    theirs = json.loads((out / "develop" / "develop.json").read_text())["artifacts"]
+    assert ours == theirs  # frozen, copied and hashed, not refit
+    assert wmaudit.verify(out / "release" / "manifest.json").ok
