@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_demo_checks_itself_and_writes_json(tmp_path, capsys):
     out = tmp_path / "nested" / "demo.json"
-    assert main(["demo", "--states", "60", "--reps", "400", "--draws", "50", "--out", str(out)]) == 0
+    assert main(["selfcheck", "--states", "60", "--reps", "400", "--draws", "50", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "not real study data" in printed and "identical to the NumPy reference" in printed
     report = json.loads(out.read_text())
@@ -26,10 +26,10 @@ def test_demo_checks_itself_and_writes_json(tmp_path, capsys):
 
 def test_demo_keeps_a_verifiable_release(tmp_path, capsys):
     release = tmp_path / "release"
-    assert main(["demo", "--states", "40", "--reps", "200", "--draws", "20", "--release", str(release)]) == 0
+    assert main(["selfcheck", "--states", "40", "--reps", "200", "--draws", "20", "--release", str(release)]) == 0
     assert "verified: 22 checks passed, 0 failed" in capsys.readouterr().out
     assert main(["verify", str(release / "manifest.json")]) == 0
-    assert main(["demo", "--states", "40", "--reps", "200", "--draws", "20", "--release", str(release)]) == 2
+    assert main(["selfcheck", "--states", "40", "--reps", "200", "--draws", "20", "--release", str(release)]) == 2
 
 
 def test_bootstrap_npz_banks_matches_api(tmp_path, capsys):

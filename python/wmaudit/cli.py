@@ -1,7 +1,9 @@
-"""Command line: ``wmaudit demo`` and ``wmaudit bootstrap``.
+"""Command line: ``wmaudit demo``, ``run``, ``develop``, ``verify``, ``bank``, ``selfcheck`` and friends.
 
-``demo`` runs every statistic of the core on a seeded synthetic paired audit and checks each
-against the NumPy reference; ``bootstrap`` re-runs a bootstrap on arrays a study released.
+``demo`` runs the shipped ``pusht-demo`` protocol end to end and verifies its release; ``run``
+does the same for any protocol file; ``selfcheck`` runs every statistic of the core on a seeded
+synthetic paired audit and checks each against the NumPy reference; ``bootstrap`` re-runs a
+bootstrap on arrays a study released.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Any
 import numpy as np
 
 import wmaudit
+from wmaudit.pipeline import STAGES
 from wmaudit._files import write_text_atomically
 from wmaudit.stats import reference as ref
 
@@ -264,18 +267,78 @@ def run_protocol_check(args: argparse.Namespace) -> int:
     return status
 
 
+def run_protocol(args: argparse.Namespace) -> int:
+    """``run``, ``develop`` and ``demo``: a declared protocol through its stages."""
+    from wmaudit.pipeline.run import RunError, run
+    from wmaudit.protocol import ProtocolError
+    from wmaudit.seal import SealError
+
+    started = time.perf_counter()
+    if args.command == "demo":
+        protocol, until = Path(wmaudit.__file__).parent / "protocols" / "pusht-demo.toml", "release"
+        weights, development, workers = None, None, 1
+    else:
+        protocol, until = args.protocol, "develop" if args.command == "develop" else args.until
+        weights, workers = args.encoder_weights, args.workers
+        development = getattr(args, "development_from", None)
+    try:
+        out = run(protocol, args.out, encoder_weights=str(weights) if weights else None, device=args.device, workers=workers,
+                  development_from=str(development) if development else None, until=until)
+    except ImportError as err:
+        print(f"wmaudit: error: {err.name or err} is not installed; the full pipeline needs the extra: "
+              "pip install 'wmaudit[models]'", file=sys.stderr)
+        return 2
+    except (ProtocolError, SealError, RunError, ValueError, OSError) as err:
+        print(f"wmaudit: error: {err}", file=sys.stderr)
+        return 2
+    elapsed = time.perf_counter() - started
+    if until != "release":
+        print(f"wmaudit: {args.command} finished in {elapsed:.0f} s: {out}")
+        return 0
+    report = wmaudit.verify(out / "release" / "manifest.json")
+    failed = [c for c in report.checks if not c.ok]
+    print(f"wmaudit: {protocol.name if isinstance(protocol, Path) else protocol} finished in {elapsed:.0f} s")
+    print(f"  report:    {out / 'report' / 'report.md'}")
+    print(f"  figures:   {out / 'report' / 'figures'}")
+    print(f"  results:   {out / 'infer' / 'results.json'}")
+    print(f"  manifest:  {out / 'release' / 'manifest.json'}")
+    print(f"  verify:    {len(report.checks) - len(failed)} of {len(report.checks)} checks pass"
+          f" (wmaudit verify {out / 'release' / 'manifest.json'})")
+    return 0 if not failed else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="wmaudit", description="Paired exact-reset audits of world-model cascades.")
     parser.add_argument("--version", action="version", version=f"wmaudit {wmaudit.__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
 
-    demo = commands.add_parser("demo", help="run the statistics core on a seeded synthetic audit")
-    demo.add_argument("--seed", type=int, default=2026)
-    demo.add_argument("--states", type=int, default=400)
-    demo.add_argument("--reps", type=int, default=20_000)
-    demo.add_argument("--draws", type=int, default=2_000)
-    demo.add_argument("--out", type=Path, help="also write the summary as JSON here")
-    demo.add_argument("--release", type=Path, help="keep the demo's wmaudit-release/1 directory here (must not exist)")
+    demo = commands.add_parser("demo", help="run audit/pusht-demo.toml end to end, then verify its own release")
+    demo.add_argument("--out", type=Path, default=Path("wmaudit-demo"), help="run directory (default: ./wmaudit-demo)")
+    demo.add_argument("--device", help="torch device for encoder and predictors (default: cuda if available, else cpu)")
+
+    run = commands.add_parser("run", help="run a declared protocol: develop, seal, audit, infer, report, release")
+    run.add_argument("protocol", type=Path, help="protocol file (audit/*.toml)")
+    run.add_argument("--out", type=Path, required=True, help="run directory (created; a rerun skips finished stages)")
+    run.add_argument("--until", choices=STAGES, default="release", help="stop after this stage")
+    run.add_argument("--encoder-weights", type=Path, help="local weights file (required for dinov2-vits14)")
+    run.add_argument("--development-from", type=Path, help="run directory whose frozen development a confirmation reuses")
+    run.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+    run.add_argument("--workers", type=int, default=1, help="bank generation worker processes")
+
+    develop = commands.add_parser("develop", help="only the develop stage: banks, features, models, routers, latency, thresholds")
+    develop.add_argument("protocol", type=Path)
+    develop.add_argument("--out", type=Path, required=True)
+    develop.add_argument("--encoder-weights", type=Path)
+    develop.add_argument("--device")
+    develop.add_argument("--workers", type=int, default=1)
+
+    selfcheck = commands.add_parser("selfcheck", help="check the statistics core against NumPy on a seeded synthetic audit")
+    selfcheck.add_argument("--seed", type=int, default=2026)
+    selfcheck.add_argument("--states", type=int, default=400)
+    selfcheck.add_argument("--reps", type=int, default=20_000)
+    selfcheck.add_argument("--draws", type=int, default=2_000)
+    selfcheck.add_argument("--out", type=Path, help="also write the summary as JSON here")
+    selfcheck.add_argument("--release", type=Path, help="keep the synthetic wmaudit-release/1 directory here (must not exist)")
 
     boot = commands.add_parser("bootstrap", help="bootstrap released effect arrays (.npy, or .npz with one array per bank)")
     boot.add_argument("path", type=Path)
@@ -323,8 +386,10 @@ def main(argv: list[str] | None = None) -> int:
         return run_bank(args)
     if args.command == "sim":
         return run_fidelity(args)
+    if args.command in ("run", "develop", "demo"):
+        return run_protocol(args)
     try:
-        if args.command == "demo":
+        if args.command == "selfcheck":
             report = run_demo(args)
             print_demo(report)
             if not all(report["identical_to_numpy_reference"].values()):
