@@ -113,7 +113,7 @@ def synthetic_results(
         {"name": "global-upper", "kind": "upper_below", "comparisons": [c["name"] for c in comparisons if c["primary"]],
          "bound": 0.0, "verdict": "pass" if gate_pass else "fail",
          "detail": "all five upper bounds below zero" if gate_pass else "router-vs-full upper bound is above zero"},
-        {"name": "full-checkpoints", "kind": "checkpoints_below", "comparisons": ["router-vs-full"], "bound": 0.0,
+        {"name": "full-checkpoints", "kind": "every_checkpoint_point_below", "comparisons": ["router-vs-full"], "bound": 0.0,
          "verdict": "pass" if gate_pass else "fail", "detail": ""},
         {"name": "medium-point", "kind": "point_below", "comparisons": ["router-vs-medium"], "bound": 0.0,
          "verdict": "pass", "detail": "aggregate point below zero"},

@@ -193,13 +193,13 @@ def gate_is_primary(results: Mapping[str, Any], gate: Mapping[str, Any]) -> bool
 GATE_KINDS = {
     "upper_below": "one-sided upper bound below",
     "point_below": "point estimate below",
-    "checkpoints_below": "every checkpoint-pair point below",
+    "every_checkpoint_point_below": "every checkpoint-pair point below",
 }
 
 
 def recompute_gate(results: Mapping[str, Any], gate: Mapping[str, Any]) -> str | None:
     """The verdict the recorded statistics imply (strict ``<``, as the release verifier), or
-    ``None`` when they do not determine one (no checkpoint rows for ``checkpoints_below``)."""
+    ``None`` when they do not determine one (no checkpoint rows for ``every_checkpoint_point_below``)."""
     bound = float(gate["bound"])
     ok = True
     for name in gate["comparisons"]:
