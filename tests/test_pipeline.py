@@ -209,3 +209,13 @@ def test_confirmation_reuses_the_frozen_development(pusht_run: Path, tmp_path: P
     theirs = json.loads((out / "develop" / "develop.json").read_text())["artifacts"]
     assert ours == theirs  # frozen, copied and hashed, not refit
     assert wmaudit.verify(out / "release" / "manifest.json").ok
+
+
+def test_demo_runs_the_packaged_protocol_and_verifies_its_release(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "report:" in printed and "checks pass" in printed
+    assert wmaudit.verify(out / "release" / "manifest.json").ok
+    packaged = Path(wmaudit.__file__).parent / "protocols" / "pusht-demo.toml"
+    assert (out / "protocol.toml").read_bytes() == packaged.read_bytes()

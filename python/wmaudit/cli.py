@@ -284,8 +284,10 @@ def run_protocol(args: argparse.Namespace) -> int:
     try:
         out = run(protocol, args.out, encoder_weights=str(weights) if weights else None, device=args.device, workers=workers,
                   development_from=str(development) if development else None, until=until)
-    except ImportError as err:
-        print(f"wmaudit: error: {err.name or err} is not installed; the full pipeline needs the extra: "
+    except ModuleNotFoundError as err:
+        if err.name is None or err.name.split(".")[0] == "wmaudit":
+            raise
+        print(f"wmaudit: error: {err.name} is not installed; the full pipeline needs the extra: "
               "pip install 'wmaudit[models]'", file=sys.stderr)
         return 2
     except (ProtocolError, SealError, RunError, ValueError, OSError) as err:

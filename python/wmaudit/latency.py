@@ -81,7 +81,7 @@ def hardware() -> dict[str, Any]:
     except OSError:
         pass
     libraries = {}
-    for package in ("wmaudit", "numpy", "polars", "torch", "scikit-learn"):
+    for package in ("wmaudit", "numpy", "polars", "torch", "timm", "scikit-learn"):
         try:
             libraries[package] = metadata.version(package)
         except metadata.PackageNotFoundError:

@@ -47,7 +47,6 @@ import io
 import json
 import math
 import os
-import tempfile
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -58,7 +57,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from wmaudit._files import sha256_file
+from wmaudit._files import sha256_file, write_bytes_atomically
 
 __all__ = [
     "ARCHITECTURES",
@@ -468,18 +467,7 @@ def save_checkpoint(checkpoint: Checkpoint, path: str | os.PathLike[str]) -> str
     buffer = io.BytesIO()
     torch.save(payload, buffer)
     data = buffer.getvalue()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, staging = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".staging", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(staging, path)
-    except BaseException:
-        Path(staging).unlink(missing_ok=True)
-        raise
+    write_bytes_atomically(path, data)
     return hashlib.sha256(data).hexdigest()
 
 

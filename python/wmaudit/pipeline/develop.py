@@ -139,7 +139,6 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     """Fit and freeze everything into ``out`` (a staging directory); returns the record."""
     import torch
 
-    from wmaudit.latency import Ledger
     from wmaudit.models.predictors import FrozenPredictor, macs_per_candidate, parameter_count, save_checkpoint, train_predictor
     from wmaudit.models.predictors import build_predictor as build
 

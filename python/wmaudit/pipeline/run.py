@@ -314,7 +314,7 @@ class Run:
 
 def prepare(protocol_path: Path, out: Path) -> Protocol:
     """Copy the protocol into the run directory (refusing a directory of another protocol)."""
-    protocol = load_protocol(protocol_path)
+    load_protocol(protocol_path)  # validate before creating anything
     out.mkdir(parents=True, exist_ok=True)
     copy = out / "protocol.toml"
     text = protocol_path.read_bytes()

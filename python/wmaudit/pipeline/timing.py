@@ -99,10 +99,9 @@ def measure_components(
             for (policy, seed), model in fitted.items():
                 interface = interfaces.INTERFACES[SCORE_ROUTERS[policy]]
                 medium = views[("medium", seed)]
-                steps = model.steps
 
                 def route(j: int, interface: interfaces.Interface = interface, medium: list[ModelView] = medium,
-                          steps: Any = steps) -> float:
+                          model: Any = model) -> float:
                     k, i, t = queries[j]
                     inputs: dict[str, Any] = {"task": family.descriptors[t:t + 1]}
                     if "medium_consequence" in interface.groups:

@@ -498,7 +498,7 @@ def render_markdown(results: Mapping[str, Any], figures: Sequence[tuple[str, str
                   w.pct(max(0.0, 1.0 - float(row["full_better_rate"]) - float(row["medium_better_rate"])))]
                  for row in cap["per_checkpoint"]]
         lines += _table(["Checkpoint pair", "Full better", "Medium better", "Tie"], rows, "lrrr")
-        lines += ["Shares of physical states on which each fixed capacity has the lower task-averaged decision cost. "
+        lines += ["Shares of (checkpoint pair, state, task) rows on which each fixed capacity has the lower decision regret. "
                   "Realized reversals show state-level heterogeneity in this finite audit; they do not by themselves "
                   "establish value available to the routing interface.", ""]
     else:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
-import tempfile
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,6 +20,8 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 from sklearn.pipeline import Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
+
+from wmaudit._files import write_bytes_atomically
 
 
 def fit_router(
@@ -50,12 +51,8 @@ def scores(model: Pipeline, features: NDArray[np.float64]) -> NDArray[np.float32
 
 def save_router(model: Pipeline, path: str | os.PathLike[str]) -> str:
     """Write atomically; returns the file's SHA-256."""
-    path = Path(path)
     data = pickle.dumps(model, protocol=5)
-    fd, staging = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "wb") as handle:
-        handle.write(data)
-    os.replace(staging, path)
+    write_bytes_atomically(path, data)
     return hashlib.sha256(data).hexdigest()
 
 
