@@ -175,6 +175,9 @@ def hostile_cases(release: Path):
         ("huge reps", manifest_edit(lambda d: d["comparisons"][0].update(reps=10**12))),
         ("work budget", manifest_edit(lambda d: (d["comparisons"][0].update(reps=10**7), d["design"]["banks"][0].update(states=10**4)))),
         ("long threshold", manifest_edit(lambda d: d["policies"][2].update(threshold="0" * 100))),
+        ("threshold list too long", manifest_edit(lambda d: d["policies"][2].update(threshold=["0.0"] * (d["design"]["checkpoints"] + 1)))),
+        ("threshold list of numbers", manifest_edit(lambda d: d["policies"][2].update(threshold=[0.0] * d["design"]["checkpoints"]))),
+        ("empty threshold list", manifest_edit(lambda d: d["policies"][2].update(threshold=[]))),
         ("infinite bound", lambda m: m.write_text(m.read_text().replace('"bound": 0.0', '"bound": 1e999', 1))),
         ("unknown policy", manifest_edit(lambda d: d["comparisons"][0].update(candidate="nobody"))),
         ("half a router", manifest_edit(lambda d: d["policies"][2].pop("threshold"))),
@@ -248,3 +251,26 @@ def test_random_manifest_mutations_never_raise_anything_but_manifest_error(tmp_p
             pass
 
     mutate()
+
+
+def test_per_checkpoint_thresholds_replay_on_their_own_rows(tmp_path):
+    rng = np.random.default_rng(5)
+    n = R * 30 * T
+    medium, full = rng.gamma(2.0, 0.05, n), rng.gamma(2.0, 0.05, n)
+    score = rng.normal(0, 1, n).astype(np.float32)
+    thresholds = [wmaudit.serialize_threshold(np.float32(v)) for v in np.linspace(-0.5, 0.5, R)]
+    manifest = write_release(
+        tmp_path / "release", banks=[("pusht", 30)], checkpoints=R, tasks=T,
+        columns={"medium.cost": medium, "full.cost": full, "router.score": score},
+        policies=[FixedPolicy("fixed-full", "full.cost"),
+                  ThresholdPolicy("router", "router.score", thresholds, "full.cost", "medium.cost")],
+        comparisons=[ComparisonSpec("router-vs-full", "router", "fixed-full", "state-clustered", seed=1, reps=100)],
+    )
+    recorded = json.loads(manifest.read_text())["policies"][1]
+    checkpoint = np.repeat(np.arange(R), 30 * T)
+    mask = np.concatenate([wmaudit.replay_thresholds(score[checkpoint == r], thresholds[r]) for r in range(R)])
+    assert recorded["threshold"] == thresholds and recorded["mask_sha256"] == wmaudit.mask_digest(mask)
+    assert wmaudit.verify(manifest).ok
+    edit_manifest(manifest, lambda d: d["policies"][1]["threshold"].__setitem__(0, "0.75"))
+    report = wmaudit.verify(manifest)
+    assert not report.ok and any("mask sha256" in c.name and not c.ok for c in report.checks)
