@@ -219,3 +219,27 @@ def test_demo_runs_the_packaged_protocol_and_verifies_its_release(tmp_path: Path
     assert wmaudit.verify(out / "release" / "manifest.json").ok
     packaged = Path(wmaudit.__file__).parent / "protocols" / "pusht-demo.toml"
     assert (out / "protocol.toml").read_bytes() == packaged.read_bytes()
+
+
+def test_dinov2_encoder_from_a_local_weights_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import timm
+    import torch
+
+    protocol = tmp_path / "dino.toml"
+    protocol.write_text(TINY.read_text().replace('name = "efficientnet-lite0"', 'name = "dinov2-vits14"')
+                        .replace("input_size = 64", "input_size = 56"))
+    # No weights file: one line naming what is missing, exit 2.
+    assert main(["run", str(protocol), "--out", str(tmp_path / "none"), "--until", "develop"]) == 2
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert last.startswith("wmaudit: error: ") and "--encoder-weights" in last and "dinov2-vits14" in last
+    # Randomly initialised weights in the official naming, saved to a file: the pipeline runs on them.
+    torch.manual_seed(0)
+    net = timm.create_model("vit_small_patch14_dinov2", pretrained=False, num_classes=0, img_size=518)
+    state = {k: v.clone() for k, v in net.state_dict().items()}
+    state["mask_token"] = torch.zeros(1, 384)
+    weights = tmp_path / "dinov2_vits14_pretrain.pth"
+    torch.save(state, weights)
+    out = tmp_path / "run"
+    run(protocol, out, encoder_weights=str(weights), until="develop", quiet=True)
+    develop = json.loads((out / "develop" / "develop.json").read_text())
+    assert develop["encoder"]["name"] == "dinov2-vits14" and develop["encoder"]["feature_dim"] == 384

@@ -118,6 +118,9 @@ class Run:
             from wmaudit.models.encoders import load_encoder
 
             size = self.protocol.encoder_input_size or None
+            if self.protocol.encoder == "dinov2-vits14" and self.encoder_weights is None:
+                raise RunError(f"{self.protocol.path}: encoder.name: dinov2-vits14 loads a local weights file; "
+                               "pass --encoder-weights PATH (e.g. dinov2_vits14_pretrain.pth)")
             self._encoder = load_encoder(self.protocol.encoder, self.encoder_weights, self.device, input_size=size)
             self.log(f"encoder: {self._encoder.name} ({self._encoder.feature_dim}-D, input {self._encoder.input_size} px, "
                      f"weights {self._encoder.weights_sha256[:12]}…, {self._encoder.device})")
