@@ -57,7 +57,8 @@ def component_totals(components: Mapping[str, float]) -> dict[str, float]:
     c_m = components["medium"] + components["task"]
     c_f = components["full"] + components["task"]
     s_g = c_m + components["router:prediction"]
-    return {"medium": c_m, "full": c_f, "sequential": s_g, "escalation": c_f, "kappa": s_g + c_f - c_f}
+    d_f = c_f  # an escalation runs a complete Full prediction and decision pass
+    return {"medium": c_m, "full": c_f, "sequential": s_g, "escalation": d_f, "kappa": s_g + d_f - c_f}
 
 
 def paths(policy: str, components: Mapping[str, float]) -> Paths:
@@ -103,18 +104,3 @@ def policy_cost(
     if mask is None:
         raise ValueError(f"{policy}: needs an escalation mask")
     return np.where(mask, escalated, default)
-
-
-def policy_latency(policy: str, p: Paths, *, mask: NDArray[np.bool_] | None = None, rate: float | None = None,
-                   rows: int) -> NDArray[np.float64]:
-    """Per-row latency (ms); the clairvoyant bound's is that of the path it takes, given by the
-    caller through ``mask``."""
-    if policy == "fixed-medium":
-        return np.full(rows, p.default_ms)
-    if policy == "fixed-full":
-        return np.full(rows, p.escalated_ms)
-    if policy == "matched-random":
-        assert rate is not None
-        return np.full(rows, rate * p.escalated_ms + (1 - rate) * p.default_ms)
-    assert mask is not None
-    return np.where(mask, p.escalated_ms, p.default_ms)
