@@ -47,6 +47,12 @@ def test_every_stage_writes_its_outputs(pusht_run: Path) -> None:
 def test_the_release_verifies_from_its_arrays_alone(pusht_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
     report = wmaudit.verify(pusht_run / "release" / "manifest.json")
     assert report.ok, [c for c in report.checks if not c.ok]
+    manifest = json.loads((pusht_run / "release" / "manifest.json").read_text())
+    results = json.loads((pusht_run / "infer" / "results.json").read_text())
+    released = {c["name"]: c["recorded"] for c in manifest["comparisons"]}
+    for c in results["comparisons"]:  # the report's numbers are the release's numbers
+        assert released[c["name"]] == {k: c[k] for k in ("point", "low", "high", "upper")}
+        assert released[f"{c['name']}.crossed"] == c["crossed"]
     assert main(["verify", str(pusht_run / "release" / "manifest.json")]) == 0
 
 

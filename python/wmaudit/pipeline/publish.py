@@ -2,7 +2,8 @@
 
 Threshold policies ship their float32 scores, per-checkpoint threshold strings and both path
 costs; the other policies (fixed, matched random, clairvoyant) ship their cost column. The
-comparisons and gates are the protocol's, recomputed by ``wmaudit verify`` from these arrays.
+comparisons (each also under the crossed sensitivity scheme when the protocol declares it) and
+gates are the protocol's, recomputed by ``wmaudit verify`` from these arrays.
 """
 
 from __future__ import annotations
@@ -47,11 +48,14 @@ def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256:
             columns[f"{name}.cost"] = priced.cost[name]
             released.append(FixedPolicy(name, f"{name}.cost"))
 
-    comparisons = [
-        ComparisonSpec(c.name, c.candidate, c.reference, protocol.scheme, protocol.bootstrap_seed, protocol.reps,
-                       protocol.interval, protocol.alpha, protocol.family_size if c.primary else 1)
-        for c in protocol.comparisons
-    ]
+    comparisons = []
+    for c in protocol.comparisons:
+        family = protocol.family_size if c.primary else 1
+        schemes = [(c.name, protocol.scheme)]
+        if protocol.crossed_sensitivity:  # released too, so verify recomputes the sensitivity quantiles
+            schemes.append((f"{c.name}.crossed", "crossed-seed-state"))
+        comparisons += [ComparisonSpec(name, c.candidate, c.reference, scheme, protocol.bootstrap_seed, protocol.reps,
+                                       protocol.interval, protocol.alpha, family) for name, scheme in schemes]
     gates = [GateSpec(f"{g.name}.{name}", name, g.kind, g.bound) for g in protocol.gates for name in g.comparisons]
     study = {"protocol": protocol.id, "protocol_sha256": sha256_file(run_dir / "protocol.toml"), "seal_sha256": seal_sha256,
              "price": repr(price), "results_sha256": sha256_file(run_dir / "infer" / "results.json")}
