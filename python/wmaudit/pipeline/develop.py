@@ -96,13 +96,13 @@ def _transitions(lat: list[Latents], rows: slice) -> Any:
 
 
 def interface_inputs(interface: interfaces.Interface, adapter: Adapter, lat: Latents, medium: ModelView | None,
-                     ) -> dict[str, NDArray[np.float64]]:
-    """Exactly the groups ``interface`` declares — nothing else is handed over."""
-    available: dict[str, Any] = {"task": adapter.family.descriptors}
+                     tasks: slice = slice(None)) -> dict[str, NDArray[np.float64]]:
+    """Exactly the groups ``interface`` declares — nothing else is handed over — for ``tasks``."""
+    available: dict[str, Any] = {"task": adapter.family.descriptors[tasks]}
     if "medium_consequence" in interface.groups:
         assert medium is not None
         available["medium_consequence"] = medium.consequence
-        available["medium_losses"] = medium.losses
+        available["medium_losses"] = medium.losses[:, :, tasks]
     if "current_latent" in interface.groups:
         available["current_latent"] = lat.z
         available["candidate_actions"] = lat.actions

@@ -53,6 +53,14 @@ class Audit:
         table = np.array([values[s] for s in self.seeds], dtype=np.float64)
         return table[self.checkpoint]
 
+    def path_columns(self, policy: str, price: float, components: Mapping[str, Mapping[str, float]]
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Per row: the default and escalated priced costs and their latencies (ms) of ``policy``."""
+        p = {seed: paths(policy, components[str(seed)]) for seed in self.seeds}
+        default_ms = self.per_checkpoint({s: p[s].default_ms for s in self.seeds})
+        escalated_ms = self.per_checkpoint({s: p[s].escalated_ms for s in self.seeds})
+        return self.lm + price * default_ms, self.lf + price * escalated_ms, default_ms, escalated_ms
+
     def diff_banks(self, candidate: NDArray[np.float64], reference: NDArray[np.float64]) -> list[NDArray[np.float64]]:
         return compute.difference_banks(candidate, reference, self.banks, len(self.seeds), self.tasks)
 
@@ -68,12 +76,12 @@ class PricedPolicies:
         self.mask: dict[str, NDArray[np.bool_]] = {}
         self.regret: dict[str, NDArray[np.float64]] = {}
         self.rate: dict[str, float | None] = {}
+        self.default: dict[str, NDArray[np.float64]] = {}
+        self.escalated: dict[str, NDArray[np.float64]] = {}
         order = [candidate] + [p for p in policies if p != candidate]
         for policy in order:
-            p = {seed: paths(policy, components[str(seed)]) for seed in audit.seeds}
-            default_ms = audit.per_checkpoint({s: p[s].default_ms for s in audit.seeds})
-            escalated_ms = audit.per_checkpoint({s: p[s].escalated_ms for s in audit.seeds})
-            default, escalated = audit.lm + price * default_ms, audit.lf + price * escalated_ms
+            default, escalated, default_ms, escalated_ms = audit.path_columns(policy, price, components)
+            self.default[policy], self.escalated[policy] = default, escalated
             if policy in THRESHOLD_POLICIES:
                 mask = np.zeros(audit.lm.shape, dtype=np.bool_)
                 scores = audit.score(policy)
@@ -209,11 +217,11 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
     matched = None
     if protocol.matched_count_draws and candidate in primary.mask:
         medium_in, full_in, counts = [], [], []
-        for r, seed in enumerate(protocol.checkpoint_seeds):
+        medium_cost, full_cost, _, _ = audit.path_columns("matched-random", primary.price, components)
+        for r in range(len(protocol.checkpoint_seeds)):
             rows_r = audit.checkpoint == r
-            pth = paths("matched-random", components[str(seed)])
-            medium_in.append(audit.lm[rows_r] + primary.price * pth.default_ms)
-            full_in.append(audit.lf[rows_r] + primary.price * pth.escalated_ms)
+            medium_in.append(medium_cost[rows_r])
+            full_in.append(full_cost[rows_r])
             counts.append(int(primary.mask[candidate][rows_r].sum()))
         cand_cost = float(np.mean([primary.cost[candidate][audit.checkpoint == r].mean() for r in range(len(protocol.checkpoint_seeds))]))
         bench = matched_count_benchmark(medium_in, full_in, counts, cand_cost, draws=protocol.matched_count_draws,
@@ -240,7 +248,7 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
                             "medium_better_rate": float(medium_better[audit.checkpoint == r].mean())}
                            for r, seed in enumerate(protocol.checkpoint_seeds)],
     }
-    clairvoyant_cost = float(policy_cost("clairvoyant", *_priced_paths(audit, primary.price, components)).mean())
+    clairvoyant_cost = float(policy_cost("clairvoyant", *audit.path_columns("clairvoyant", primary.price, components)[:2]).mean())
     return {
         "format": FORMAT,
         "created_by": {"package": "wmaudit", "version": wmaudit.__version__, "rng": wmaudit.RNG_IDENTITY},
@@ -264,10 +272,3 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
                    for m in develop_record["models"]],
     }
 
-
-def _priced_paths(audit: Audit, price: float, components: Mapping[str, Mapping[str, float]]
-                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    p = {seed: paths("clairvoyant", components[str(seed)]) for seed in audit.seeds}
-    default = audit.lm + price * audit.per_checkpoint({s: p[s].default_ms for s in audit.seeds})
-    escalated = audit.lf + price * audit.per_checkpoint({s: p[s].escalated_ms for s in audit.seeds})
-    return default, escalated

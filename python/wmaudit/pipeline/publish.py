@@ -18,7 +18,7 @@ from wmaudit._files import sha256_file
 from wmaudit.pipeline.infer import THRESHOLD_POLICIES, Audit, PricedPolicies
 from wmaudit.protocol import Protocol
 from wmaudit.release import ComparisonSpec, FixedPolicy, GateSpec, ThresholdPolicy, write_release
-from wmaudit.routing.policies import KINDS, paths
+from wmaudit.routing.policies import KINDS
 
 
 def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256: str) -> Path:
@@ -38,10 +38,9 @@ def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256:
     released: list[FixedPolicy | ThresholdPolicy] = []
     for name in policies:
         if name in THRESHOLD_POLICIES:
-            p = {seed: paths(name, develop["latency"][str(seed)]) for seed in audit.seeds}
             columns[f"score.{name}"] = audit.score(name)
-            columns[f"{name}.default"] = audit.lm + price * audit.per_checkpoint({s: p[s].default_ms for s in audit.seeds})
-            columns[f"{name}.escalated"] = audit.lf + price * audit.per_checkpoint({s: p[s].escalated_ms for s in audit.seeds})
+            columns[f"{name}.default"] = priced.default[name]
+            columns[f"{name}.escalated"] = priced.escalated[name]
             released.append(ThresholdPolicy(name, f"score.{name}", [by_key[(name, s, price)] for s in audit.seeds],
                                             f"{name}.escalated", f"{name}.default"))
         else:

@@ -25,6 +25,7 @@ from wmaudit.adapters import Adapter
 from wmaudit.latency import Component, Ledger, measure
 from wmaudit.linalg import Ridge
 from wmaudit.pipeline.data import BankArrays
+from wmaudit.pipeline.develop import interface_inputs
 from wmaudit.pipeline.evaluate import Latents, ModelView, calibrator_inputs
 from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol
@@ -103,15 +104,8 @@ def measure_components(
                 def route(j: int, interface: interfaces.Interface = interface, medium: list[ModelView] = medium,
                           model: Any = model) -> float:
                     k, i, t = queries[j]
-                    inputs: dict[str, Any] = {"task": family.descriptors[t:t + 1]}
-                    if "medium_consequence" in interface.groups:
-                        inputs["medium_consequence"] = medium[k].consequence[i:i + 1]
-                        inputs["medium_losses"] = medium[k].losses[i:i + 1, :, t:t + 1]
-                    if "current_latent" in interface.groups:
-                        inputs["current_latent"] = lat[k].z[i:i + 1]
-                        inputs["candidate_actions"] = lat[k].actions[i:i + 1]
-                    if adapter.context_dim:
-                        inputs["context"] = lat[k].context[i:i + 1]
+                    one = slice(i, i + 1)
+                    inputs = interface_inputs(interface, adapter, lat[k].take(one), medium[k].take(one), slice(t, t + 1))
                     row = interfaces.build_rows(interface, inputs, states=1, projection=projection)
                     return float(np.float32(model.predict(row)[0]))
 
