@@ -410,8 +410,8 @@ def _with(record, **changes):
         (lambda: _core.ridge_predict(X, np.zeros(3), np.zeros(1)), ValueError, "coef: must be 2-D"),
         (lambda: _core.ridge_predict(X, np.full((3, 1), np.inf), np.zeros(1)), ValueError, "coef: contains a non-finite"),
         (lambda: PCA.from_dict(_with(FITTED_PCA.to_dict(), format="other/1")), ValueError, "record: format is 'other/1'"),
-        (lambda: PCA.from_dict({"format": PCA_FORMAT}), ValueError, "record: missing field 'k'"),
-        (lambda: PCA.from_dict(_with(FITTED_PCA.to_dict(), k=0)), ValueError, "k: must be a positive integer"),
+        (lambda: PCA.from_dict({"format": PCA_FORMAT}), ValueError, "k: missing"),
+        (lambda: PCA.from_dict(_with(FITTED_PCA.to_dict(), k=0)), ValueError, "k: must be an integer >= 1"),
         (lambda: PCA.from_dict(_with(FITTED_PCA.to_dict(), mean=["zz", "0x1p0", "0x1p0"])), ValueError, "mean[0]: not a float.hex()"),
         (lambda: PCA.from_dict(_with(FITTED_PCA.to_dict(), mean=[1.0, 1.0, 1.0])), ValueError, "mean[0]: expected a float.hex() string"),
         (lambda: PCA.from_dict(_with(FITTED_PCA.to_dict(), mean=["inf", "0x1p0", "0x1p0"])), ValueError, "mean[0]: is not finite"),
@@ -420,7 +420,7 @@ def _with(record, **changes):
         (lambda: Ridge.from_dict(_with(FITTED_RIDGE.to_dict(), y_ndim=3)), ValueError, "y_ndim: must be 1"),
         (lambda: Ridge.from_dict(_with(FITTED_RIDGE.to_dict(), alpha=1.0)), ValueError, "alpha: expected a float.hex() string"),
         (lambda: Ridge.from_dict(_with(FITTED_RIDGE.to_dict(), intercept=[])), ValueError, "intercept: has 0 entries, expected 1"),
-        (lambda: Ridge.from_dict([]), ValueError, "record: expected a mapping"),
+        (lambda: Ridge.from_dict([]), ValueError, "record: must be an object"),
     ],
 )
 def test_bad_input_names_the_argument(call, error, words):

@@ -326,7 +326,7 @@ def test_refuses_to_replace_a_directory_that_is_not_a_report(tmp_path):
         (lambda r: r["comparisons"][0].update(scheme="crossed"), r"^results\.comparisons\[0\]\.scheme: "),
         (lambda r: r["comparisons"][2]["state_effects"].append("x"), r"^results\.comparisons\[2\]\.state_effects\[240\]"),
         (lambda r: r["latency"].update(abc={}), r"^results\.latency\['abc'\]: keys must be"),
-        (lambda r: r["models"][0].update(parameters=1.5), r"^results\.models\[0\]\.parameters: expected an integer"),
+        (lambda r: r["models"][0].update(parameters=1.5), r"^results\.models\[0\]\.parameters: must be an integer"),
     ],
 )
 def test_bad_results_name_the_field(tmp_path, mutate, message):

@@ -6,6 +6,8 @@ from typing import Any
 
 from wmaudit._core import RNG_IDENTITY
 from wmaudit._core import __version__ as __version__
+from wmaudit.errors import WmauditError
+from wmaudit.release import VerifyReport, verify
 from wmaudit.stats import (
     BootstrapResult,
     Divergence,
@@ -22,8 +24,6 @@ from wmaudit.stats import (
     serialize_threshold,
 )
 
-from wmaudit.release import VerifyReport, verify  # noqa: E402  (after the core names it uses)
-
 
 def run(protocol: str | os.PathLike[str], out: str | os.PathLike[str], **options: Any) -> Path:
     """Run a declared protocol's stages into ``out`` (see ``wmaudit.pipeline.run.run`` for the
@@ -36,6 +36,7 @@ def run(protocol: str | os.PathLike[str], out: str | os.PathLike[str], **options
 __all__ = [
     "RNG_IDENTITY",
     "VerifyReport",
+    "WmauditError",
     "run",
     "verify",
     "BootstrapResult",

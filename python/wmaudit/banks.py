@@ -27,12 +27,13 @@ import polars as pl
 
 from wmaudit._files import sha256_file
 from wmaudit.envs.base import ExactResetEnv
+from wmaudit.errors import WmauditError
 
 FORMAT = "wmaudit-bank-shard/1"
 EnvFactory = Callable[[], ExactResetEnv]
 
 
-class BankError(RuntimeError):
+class BankError(WmauditError, RuntimeError):
     """A shard that cannot be trusted (replay mismatch, corruption); names shard and state."""
 
 

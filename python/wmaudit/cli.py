@@ -10,133 +10,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-import wmaudit
-from wmaudit.pipeline import STAGES
+from wmaudit._core import __version__
 from wmaudit._files import write_text_atomically
-from wmaudit.stats import reference as ref
+from wmaudit.pipeline import STAGES
+from wmaudit.stats.bootstrap import SHORT_NAMES, bootstrap
 
 
 def write_json_atomically(path: Path, payload: dict[str, Any]) -> None:
     write_text_atomically(path, json.dumps(payload, indent=2, sort_keys=True) + "\n")
-
-
-def synthetic_audit(seed: int, states: int) -> dict[str, Any]:
-    """A seeded stand-in for a released audit: paired cost differences D[r, i, t] for three
-    checkpoint seeds and 39 tasks, six banks, router scores and per-row costs."""
-    rng = np.random.default_rng(seed)
-    state_shift = rng.normal(-0.002, 0.01, size=(1, states, 1))
-    effects = state_shift + rng.normal(0.0, 0.02, size=(3, states, 39))
-    banks = [rng.normal(-0.001 * b, 0.02, size=(3, states // 2, 9)) for b in range(6)]
-    scores = rng.normal(0.0, 1.0, size=3 * states * 39).astype(np.float32)
-    medium = [rng.gamma(2.0, 0.05, size=states * 39) for _ in range(3)]
-    full = [m * rng.uniform(0.6, 1.1, size=m.size) + 0.002 for m in medium]
-    return {"effects": effects, "banks": banks, "scores": scores, "medium": medium, "full": full}
-
-
-def run_demo(args: argparse.Namespace) -> dict[str, Any]:
-    if args.release is not None and args.release.exists():
-        raise ValueError(f"{args.release}: already exists; a release is written once")
-    data = synthetic_audit(args.seed, args.states)
-    checks: dict[str, bool] = {}
-    report: dict[str, Any] = {"synthetic": True, "seed": args.seed, "states": args.states, "rng": wmaudit.RNG_IDENTITY}
-
-    started = time.perf_counter()
-    clustered = wmaudit.bootstrap_clustered(data["effects"], reps=args.reps, seed=args.seed, family_size=3, keep_replicates=True)
-    assert clustered.replicates is not None
-    checks["clustered"] = np.array_equal(clustered.replicates, ref.clustered_replicates(data["effects"], args.reps, args.seed, chunk=500))
-    stratified = wmaudit.bootstrap_stratified(data["banks"], reps=args.reps // 4, seed=args.seed, keep_replicates=True)
-    assert stratified.replicates is not None
-    checks["stratified"] = np.array_equal(stratified.replicates, ref.stratified_replicates(data["banks"], args.reps // 4, args.seed))
-    crossed = wmaudit.bootstrap_crossed(data["banks"], reps=args.reps // 4, seed=args.seed, keep_replicates=True)
-    assert crossed.replicates is not None
-    checks["crossed"] = np.array_equal(crossed.replicates, ref.crossed_replicates(data["banks"], args.reps // 4, args.seed))
-
-    threshold = wmaudit.serialize_threshold(np.quantile(data["scores"], 0.55))
-    mask = wmaudit.replay_thresholds(data["scores"], threshold)
-    checks["replay"] = np.array_equal(mask, ref.replay_thresholds(data["scores"], threshold))
-    divergence = wmaudit.replay_divergence(data["scores"], threshold)
-
-    rows = data["medium"][0].size
-    counts = [int(mask[r * rows:(r + 1) * rows].sum()) for r in range(3)]
-    candidate = float(np.mean([np.where(mask[r * rows:(r + 1) * rows], f, m).mean()
-                               for r, (m, f) in enumerate(zip(data["medium"], data["full"]))]))
-    matched = wmaudit.matched_count_benchmark(data["medium"], data["full"], counts, candidate, draws=args.draws, seed=args.seed)
-    checks["matched_count"] = np.array_equal(
-        matched.draw_costs, ref.matched_count_draws(data["medium"], data["full"], counts, args.draws, args.seed))
-
-    report["release"] = release_demo(args, data, threshold)
-    checks["release_verified"] = report["release"]["ok"]
-    report.update(
-        clustered=clustered.to_dict(), stratified=stratified.to_dict(), crossed=crossed.to_dict(),
-        threshold={"serialized": threshold, "escalations": int(mask.sum()), "rows": int(mask.size),
-                   "mask_sha256": wmaudit.mask_digest(mask), **divergence.__dict__},
-        matched_count={**matched.to_dict(), "counts": counts},
-        identical_to_numpy_reference=checks, seconds=round(time.perf_counter() - started, 3),
-    )
-    return report
-
-
-def release_demo(args: argparse.Namespace, data: dict[str, Any], threshold: str) -> dict[str, Any]:
-    """Write the synthetic audit as a wmaudit-release/1 directory and verify it."""
-    from wmaudit.release import ComparisonSpec, FixedPolicy, GateSpec, ThresholdPolicy, verify, write_release
-
-    keep = args.release is not None
-    parent = None if keep else Path(tempfile.mkdtemp(prefix="wmaudit-demo-"))
-    target: Path = args.release if parent is None else parent / "release"
-    try:
-        manifest = write_release(
-            target, banks=[("synthetic", args.states)], checkpoints=3, tasks=39,
-            columns={"medium.cost": np.concatenate(data["medium"]), "full.cost": np.concatenate(data["full"]),
-                     "router.score": data["scores"]},
-            policies=[FixedPolicy("fixed-medium", "medium.cost"), FixedPolicy("fixed-full", "full.cost"),
-                      ThresholdPolicy("router", "router.score", threshold, "full.cost", "medium.cost")],
-            comparisons=[ComparisonSpec("router-vs-full", "router", "fixed-full", "state-clustered",
-                                        seed=args.seed, reps=args.reps, family_size=2),
-                         ComparisonSpec("router-vs-medium", "router", "fixed-medium", "state-clustered",
-                                        seed=args.seed + 1, reps=args.reps, family_size=2)],
-            gates=[GateSpec("router-vs-full-upper", "router-vs-full", "upper_below"),
-                   GateSpec("router-vs-medium-upper", "router-vs-medium", "upper_below")],
-            study={"protocol": "wmaudit-demo (synthetic)"},
-        )
-        result = verify(manifest)
-        failed = sum(not c.ok for c in result.checks)
-        return {"manifest": str(manifest) if keep else None, "ok": result.ok,
-                "checks": len(result.checks), "failed": failed}
-    finally:
-        if parent is not None:
-            shutil.rmtree(parent, ignore_errors=True)
-
-
-def print_demo(report: dict[str, Any]) -> None:
-    print(f"wmaudit {wmaudit.__version__} demo: statistics core on a seeded synthetic audit "
-          f"(seed {report['seed']}, {report['states']} states; not real study data)")
-    print(f"{'scheme':<18}{'point':>12}{'low':>12}{'high':>12}{'upper':>12}  reps")
-    for key in ("clustered", "stratified", "crossed"):
-        r = report[key]
-        print(f"{r['scheme']:<18}{r['point']:>12.6f}{r['low']:>12.6f}{r['high']:>12.6f}{r['upper']:>12.6f}  {r['reps']}"
-              f"  (upper at {r['upper_level']:.5f})")
-    t = report["threshold"]
-    print(f"threshold {t['serialized']}: {t['escalations']}/{t['rows']} escalated, mask sha256 {t['mask_sha256'][:16]}…, "
-          f"{t['equalities']} score=threshold ties, {t['flips']} float64 flips")
-    m = report["matched_count"]
-    print(f"matched-count random routing: expected cost {m['expected_cost']:.6f} vs candidate {m['candidate_cost']:.6f}, "
-          f"plus-one tail fraction {m['tail_fraction']:.4f} over {m['draws']} draws")
-    r = report["release"]
-    where = f" at {r['manifest']}" if r["manifest"] else " (in a temporary directory; keep it with --release DIR)"
-    print(f"release written{where} and verified: {r['checks'] - r['failed']} checks passed, {r['failed']} failed")
-    same = report["identical_to_numpy_reference"]
-    print("identical to the NumPy reference: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in same.items()
-                                                           if k != "release_verified"))
-    print(f"done in {report['seconds']} s")
 
 
 def load_banks(path: Path) -> list[np.ndarray]:
@@ -157,16 +45,11 @@ def load_banks(path: Path) -> list[np.ndarray]:
 
 def run_bootstrap(args: argparse.Namespace) -> dict[str, Any]:
     banks = load_banks(args.path)
-    common = dict(reps=args.reps, seed=args.seed, alpha=args.alpha, family_size=args.family_size)
     try:
-        if args.scheme == "clustered":
-            if len(banks) != 1:
-                raise ValueError(f"holds {len(banks)} arrays; the clustered scheme takes one")
-            result = wmaudit.bootstrap_clustered(banks[0], **common)
-        elif args.scheme == "stratified":
-            result = wmaudit.bootstrap_stratified(banks, **common)
-        else:
-            result = wmaudit.bootstrap_crossed(banks, **common)
+        if args.scheme == "clustered" and len(banks) != 1:
+            raise ValueError(f"holds {len(banks)} arrays; the clustered scheme takes one")
+        result = bootstrap(SHORT_NAMES[args.scheme], banks, reps=args.reps, seed=args.seed, alpha=args.alpha,
+                           family_size=args.family_size)
     except (ValueError, TypeError) as err:
         raise ValueError(f"{args.path}: {err}") from None
     return {"input": str(args.path), **result.to_dict()}
@@ -275,7 +158,7 @@ def run_protocol(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     if args.command == "demo":
-        protocol, until = Path(wmaudit.__file__).parent / "protocols" / "pusht-demo.toml", "release"
+        protocol, until = Path(__file__).parent / "protocols" / "pusht-demo.toml", "release"
         weights, development, workers = None, None, 1
     else:
         protocol, until = args.protocol, "develop" if args.command == "develop" else args.until
@@ -297,7 +180,9 @@ def run_protocol(args: argparse.Namespace) -> int:
     if until != "release":
         print(f"wmaudit: {args.command} finished in {elapsed:.0f} s: {out}")
         return 0
-    report = wmaudit.verify(out / "release" / "manifest.json")
+    from wmaudit.release.verify import verify
+
+    report = verify(out / "release" / "manifest.json")
     failed = [c for c in report.checks if not c.ok]
     print(f"wmaudit: {protocol.name if isinstance(protocol, Path) else protocol} finished in {elapsed:.0f} s")
     print(f"  report:    {out / 'report' / 'report.md'}")
@@ -309,11 +194,38 @@ def run_protocol(args: argparse.Namespace) -> int:
     return 0 if not failed else 1
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="wmaudit", description="Paired exact-reset audits of world-model cascades.")
-    parser.add_argument("--version", action="version", version=f"wmaudit {wmaudit.__version__}")
-    commands = parser.add_subparsers(dest="command", required=True)
+def run_selfcheck(args: argparse.Namespace) -> int:
+    from wmaudit.selfcheck import print_selfcheck
+    from wmaudit.selfcheck import run_selfcheck as selfcheck
 
+    try:
+        report = selfcheck(args)
+        print_selfcheck(report)
+        if not all(report["identical_to_numpy_reference"].values()):
+            print("wmaudit: error: a self-check failed (see above)", file=sys.stderr)
+            return 1
+        if args.out:
+            write_json_atomically(args.out, report)
+    except (ValueError, TypeError, OSError) as err:
+        print(f"wmaudit: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def run_bootstrap_command(args: argparse.Namespace) -> int:
+    try:
+        report = run_bootstrap(args)
+        if args.out:
+            write_json_atomically(args.out, report)
+        else:
+            print(json.dumps(report, indent=2, sort_keys=True))
+    except (ValueError, TypeError, OSError) as err:
+        print(f"wmaudit: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _add_pipeline_commands(commands: Any) -> None:
     demo = commands.add_parser("demo", help="run audit/pusht-demo.toml end to end, then verify its own release")
     demo.add_argument("--out", type=Path, default=Path("wmaudit-demo"), help="run directory (default: ./wmaudit-demo)")
     demo.add_argument("--device", help="torch device for encoder and predictors (default: cuda if available, else cpu)")
@@ -334,6 +246,8 @@ def main(argv: list[str] | None = None) -> int:
     develop.add_argument("--device")
     develop.add_argument("--workers", type=int, default=1)
 
+
+def _add_statistics_commands(commands: Any) -> None:
     selfcheck = commands.add_parser("selfcheck", help="check the statistics core against NumPy on a seeded synthetic audit")
     selfcheck.add_argument("--seed", type=int, default=2026)
     selfcheck.add_argument("--states", type=int, default=400)
@@ -344,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
 
     boot = commands.add_parser("bootstrap", help="bootstrap released effect arrays (.npy, or .npz with one array per bank)")
     boot.add_argument("path", type=Path)
-    boot.add_argument("--scheme", choices=["clustered", "stratified", "crossed"], default="clustered")
+    boot.add_argument("--scheme", choices=list(SHORT_NAMES), default="clustered")
     boot.add_argument("--reps", type=int, default=20_000)
     boot.add_argument("--seed", type=int, required=True)
     boot.add_argument("--alpha", type=float, default=0.05)
@@ -355,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     check.add_argument("manifest", type=Path, help="the release's manifest.json (or its directory)")
     check.add_argument("--json", action="store_true", help="print the report as JSON")
 
+
+def _add_simulation_commands(commands: Any) -> None:
     bank = commands.add_parser("bank", help="generate a candidate-complete exact-reset bank (Parquet shards)")
     bank.add_argument("environment", choices=["kinematic", "pybullet", "pusht"], help="environment")
     bank.add_argument("--backend", choices=["rapier", "pymunk"], default="rapier", help="PushT backend")
@@ -379,34 +295,27 @@ def main(argv: list[str] | None = None) -> int:
     proto_check = proto_commands.add_parser("check", help="validate protocol files against the wmaudit-protocol/1 schema")
     proto_check.add_argument("files", type=Path, nargs="+")
 
-    args = parser.parse_args(argv)
-    if args.command == "verify":
-        return run_verify(args)
-    if args.command == "protocol":
-        return run_protocol_check(args)
-    if args.command == "bank":
-        return run_bank(args)
-    if args.command == "sim":
-        return run_fidelity(args)
-    if args.command in ("run", "develop", "demo"):
-        return run_protocol(args)
-    try:
-        if args.command == "selfcheck":
-            report = run_demo(args)
-            print_demo(report)
-            if not all(report["identical_to_numpy_reference"].values()):
-                print("wmaudit: error: a self-check failed (see above)", file=sys.stderr)
-                return 1
-        else:
-            report = run_bootstrap(args)
-            if not args.out:
-                print(json.dumps(report, indent=2, sort_keys=True))
-        if args.out:
-            write_json_atomically(args.out, report)
-    except (ValueError, TypeError, OSError) as err:
-        print(f"wmaudit: error: {err}", file=sys.stderr)
-        return 2
-    return 0
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="wmaudit", description="Paired exact-reset audits of world-model cascades.")
+    parser.add_argument("--version", action="version", version=f"wmaudit {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True)
+    _add_pipeline_commands(commands)
+    _add_statistics_commands(commands)
+    _add_simulation_commands(commands)
+    return parser
+
+
+COMMANDS = {
+    "demo": run_protocol, "run": run_protocol, "develop": run_protocol, "selfcheck": run_selfcheck,
+    "bootstrap": run_bootstrap_command, "verify": run_verify, "bank": run_bank, "sim": run_fidelity,
+    "protocol": run_protocol_check,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return COMMANDS[args.command](args)
 
 
 if __name__ == "__main__":

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit import _core
+from wmaudit._schema import Node
 from wmaudit.stats._inputs import as_count, as_float64
 
 PCA_FORMAT = "wmaudit-pca/1"
@@ -93,25 +94,15 @@ def _parse_floats(name: str, values: Any, shape: tuple[int, ...]) -> NDArray[np.
     return out
 
 
-def _field(record: Mapping[str, Any], key: str, expected_format: str) -> Any:
+def _record(record: Any, expected_format: str) -> Node:
+    """The record as a schema node, after checking its format."""
+    node = Node(record)
     if not isinstance(record, Mapping):
-        raise ValueError(f"record: expected a mapping (a {expected_format} dict), got {type(record).__name__}")
-    if key not in record:
-        raise ValueError(f"record: missing field {key!r}")
-    return record[key]
-
-
-def _check_format(record: Mapping[str, Any], expected: str) -> None:
-    found = _field(record, "format", expected)
-    if found != expected:
-        raise ValueError(f"record: format is {found!r}, expected {expected!r}")
-
-
-def _int_field(record: Mapping[str, Any], key: str, expected_format: str) -> int:
-    value = _field(record, key, expected_format)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{key}: must be a positive integer, got {value!r}")
-    return value
+        raise node.fail(f"must be an object (a {expected_format} dict), got {type(record).__name__}")
+    found = node["format"].value
+    if found != expected_format:
+        raise node.fail(f"format is {found!r}, expected {expected_format!r}")
+    return node
 
 
 def _digest(record: Mapping[str, Any]) -> str:
@@ -183,15 +174,12 @@ class PCA:
 
     @classmethod
     def from_dict(cls, record: Mapping[str, Any]) -> PCA:
-        _check_format(record, PCA_FORMAT)
-        k = _int_field(record, "k", PCA_FORMAT)
-        d = _int_field(record, "n_features", PCA_FORMAT)
+        node = _record(record, PCA_FORMAT)
+        k, d = node["k"].integer(1), node["n_features"].integer(1)
         pca = cls(k)
-        pca._mean = _parse_floats("mean", _field(record, "mean", PCA_FORMAT), (d,))
-        pca._components = _parse_floats("components", _field(record, "components", PCA_FORMAT), (k, d))
-        pca._explained_variance = _parse_floats(
-            "explained_variance", _field(record, "explained_variance", PCA_FORMAT), (k,)
-        )
+        pca._mean = _parse_floats("mean", node["mean"].value, (d,))
+        pca._components = _parse_floats("components", node["components"].value, (k, d))
+        pca._explained_variance = _parse_floats("explained_variance", node["explained_variance"].value, (k,))
         return pca
 
     def sha256(self) -> str:
@@ -275,22 +263,21 @@ class Ridge:
 
     @classmethod
     def from_dict(cls, record: Mapping[str, Any]) -> Ridge:
-        _check_format(record, RIDGE_FORMAT)
-        alpha = _field(record, "alpha", RIDGE_FORMAT)
+        node = _record(record, RIDGE_FORMAT)
+        alpha = node["alpha"].value
         if not isinstance(alpha, str):
             raise ValueError(f"alpha: expected a float.hex() string, got {type(alpha).__name__}")
         try:
             alpha_value = float.fromhex(alpha)
         except (ValueError, OverflowError):
             raise ValueError(f"alpha: not a float.hex() string: {alpha!r}") from None
-        d = _int_field(record, "n_features", RIDGE_FORMAT)
-        m = _int_field(record, "n_targets", RIDGE_FORMAT)
-        y_ndim = _field(record, "y_ndim", RIDGE_FORMAT)
+        d, m = node["n_features"].integer(1), node["n_targets"].integer(1)
+        y_ndim = node["y_ndim"].value
         if isinstance(y_ndim, bool) or y_ndim not in (1, 2) or (y_ndim == 1 and m != 1):
             raise ValueError(f"y_ndim: must be 1 (with one target) or 2, got {y_ndim!r}")
         ridge = cls(alpha_value)
-        ridge._coef = _parse_floats("coef", _field(record, "coef", RIDGE_FORMAT), (d, m))
-        ridge._intercept = _parse_floats("intercept", _field(record, "intercept", RIDGE_FORMAT), (m,))
+        ridge._coef = _parse_floats("coef", node["coef"].value, (d, m))
+        ridge._intercept = _parse_floats("intercept", node["intercept"].value, (m,))
         ridge._y_ndim = int(y_ndim)
         return ridge
 

@@ -8,116 +8,31 @@ is a :class:`ProtocolError` naming the file and the key.
 
 from __future__ import annotations
 
-import math
 import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from wmaudit._schema import Node
+from wmaudit.errors import WmauditError
+from wmaudit.gates import GATE_KINDS
+from wmaudit.routing import policies
+from wmaudit.stats.bootstrap import CLUSTERED, STRATIFIED
+
 FORMAT = "wmaudit-protocol/1"
-POLICIES = (
-    "fixed-medium",
-    "fixed-full",
-    "prediction-router",
-    "task-only-router",
-    "medium-margin-router",
-    "matched-random",
-    "current-state-actions-router",
-    "clairvoyant",
-)
-ROUTERS = ("prediction-router", "task-only-router", "current-state-actions-router")
+POLICIES = tuple(policies.POLICIES)
+ROUTERS = tuple(policies.SCORE_ROUTERS)
 PYBULLET_REGIMES = ("in-distribution", "longer-horizon", "faster-pusher", "more-obstacles", "horizon+velocity", "all-three")
 ENVIRONMENTS: dict[str, dict[str, Any]] = {
-    "pusht": {"backends": ("rapier", "pymunk"), "tasks": "pusht-39", "scheme": "state-clustered"},
-    "pybullet": {"backends": ("pybullet",), "tasks": "pybullet-81", "scheme": "bank-stratified"},
+    "pusht": {"backends": ("rapier", "pymunk"), "tasks": "pusht-39", "scheme": CLUSTERED},
+    "pybullet": {"backends": ("pybullet",), "tasks": "pybullet-81", "scheme": STRATIFIED},
 }
-GATE_KINDS = ("point_below", "upper_below", "every_checkpoint_point_below")
 _ID = re.compile(r"^[a-z0-9][a-z0-9.+-]{0,63}$")
 
 
-class ProtocolError(ValueError):
+class ProtocolError(WmauditError, ValueError):
     """A protocol file that cannot be used; the message names the file and the key."""
-
-
-class _Reader:
-    """Typed access to one TOML table that remembers which keys were read."""
-
-    def __init__(self, where: str, table: Any):
-        if not isinstance(table, dict):
-            raise ProtocolError(f"{where}: must be a table")
-        self.where, self.table = where, table
-        self.used: set[str] = set()
-
-    def _get(self, key: str, default: Any = ...) -> Any:
-        self.used.add(key)
-        if key not in self.table:
-            if default is ...:
-                raise ProtocolError(f"{self.where}.{key}: missing")
-            return default
-        return self.table[key]
-
-    def key(self, key: str) -> str:
-        return f"{self.where}.{key}" if self.where else key
-
-    def string(self, key: str, choices: tuple[str, ...] | None = None, default: Any = ...) -> str:
-        value = self._get(key, default)
-        if not isinstance(value, str):
-            raise ProtocolError(f"{self.key(key)}: must be a string")
-        if choices is not None and value not in choices:
-            raise ProtocolError(f"{self.key(key)}: {value!r} is not one of {', '.join(choices)}")
-        return value
-
-    def integer(self, key: str, low: int = 0, high: int = 2**63, default: Any = ...) -> int:
-        value = self._get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-            raise ProtocolError(f"{self.key(key)}: must be an integer in [{low}, {high}], got {value!r}")
-        return value
-
-    def number(self, key: str, low: float = -math.inf, high: float = math.inf, default: Any = ...) -> float:
-        value = self._get(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or not low <= value <= high:
-            raise ProtocolError(f"{self.key(key)}: must be a number in [{low}, {high}], got {value!r}")
-        return float(value)
-
-    def boolean(self, key: str, default: Any = ...) -> bool:
-        value = self._get(key, default)
-        if not isinstance(value, bool):
-            raise ProtocolError(f"{self.key(key)}: must be true or false, got {value!r}")
-        return value
-
-    def integers(self, key: str, low: int = 0, high: int = 2**63, default: Any = ...) -> tuple[int, ...]:
-        value = self._get(key, default)
-        if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high for v in value):
-            raise ProtocolError(f"{self.key(key)}: must be a list of integers in [{low}, {high}]")
-        if len(set(value)) != len(value):
-            raise ProtocolError(f"{self.key(key)}: lists a value twice")
-        return tuple(value)
-
-    def numbers(self, key: str, low: float = -math.inf) -> tuple[float, ...]:
-        value = self._get(key)
-        if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < low for v in value):
-            raise ProtocolError(f"{self.key(key)}: must be a list of finite numbers >= {low}")
-        return tuple(float(v) for v in value)
-
-    def strings(self, key: str, choices: tuple[str, ...] | None = None, default: Any = ...) -> tuple[str, ...]:
-        value = self._get(key, default)
-        if not isinstance(value, list) or any(not isinstance(v, str) for v in value):
-            raise ProtocolError(f"{self.key(key)}: must be a list of strings")
-        for v in value:
-            if choices is not None and v not in choices:
-                raise ProtocolError(f"{self.key(key)}: {v!r} is not one of {', '.join(choices)}")
-        if len(set(value)) != len(value):
-            raise ProtocolError(f"{self.key(key)}: lists a value twice")
-        return tuple(value)
-
-    def table_at(self, key: str) -> _Reader:
-        return _Reader(self.key(key), self._get(key))
-
-    def done(self) -> None:
-        unknown = sorted(set(self.table) - self.used)
-        if unknown:
-            raise ProtocolError(f"{self.key(unknown[0])}: unknown key")
 
 
 @dataclass(frozen=True)
@@ -142,6 +57,19 @@ class Gate:
     kind: str
     comparisons: tuple[str, ...]
     bound: float
+
+
+@dataclass(frozen=True)
+class Splits:
+    """Per bank, in shard order: predictor training ``[0, P)``, calibration ``[P, P + K)`` (both
+    inside router training ``[0, T)``), router validation ``[T, T + V)`` (thresholds only) and
+    predictor validation ``[T, T + Pv)`` (epoch selection)."""
+
+    predictor_training: slice
+    calibration: slice
+    training: slice
+    validation: slice
+    predictor_validation: slice
 
 
 @dataclass(frozen=True)
@@ -202,20 +130,33 @@ class Protocol:
     def upper_level(self) -> float:
         return 1 - self.alpha / self.family_size
 
+    @property
+    def splits(self) -> Splits:
+        p, k = self.predictor_training_states, self.calibration_states
+        t, v = self.training_states, self.validation_states
+        return Splits(slice(0, p), slice(p, p + k), slice(0, t), slice(t, t + v), slice(t, t + self.predictor_validation_states))
+
+    @property
+    def policies_used(self) -> set[str]:
+        """The candidate and every policy a comparison names."""
+        used = {self.router_candidate}
+        for c in self.comparisons:
+            used |= {c.candidate, c.reference}
+        return used
+
+    @property
+    def score_routers(self) -> list[str]:
+        """Score routers to fit (those the comparisons use and those declared in ``router.fit``), candidate first."""
+        used = self.policies_used | set(self.router_fit)
+        ordered = dict.fromkeys([self.router_candidate, *policies.SCORE_ROUTERS])
+        return [p for p in ordered if p in used and p in policies.SCORE_ROUTERS]
+
     def summary(self) -> str:
         primary = [c.name for c in self.comparisons if c.primary]
         return (f"{self.id}: {self.environment}/{self.backend}, {len(self.audit_shards)} audit shard(s) of "
                 f"{self.states_per_shard} states, {len(self.checkpoint_seeds)} checkpoint pairs, {self.scheme} "
                 f"bootstrap ({self.reps} reps, seed {self.bootstrap_seed}), {len(primary)} primary comparison(s), "
                 f"upper quantile {self.upper_level:.6g}, {len(self.gates)} gate(s)")
-
-
-def _model(r: _Reader) -> Model:
-    architecture = r.string("architecture", ("residual-mlp", "token-transformer"))
-    heads = r.integer("heads", 1, 64) if architecture == "token-transformer" else None
-    model = Model(architecture, r.integer("width", 1, 65536), r.integer("layers", 1, 64), heads)
-    r.done()
-    return model
 
 
 def load_protocol(path: str | Path) -> Protocol:
@@ -233,46 +174,71 @@ def load_protocol(path: str | Path) -> Protocol:
 
 
 def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
-    top = _Reader("protocol file", raw)
-    top.where = ""
-    head = top.table_at("protocol")
-    head.where = "protocol"
-    if head.string("format") != FORMAT:
+    top = Node(raw, label="protocol file", error=ProtocolError).object()
+    head = _head(top["protocol"].object())
+    environment = _environment(top["environment"].object())
+    shards = _shards(top["shards"].object(), developing=head["development_from"] is None)
+    rules = ENVIRONMENTS[environment["environment"]]
+    tasks = top["tasks"].object()
+    family = tasks["family"].string((rules["tasks"],))
+    tasks.done()
+    encoder = _encoder(top["encoder"].object())
+    models = _models(top["models"].object())
+    router = _router(top["router"].object())
+    prices = _prices(top["prices"].object())
+    latency = _latency(top["latency"].object())
+    inference = _inference(top["inference"].object(), rules["scheme"])
+    comparisons = _comparisons(top["comparisons"], inference["matched_count_draws"])
+    gates = _gates(top.get("gates", []), [c.name for c in comparisons])
+    top.done()
+    return Protocol(path=path, task_family=family, comparisons=comparisons, gates=gates, latency=latency, **head,
+                    **environment, **shards, **encoder, **models, **router, **prices, **inference)
+
+
+def _head(head: Node) -> dict[str, Any]:
+    if head["format"].string() != FORMAT:
         raise ProtocolError(f"protocol.format: expected {FORMAT!r}")
-    ident = head.string("id")
+    ident = head["id"].string()
     if not _ID.match(ident):
         raise ProtocolError(f"protocol.id: {ident!r} must be lower-case letters, digits, '.', '+' or '-'")
-    description = head.string("description")
-    development_from = head.string("development_from") if "development_from" in head.table else None
+    out = {"id": ident, "description": head["description"].string(),
+           "development_from": head["development_from"].string() if "development_from" in head else None}
     head.done()
+    return out
 
-    def section(name: str) -> _Reader:
-        return _Reader(name, top._get(name))
 
-    env = section("environment")
-    environment = env.string("name", tuple(ENVIRONMENTS))
-    rules = ENVIRONMENTS[environment]
-    backend = env.string("backend", rules["backends"])
-    candidates = env.integer("candidates", 2, 64)
-    horizon = env.integer("horizon", 1, 100_000)
-    regimes = env.strings("regimes", PYBULLET_REGIMES, default=[])
+def _environment(env: Node) -> dict[str, Any]:
+    environment = env["name"].string(tuple(ENVIRONMENTS))
+    out = {"environment": environment, "backend": env["backend"].string(ENVIRONMENTS[environment]["backends"]),
+           "candidates": env["candidates"].integer(2, 64), "horizon": env["horizon"].integer(1, 100_000),
+           "regimes": env.get("regimes", []).strings(PYBULLET_REGIMES)}
     env.done()
-    if environment == "pybullet" and not regimes:
+    if environment == "pybullet" and not out["regimes"]:
         raise ProtocolError("environment.regimes: a PyBullet protocol names its regimes (one bank each)")
-    if environment == "pusht" and regimes:
+    if environment == "pusht" and out["regimes"]:
         raise ProtocolError("environment.regimes: PushT has no regimes")
+    return out
 
-    shards = section("shards")
-    states_per_shard = shards.integer("states_per_shard", 1, 10_000_000)
-    shard_seed = shards.integer("seed")
-    development = shards.integers("development")
-    audit = shards.integers("audit")
-    training = shards.integer("training_states", 0)
-    validation = shards.integer("validation_states", 0)
-    calibration = shards.integer("calibration_states", 0)
-    predictor_validation = shards.integer("predictor_validation_states", 0, default=validation)
-    predictor_training = shards.integer("predictor_training_states", 0, default=max(0, training - calibration))
+
+def _shards(shards: Node, developing: bool) -> dict[str, Any]:
+    training = shards["training_states"].integer(0, 2**63)
+    validation = shards["validation_states"].integer(0, 2**63)
+    calibration = shards["calibration_states"].integer(0, 2**63)
+    out = {
+        "states_per_shard": shards["states_per_shard"].integer(1, 10_000_000), "shard_seed": shards["seed"].integer(0, 2**63),
+        "development_shards": shards["development"].integers(0, 2**63), "audit_shards": shards["audit"].integers(0, 2**63),
+        "training_states": training, "validation_states": validation, "calibration_states": calibration,
+        "predictor_validation_states": shards.get("predictor_validation_states", validation).integer(0, 2**63),
+        "predictor_training_states": shards.get("predictor_training_states", max(0, training - calibration)).integer(0, 2**63),
+    }
     shards.done()
+    _check_splits(out, developing)
+    return out
+
+
+def _check_splits(s: dict[str, Any], developing: bool) -> None:
+    training, validation, calibration = s["training_states"], s["validation_states"], s["calibration_states"]
+    predictor_training, predictor_validation = s["predictor_training_states"], s["predictor_validation_states"]
     if predictor_training + calibration > training:
         raise ProtocolError(
             f"shards.predictor_training_states: predictor training + calibration ({predictor_training + calibration}) "
@@ -280,95 +246,111 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
         )
     if predictor_validation > validation:
         raise ProtocolError(f"shards.predictor_validation_states: more than the {validation} validation states")
-    if development_from is None and (predictor_training == 0 or predictor_validation == 0 or calibration == 0):
+    if developing and (predictor_training == 0 or predictor_validation == 0 or calibration == 0):
         raise ProtocolError("shards.calibration_states: a protocol that develops its own models needs predictor training, "
                             "predictor validation and calibration states")
+    development, audit = s["development_shards"], s["audit_shards"]
     if not audit:
         raise ProtocolError("shards.audit: at least one sealed audit shard")
     if set(development) & set(audit):
         raise ProtocolError(f"shards.audit: shard {sorted(set(development) & set(audit))[0]} is also a development shard")
-    if development_from is None and training + validation > len(development) * states_per_shard:
+    if developing and training + validation > len(development) * s["states_per_shard"]:
         raise ProtocolError(
             f"shards.training_states: training + validation ({training + validation}) "
-            f"exceed the {len(development) * states_per_shard} development states per bank"
+            f"exceed the {len(development) * s['states_per_shard']} development states per bank"
         )
-    if development_from is None and (training == 0 or validation == 0):
+    if developing and (training == 0 or validation == 0):
         raise ProtocolError("shards.training_states: a protocol that develops its own routers needs training and validation states")
 
-    tasks = section("tasks")
-    family = tasks.string("family", (rules["tasks"],))
-    tasks.done()
 
-    enc = section("encoder")
-    encoder = enc.string("name", ("efficientnet-lite0", "dinov2-vits14"))
-    pca_dim = enc.integer("pca_dim", 1, 4096)
-    input_size = enc.integer("input_size", 0, 4096, default=0)  # 0: the encoder's default
+def _encoder(enc: Node) -> dict[str, Any]:
+    out = {"encoder": enc["name"].string(("efficientnet-lite0", "dinov2-vits14")), "pca_dim": enc["pca_dim"].integer(1, 4096),
+           "encoder_input_size": enc.get("input_size", 0).integer(0, 4096)}  # 0: the encoder's default
     enc.done()
+    return out
 
-    models = section("models")
-    medium = _model(models.table_at("medium"))
-    full = _model(models.table_at("full"))
-    checkpoint_seeds = models.integers("checkpoint_seeds")
-    training_setup = {
-        "epochs": models.integer("epochs", 1, 100_000, default=50),
-        "batch_size": models.integer("batch_size", 1, 1 << 20, default=256),
-        "learning_rate": models.number("learning_rate", 1e-9, 10.0, default=1e-3),
-        "weight_decay": models.number("weight_decay", 0.0, 10.0, default=1e-4),
-        "calibrator_alpha": models.number("calibrator_alpha", 0.0, 1e9, default=1.0),
+
+def _model(r: Node) -> Model:
+    r.object()
+    architecture = r["architecture"].string(("residual-mlp", "token-transformer"))
+    heads = r["heads"].integer(1, 64) if architecture == "token-transformer" else None
+    model = Model(architecture, r["width"].integer(1, 65536), r["layers"].integer(1, 64), heads)
+    r.done()
+    return model
+
+
+def _models(models: Node) -> dict[str, Any]:
+    out = {
+        "medium": _model(models["medium"]), "full": _model(models["full"]),
+        "checkpoint_seeds": models["checkpoint_seeds"].integers(0, 2**63),
+        "training": {
+            "epochs": models.get("epochs", 50).integer(1, 100_000),
+            "batch_size": models.get("batch_size", 256).integer(1, 1 << 20),
+            "learning_rate": models.get("learning_rate", 1e-3).finite(1e-9, 10.0),
+            "weight_decay": models.get("weight_decay", 1e-4).finite(0.0, 10.0),
+            "calibrator_alpha": models.get("calibrator_alpha", 1.0).finite(0.0, 1e9),
+        },
     }
     models.done()
-    if not checkpoint_seeds:
+    if not out["checkpoint_seeds"]:
         raise ProtocolError("models.checkpoint_seeds: at least one checkpoint pair")
+    return out
 
-    router = section("router")
-    router_candidate = router.string("candidate", ROUTERS)
-    hidden = router.integers("hidden", 1, 65536)
-    quantiles = router.integer("threshold_quantiles", 0, 100_000)
-    max_iter = router.integer("max_iter", 1, 100_000, default=200)
-    early_stopping = router.boolean("early_stopping", default=True)
-    router_fit = router.strings("fit", ROUTERS, default=[])
+
+def _router(router: Node) -> dict[str, Any]:
+    out = {"router_candidate": router["candidate"].string(ROUTERS), "router_hidden": router["hidden"].integers(1, 65536),
+           "threshold_quantiles": router["threshold_quantiles"].integer(0, 100_000),
+           "router_max_iter": router.get("max_iter", 200).integer(1, 100_000),
+           "router_early_stopping": router.get("early_stopping", True).boolean(),
+           "router_fit": router.get("fit", []).strings(ROUTERS)}
     router.done()
+    return out
 
-    prices = section("prices")
-    grid = prices.numbers("grid", 0.0)
-    primary_price = prices.number("primary", 0.0)
+
+def _prices(prices: Node) -> dict[str, Any]:
+    grid = prices["grid"].numbers(0.0)
+    primary = prices["primary"].finite(0.0)
     prices.done()
     if list(grid) != sorted(set(grid)):
         raise ProtocolError("prices.grid: must be increasing without repeats")
-    if primary_price not in grid:
-        raise ProtocolError(f"prices.primary: {primary_price} is not in prices.grid")
+    if primary not in grid:
+        raise ProtocolError(f"prices.primary: {primary} is not in prices.grid")
+    return {"price_grid": grid, "primary_price": primary}
 
-    lat = section("latency")
-    latency = {
-        "warmups": lat.integer("warmups", 0), "rounds": lat.integer("rounds", 1), "repeats": lat.integer("repeats", 1),
-        "queries": lat.integer("queries", 1), "summary": lat.string("summary", ("median-of-round-medians",)),
-        "sensitivity": lat.string("sensitivity", ("p90",)),
-    }
+
+def _latency(lat: Node) -> dict[str, Any]:
+    out = {"warmups": lat["warmups"].integer(0, 2**63), "rounds": lat["rounds"].integer(1, 2**63),
+           "repeats": lat["repeats"].integer(1, 2**63), "queries": lat["queries"].integer(1, 2**63),
+           "summary": lat["summary"].string(("median-of-round-medians",)), "sensitivity": lat["sensitivity"].string(("p90",))}
     lat.done()
+    return out
 
-    inf = section("inference")
-    scheme = inf.string("scheme", (rules["scheme"],))
-    reps = inf.integer("reps", 1, 10_000_000)
-    bootstrap_seed = inf.integer("seed")
-    interval = inf.numbers("interval", 0.0)
+
+def _inference(inf: Node, scheme: str) -> dict[str, Any]:
+    out: dict[str, Any] = {"scheme": inf["scheme"].string((scheme,)), "reps": inf["reps"].integer(1, 10_000_000),
+                           "bootstrap_seed": inf["seed"].integer(0, 2**63)}
+    interval = inf["interval"].numbers(0.0)
     if len(interval) != 2 or not 0 <= interval[0] <= interval[1] <= 1:
         raise ProtocolError("inference.interval: must be [low, high] with 0 <= low <= high <= 1")
-    alpha = inf.number("alpha", 1e-12, 0.5)
-    correction = inf.string("correction", ("bonferroni", "none"))
-    crossed = inf.boolean("crossed_sensitivity")
-    draws = inf.integer("matched_count_draws", 0, 10_000_000)
+    out |= {"interval": (interval[0], interval[1]), "alpha": inf["alpha"].finite(1e-12, 0.5),
+            "correction": inf["correction"].string(("bonferroni", "none")),
+            "crossed_sensitivity": inf["crossed_sensitivity"].boolean(),
+            "matched_count_draws": inf["matched_count_draws"].integer(0, 10_000_000)}
     inf.done()
+    return out
 
-    comparisons = []
-    raw_comparisons = top._get("comparisons")
-    if not isinstance(raw_comparisons, list) or not raw_comparisons:
+
+def _comparisons(entries: Node, draws: int) -> tuple[Comparison, ...]:
+    if not isinstance(entries.value, list) or not entries.value:
         raise ProtocolError("comparisons: needs at least one [[comparisons]] entry")
-    for k, entry in enumerate(raw_comparisons):
-        c = _Reader(f"comparisons[{k}]", entry)
-        comparison = Comparison(c.string("name"), c.string("candidate", POLICIES), c.string("reference", POLICIES), c.boolean("primary"))
+    comparisons = []
+    for c in entries.items():
+        c.object()
+        comparison = Comparison(c["name"].string(), c["candidate"].string(POLICIES), c["reference"].string(POLICIES),
+                                c["primary"].boolean())
         c.done()
         if comparison.candidate == comparison.reference:
-            raise ProtocolError(f"comparisons[{k}].reference: compares {comparison.candidate!r} with itself")
+            raise ProtocolError(f"{c.where}.reference: compares {comparison.candidate!r} with itself")
         comparisons.append(comparison)
     names = [c.name for c in comparisons]
     if len(set(names)) != len(names):
@@ -377,28 +359,17 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
         raise ProtocolError("comparisons: at least one comparison must be primary")
     if draws == 0 and any("matched-random" in (c.candidate, c.reference) for c in comparisons):
         raise ProtocolError("inference.matched_count_draws: a matched-random comparison needs draws")
+    return tuple(comparisons)
 
+
+def _gates(entries: Node, names: list[str]) -> tuple[Gate, ...]:
     gates = []
-    for k, entry in enumerate(top._get("gates", [])):
-        g = _Reader(f"gates[{k}]", entry)
-        gate = Gate(g.string("name"), g.string("kind", GATE_KINDS), g.strings("comparisons"), g.number("bound"))
+    for g in entries.items():
+        g.object()
+        gate = Gate(g["name"].string(), g["kind"].string(GATE_KINDS), g["comparisons"].strings(), g["bound"].finite())
         g.done()
         for name in gate.comparisons:
             if name not in names:
-                raise ProtocolError(f"gates[{k}].comparisons: {name!r} is not a declared comparison")
+                raise ProtocolError(f"{g.where}.comparisons: {name!r} is not a declared comparison")
         gates.append(gate)
-    top.done()
-
-    return Protocol(
-        path=path, id=ident, description=description, development_from=development_from,
-        environment=environment, backend=backend, candidates=candidates, horizon=horizon, regimes=regimes,
-        states_per_shard=states_per_shard, shard_seed=shard_seed, development_shards=development, audit_shards=audit,
-        training_states=training, validation_states=validation, calibration_states=calibration,
-        predictor_training_states=predictor_training, predictor_validation_states=predictor_validation,
-        task_family=family, encoder=encoder, pca_dim=pca_dim, encoder_input_size=input_size, medium=medium, full=full,
-        checkpoint_seeds=checkpoint_seeds, training=training_setup, router_candidate=router_candidate, router_hidden=hidden,
-        router_max_iter=max_iter, router_early_stopping=early_stopping, router_fit=router_fit, threshold_quantiles=quantiles, price_grid=grid, primary_price=primary_price, latency=latency,
-        scheme=scheme, reps=reps, bootstrap_seed=bootstrap_seed, interval=(interval[0], interval[1]), alpha=alpha,
-        correction=correction, crossed_sensitivity=crossed, matched_count_draws=draws,
-        comparisons=tuple(comparisons), gates=tuple(gates),
-    )
+    return tuple(gates)

@@ -18,26 +18,27 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import wmaudit
+from wmaudit._core import __version__
 from wmaudit._files import sha256_file, write_text_atomically
+from wmaudit.errors import WmauditError
 
 FORMAT = "wmaudit-seal/1"
 OUTPUT_MARKER = "sealed-by.json"
 
 
-class SealError(RuntimeError):
+class SealError(WmauditError, RuntimeError):
     """The seal does not hold: the message names the artifact that changed."""
 
 
 def code_fingerprint() -> dict[str, str]:
     """The installed package's version and a SHA-256 over its source and extension files."""
-    root = Path(wmaudit.__file__).resolve().parent
+    root = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted(p for p in root.rglob("*") if p.is_file() and p.suffix in {".py", ".pyi", ".so", ".pyd"}):
         if "__pycache__" in path.parts:
             continue
         digest.update(path.relative_to(root).as_posix().encode() + b"\0" + sha256_file(path).encode() + b"\n")
-    return {"package": "wmaudit", "version": wmaudit.__version__, "sources_sha256": digest.hexdigest()}
+    return {"package": "wmaudit", "version": __version__, "sources_sha256": digest.hexdigest()}
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,6 @@ action is an absolute agent target; each control step runs 10 substeps of PD con
 from __future__ import annotations
 
 from importlib import metadata
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray

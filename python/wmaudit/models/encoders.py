@@ -71,6 +71,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from wmaudit.errors import WmauditError
+
 try:
     import timm
     import torch
@@ -110,7 +112,7 @@ _DINOV2_PATCH = 14
 _DINOV2_DIM = 384
 
 
-class EncoderWeightsError(ValueError):
+class EncoderWeightsError(WmauditError, ValueError):
     """A weights file is missing, unreadable, or does not fit the architecture (one line, naming
     the path and the first offending key)."""
 

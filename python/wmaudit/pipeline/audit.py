@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,11 +25,12 @@ from wmaudit._files import write_text_atomically
 from wmaudit.adapters import Adapter
 from wmaudit.linalg import PCA, Ridge
 from wmaudit.pipeline.data import BankArrays
-from wmaudit.pipeline.develop import margin_scores, needed_policies, router_rows
 from wmaudit.pipeline.evaluate import ModelView, latents, model_view, true_losses
+from wmaudit.pipeline.interface_rows import margin_scores, router_rows
 from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol
 from wmaudit.routing import interfaces, routers
+from wmaudit.routing.policies import MARGIN_ROUTER
 from wmaudit.stats import mask_digest, replay_thresholds
 
 
@@ -53,55 +55,81 @@ def profile_names(adapter: Adapter) -> list[str]:
 
 def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: Mapping[str, Any], banks: list[BankArrays],
           out: Path, log: Log, device: str | None = None) -> dict[str, Any]:
-    from wmaudit.models.predictors import FrozenPredictor
-
     hashes = sealed_hashes(seal_record)
     develop = json.loads((develop_dir / "develop.json").read_text())
     pca = PCA.from_dict(_load_json(develop_dir / "pca.json", hashes["develop/pca.json"]))
     projection = None
     if "develop/projection.json" in hashes:
         projection = interfaces.StateProjection.from_dict(_load_json(develop_dir / "projection.json", hashes["develop/projection.json"]))
+    frozen = Frozen(develop_dir, hashes, develop["routers"], projection, device)
     lat = [latents(adapter, pca, b) for b in banks]
     realized = [true_losses(adapter, b) for b in banks]
-    used = needed_policies(protocol)
-    wanted: list[str] = develop["routers"]
-    thresholds = seal_record["thresholds"]
-
-    columns: dict[str, list[NDArray[Any]]] = {"regret_medium": [], "regret_full": []}
-    for policy in wanted:
-        columns[f"score.{policy}"] = []
-    if "medium-margin-router" in used:
-        columns["score.medium-margin-router"] = []
     masks: list[dict[str, Any]] = []
     per_seed: dict[int, dict[str, NDArray[Any]]] = {}
     for seed in protocol.checkpoint_seeds:
-        view: dict[str, list[ModelView]] = {}
-        for capacity in ("medium", "full"):
-            name = f"models/{capacity}-{seed}.pt"
-            predictor = FrozenPredictor.load(develop_dir / name, hashes[f"develop/{name}"], device)
-            calibrator = Ridge.from_dict(_load_json(develop_dir / f"calibrators/{capacity}-{seed}.json",
-                                                    hashes[f"develop/calibrators/{capacity}-{seed}.json"]))
-            view[capacity] = [model_view(adapter, predictor, calibrator, one, b, r) for one, b, r in zip(lat, banks, realized)]
-        scores: dict[str, NDArray[np.float32]] = {}
-        for policy in wanted:
-            name = f"routers/{policy}-{seed}.pkl"
-            model = routers.load_router(develop_dir / name, hashes[f"develop/{name}"])
-            scores[policy] = np.concatenate([routers.scores(model, router_rows(policy, adapter, one, m, projection, slice(None)))
-                                             for one, m in zip(lat, view["medium"])])
-        if "medium-margin-router" in used:
-            scores["medium-margin-router"] = np.concatenate([margin_scores(m) for m in view["medium"]])
-        per_seed[seed] = {"regret_medium": np.concatenate([m.regret.ravel() for m in view["medium"]]),
-                          "regret_full": np.concatenate([f.regret.ravel() for f in view["full"]]),
-                          **{f"score.{p}": s for p, s in scores.items()}}
-        for entry in thresholds:
-            if entry["checkpoint"] != seed or entry["policy"] not in scores:
+        per_seed[seed] = _score_checkpoint(protocol, adapter, frozen, seed, lat, banks, realized)
+        for entry in seal_record["thresholds"]:
+            policy = entry["policy"]
+            if entry["checkpoint"] != seed or f"score.{policy}" not in per_seed[seed]:
                 continue
-            mask = replay_thresholds(scores[entry["policy"]], entry["threshold"])
+            mask = replay_thresholds(per_seed[seed][f"score.{policy}"], entry["threshold"])
             masks.append({**entry, "escalations": int(mask.sum()), "rows": int(mask.size), "mask_sha256": mask_digest(mask)})
         log(f"audit: checkpoint pair {seed}: Medium regret {per_seed[seed]['regret_medium'].mean():.5f}, "
             f"Full regret {per_seed[seed]['regret_full'].mean():.5f}")
+    table = _rows_table(protocol, adapter, banks, per_seed)
+    out.mkdir(parents=True, exist_ok=True)
+    table.write_parquet(out / "rows.parquet")
+    record = {"format": "wmaudit-audit/1", "protocol": protocol.id, "rows": table.height,
+              "banks": [{"name": b.name, "regime": b.regime, "states": b.states, "shards_sha256": list(b.shard_sha256)} for b in banks],
+              "masks": masks}
+    write_text_atomically(out / "audit.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
+    return record
 
-    # Canonical order: bank, checkpoint, state, task.
+
+@dataclass(frozen=True)
+class Frozen:
+    """Where the sealed development's models, calibrators and routers are, and their sealed hashes."""
+
+    develop_dir: Path
+    hashes: Mapping[str, str]
+    routers: list[str]
+    projection: interfaces.StateProjection | None
+    device: str | None
+
+    def view(self, adapter: Adapter, capacity: str, seed: int, lat: list[Any], banks: list[BankArrays],
+             realized: list[NDArray[np.float64]]) -> list[ModelView]:
+        from wmaudit.models.predictors import FrozenPredictor
+
+        name = f"models/{capacity}-{seed}.pt"
+        predictor = FrozenPredictor.load(self.develop_dir / name, self.hashes[f"develop/{name}"], self.device)
+        calibration = f"calibrators/{capacity}-{seed}.json"
+        calibrator = Ridge.from_dict(_load_json(self.develop_dir / calibration, self.hashes[f"develop/{calibration}"]))
+        return [model_view(adapter, predictor, calibrator, one, b, r) for one, b, r in zip(lat, banks, realized)]
+
+    def router(self, policy: str, seed: int) -> Any:
+        name = f"routers/{policy}-{seed}.pkl"
+        return routers.load_router(self.develop_dir / name, self.hashes[f"develop/{name}"])
+
+
+def _score_checkpoint(protocol: Protocol, adapter: Adapter, frozen: Frozen, seed: int, lat: list[Any], banks: list[BankArrays],
+                      realized: list[NDArray[np.float64]]) -> dict[str, NDArray[Any]]:
+    """Both regrets and every router's float32 score for one checkpoint pair, bank after bank."""
+    medium = frozen.view(adapter, "medium", seed, lat, banks, realized)
+    full = frozen.view(adapter, "full", seed, lat, banks, realized)
+    out = {"regret_medium": np.concatenate([m.regret.ravel() for m in medium]),
+           "regret_full": np.concatenate([f.regret.ravel() for f in full])}
+    for policy in frozen.routers:
+        model = frozen.router(policy, seed)
+        out[f"score.{policy}"] = np.concatenate([routers.scores(model, router_rows(policy, adapter, one, m, frozen.projection, slice(None)))
+                                                 for one, m in zip(lat, medium)])
+    if MARGIN_ROUTER in protocol.policies_used:
+        out[f"score.{MARGIN_ROUTER}"] = np.concatenate([margin_scores(m) for m in medium])
+    return out
+
+
+def _rows_table(protocol: Protocol, adapter: Adapter, banks: list[BankArrays],
+                per_seed: Mapping[int, Mapping[str, NDArray[Any]]]) -> pl.DataFrame:
+    """The rows in the release's canonical order: bank, checkpoint, state, task."""
     tasks = len(adapter.family.tasks)
     frames = []
     profiles = profile_names(adapter)
@@ -118,11 +146,4 @@ def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: 
                 **block,
             }))
         at += rows
-    table = pl.concat(frames)
-    out.mkdir(parents=True, exist_ok=True)
-    table.write_parquet(out / "rows.parquet")
-    record = {"format": "wmaudit-audit/1", "protocol": protocol.id, "rows": table.height,
-              "banks": [{"name": b.name, "regime": b.regime, "states": b.states, "shards_sha256": list(b.shard_sha256)} for b in banks],
-              "masks": masks}
-    write_text_atomically(out / "audit.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
-    return record
+    return pl.concat(frames)

@@ -1,12 +1,8 @@
 """The develop stage: everything the seal freezes, fit on development states only.
 
-Per bank, the development states (shard order) are split as the protocol declares::
-
-    [0, P)                 predictor training        (P = predictor_training_states)
-    [P, P + K)             calibration               (K = calibration_states)
-    [0, T)                 router training           (T = training_states; holds the two above)
-    [T, T + V)             router validation          (V = validation_states; thresholds only)
-    [T, T + Pv)            predictor validation       (epoch selection)
+Per bank, the development states (shard order) are split as the protocol declares
+(:class:`wmaudit.protocol.Splits`): predictor training, calibration (both inside router
+training), router validation (thresholds only) and predictor validation (epoch selection).
 
 Then: PCA of the encoder features (training states), three checkpoint pairs of Medium/Full
 predictors, their capacity-specific ridge calibrators (calibration states), the current-state
@@ -18,7 +14,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,42 +26,15 @@ from wmaudit.adapters import Adapter
 from wmaudit.linalg import PCA, Ridge
 from wmaudit.pipeline.data import BankArrays
 from wmaudit.pipeline.evaluate import Latents, ModelView, calibrator_inputs, latents, model_view, predicted_latents, true_losses
+from wmaudit.pipeline.interface_rows import margin_scores, router_rows
 from wmaudit.pipeline.log import Log
-from wmaudit.protocol import Protocol
+from wmaudit.protocol import Protocol, Splits
 from wmaudit.routing import interfaces, routers
-from wmaudit.routing.policies import SCORE_ROUTERS, path_costs, paths
-from wmaudit.stats import select_threshold, serialize_threshold
+from wmaudit.routing.policies import MARGIN_ROUTER, SCORE_ROUTERS, path_costs, paths
+from wmaudit.stats import rate_matched_threshold, select_threshold
 
 ARCHITECTURES = {"residual-mlp": "residual-mlp", "token-transformer": "residual-transformer"}
 CAPACITIES = ("medium", "full")
-
-
-@dataclass(frozen=True)
-class Split:
-    predictor_training: slice
-    calibration: slice
-    training: slice
-    validation: slice
-    predictor_validation: slice
-
-
-def split(protocol: Protocol) -> Split:
-    p, k = protocol.predictor_training_states, protocol.calibration_states
-    t, v = protocol.training_states, protocol.validation_states
-    return Split(slice(0, p), slice(p, p + k), slice(0, t), slice(t, t + v), slice(t, t + protocol.predictor_validation_states))
-
-
-def needed_policies(protocol: Protocol) -> set[str]:
-    used = {protocol.router_candidate}
-    for c in protocol.comparisons:
-        used |= {c.candidate, c.reference}
-    return used
-
-
-def needed_routers(protocol: Protocol) -> list[str]:
-    """Score routers to fit, candidate first."""
-    used = needed_policies(protocol) | set(protocol.router_fit)
-    return [p for p in dict.fromkeys([protocol.router_candidate, *SCORE_ROUTERS]) if p in used and p in SCORE_ROUTERS]
 
 
 def predictor_spec(protocol: Protocol, adapter: Adapter, capacity: str) -> Any:
@@ -95,43 +64,31 @@ def _transitions(lat: list[Latents], rows: slice) -> Any:
     return PredictorData(z=_concat(z), a=_concat(a), z_next=_concat(z_next), context=ctx if ctx.shape[1] else None)
 
 
-def interface_inputs(interface: interfaces.Interface, adapter: Adapter, lat: Latents, medium: ModelView | None,
-                     tasks: slice = slice(None)) -> dict[str, NDArray[np.float64]]:
-    """Exactly the groups ``interface`` declares — nothing else is handed over — for ``tasks``."""
-    available: dict[str, Any] = {"task": adapter.family.descriptors[tasks]}
-    if "medium_consequence" in interface.groups:
-        assert medium is not None
-        available["medium_consequence"] = medium.consequence
-        available["medium_losses"] = medium.losses[:, :, tasks]
-    if "current_latent" in interface.groups:
-        available["current_latent"] = lat.z
-        available["candidate_actions"] = lat.actions
-    if adapter.context_dim:
-        available["context"] = lat.context
-    return available
+@dataclass
+class Development:
+    """What develop fits, in memory, and the frozen artifacts written so far (name → SHA-256)."""
 
+    protocol: Protocol
+    adapter: Adapter
+    banks: list[BankArrays]
+    out: Path
+    log: Log
+    device: str | None
+    splits: Splits
+    artifacts: dict[str, str] = field(default_factory=dict)
+    lat: list[Latents] = field(default_factory=list)
+    views: dict[tuple[str, int], list[ModelView]] = field(default_factory=dict)
+    predictors: dict[tuple[str, int], Any] = field(default_factory=dict)
+    calibrators: dict[tuple[str, int], Ridge] = field(default_factory=dict)
+    models: list[dict[str, Any]] = field(default_factory=list)
+    projection: interfaces.StateProjection | None = None
+    routers: dict[tuple[str, int], Any] = field(default_factory=dict)
 
-def router_rows(policy: str, adapter: Adapter, lat: Latents, medium: ModelView,
-                projection: interfaces.StateProjection | None, states: slice) -> NDArray[np.float64]:
-    interface = interfaces.INTERFACES[SCORE_ROUTERS[policy]]
-    sub, view = lat.take(states), medium.take(states)
-    inputs = interface_inputs(interface, adapter, sub, view)
-    return interfaces.build_rows(interface, inputs, states=sub.z.shape[0], projection=projection)
-
-
-def margin_scores(medium: ModelView) -> NDArray[np.float32]:
-    """Medium-margin router score: the negated margin (escalate the least decisive rows)."""
-    return (-interfaces.medium_margin(medium.losses)).astype(np.float32)
-
-
-def rate_matched_threshold(scores: NDArray[np.float32], escalations: int) -> str:
-    """A threshold under which at most ``escalations`` rows (exactly, barring ties) score above it."""
-    if escalations <= 0:
-        return serialize_threshold(np.float32(np.inf))
-    if escalations >= scores.size:
-        return serialize_threshold(np.float32(-np.inf))
-    ordered = np.sort(scores)[::-1]
-    return serialize_threshold(ordered[escalations])
+    def save_json(self, name: str, record: Any) -> None:
+        path = self.out / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomically(path, json.dumps(record, indent=2, sort_keys=True) + "\n")
+        self.artifacts[name] = sha256_file(path)
 
 
 def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encoder_record: Mapping[str, Any], out: Path,
@@ -139,148 +96,147 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     """Fit and freeze everything into ``out`` (a staging directory); returns the record."""
     import torch
 
-    from wmaudit.models.predictors import FrozenPredictor, macs_per_candidate, parameter_count, save_checkpoint, train_predictor
-    from wmaudit.models.predictors import build_predictor as build
-
-    s = split(protocol)
+    need = protocol.training_states + protocol.validation_states
     for bank in banks:
-        need = protocol.training_states + protocol.validation_states
         if bank.states < need:
             raise ValueError(f"bank {bank.name}: {bank.states} development states, the splits need {need}")
-    artifacts: dict[str, str] = {}
-
-    def save_json(name: str, record: Any) -> None:
-        path = out / name
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomically(path, json.dumps(record, indent=2, sort_keys=True) + "\n")
-        artifacts[name] = sha256_file(path)
-
-    # Latents: PCA fit on the training states' observations only (base and candidate outcomes).
-    train_features = _concat([b.features[s.training].reshape(-1, b.features.shape[2]) for b in banks]).astype(np.float64)
-    pca = PCA(protocol.pca_dim).fit(train_features)
-    save_json("pca.json", pca.to_dict())
-    lat = [latents(adapter, pca, b) for b in banks]
-    realized = [true_losses(adapter, b) for b in banks]
-    log(f"develop: PCA {train_features.shape[1]} → {protocol.pca_dim} on {train_features.shape[0]} training-state observations")
-
-    # Predictors and calibrators, one pair per checkpoint seed.
-    train_rows, val_rows = _transitions(lat, s.predictor_training), _transitions(lat, s.predictor_validation)
-    views: dict[tuple[str, int], list[ModelView]] = {}
-    frozen_models: dict[tuple[str, int], Any] = {}
-    calibrators: dict[tuple[str, int], Ridge] = {}
-    models: list[dict[str, Any]] = []
-    setup = protocol.training
-    (out / "models").mkdir(parents=True, exist_ok=True)
-    (out / "calibrators").mkdir(parents=True, exist_ok=True)
+    d = Development(protocol, adapter, banks, out, log, device, protocol.splits)
+    _fit_latents(d)
     for capacity in CAPACITIES:
-        spec = predictor_spec(protocol, adapter, capacity)
-        params = parameter_count(build(spec))
-        models.append({"capacity": capacity, "architecture": spec.architecture, "spec": spec.to_dict(), "parameters": params,
-                       "macs_per_candidate": macs_per_candidate(spec), "checkpoints": list(protocol.checkpoint_seeds)})
-        for seed in protocol.checkpoint_seeds:
-            bar = iter(log.bar(range(setup["epochs"]), f"{capacity} seed {seed}"))
-
-            def tick(epoch: int, train_mse: float, val_mse: float) -> None:
-                next(bar, None)
-
-            ckpt = train_predictor(spec, train_rows, val_rows, seed=seed, epochs=setup["epochs"], batch_size=setup["batch_size"],
-                                   lr=setup["learning_rate"], weight_decay=setup["weight_decay"], device=device, progress=tick)
-            name = f"models/{capacity}-{seed}.pt"
-            artifacts[name] = save_checkpoint(ckpt, out / name)
-            frozen = FrozenPredictor(ckpt, device)
-            # Calibrator: ridge from [predicted latent, current latent] to the physical consequence.
-            x = _concat([calibrator_inputs(predicted_latents(frozen, one.take(s.calibration)), one.z[s.calibration])
-                         for one in lat])
-            y = _concat([adapter.encode(b.outcomes[s.calibration], b.base[s.calibration]).reshape(-1, len(adapter.consequence_fields))
-                         for b in banks])
-            calibrator = Ridge(setup["calibrator_alpha"]).fit(x, y)
-            save_json(f"calibrators/{capacity}-{seed}.json", calibrator.to_dict())
-            frozen_models[(capacity, seed)], calibrators[(capacity, seed)] = frozen, calibrator
-            views[(capacity, seed)] = [model_view(adapter, frozen, calibrator, one, b, r) for one, b, r in zip(lat, banks, realized)]
-            log(f"develop: {capacity} seed {seed}: epoch {ckpt.selected_epoch} selected (validation MSE "
-                f"{ckpt.selected_validation_mse:.4g}), {params:,} parameters")
-
-    # Score routers on training rows, per checkpoint pair; the current-state projection first.
-    wanted = needed_routers(protocol)
-    projection = None
-    block = interfaces.prediction_block_dim(protocol.candidates, len(adapter.consequence_fields))
-    if "current-state-actions-router" in wanted:
-        projection = interfaces.StateProjection(block).fit(
-            _concat([one.z[s.training] for one in lat]), _concat([one.actions[s.training] for one in lat]))
-        save_json("projection.json", projection.to_dict())
-    (out / "routers").mkdir(parents=True, exist_ok=True)
-    fitted: dict[tuple[str, int], Any] = {}
-    for seed in protocol.checkpoint_seeds:
-        medium, full = views[("medium", seed)], views[("full", seed)]
-        target = _concat([(m.regret[s.training] - f.regret[s.training]).ravel() for m, f in zip(medium, full)])
-        for policy in wanted:
-            x = _concat([router_rows(policy, adapter, one, m, projection, s.training) for one, m in zip(lat, medium)])
-            model = routers.fit_router(x, target, hidden=protocol.router_hidden, seed=seed, max_iter=protocol.router_max_iter,
-                                       early_stopping=protocol.router_early_stopping)
-            name = f"routers/{policy}-{seed}.pkl"
-            artifacts[name] = routers.save_router(model, out / name)
-            fitted[(policy, seed)] = model
-            log(f"develop: router {policy} seed {seed} fit on {x.shape[0]:,} training rows × {x.shape[1]} features")
-
-    # Latency ledger of the real components.
+        _fit_capacity(d, capacity)
+    _fit_routers(d)
     from wmaudit.pipeline.timing import measure_components
 
-    ledger = measure_components(protocol, adapter, banks, lat, views, frozen_models, calibrators, fitted, projection,
-                                s.validation, log)
+    ledger = measure_components(protocol, adapter, banks, d.lat, d.views, d.predictors, d.calibrators, d.routers,
+                                d.projection, d.splits.validation, log)
     ledger.save(out / "latency.json")
-    artifacts["latency.json"] = sha256_file(out / "latency.json")
+    d.artifacts["latency.json"] = sha256_file(out / "latency.json")
     components = {str(seed): _components(ledger, seed) for seed in protocol.checkpoint_seeds}
-
-    # Thresholds on validation rows only.
-    thresholds: list[dict[str, Any]] = []
-    validation_summary: list[dict[str, Any]] = []
-    for seed in protocol.checkpoint_seeds:
-        medium, full = views[("medium", seed)], views[("full", seed)]
-        lm = _concat([m.regret[s.validation].ravel() for m in medium])
-        lf = _concat([f.regret[s.validation].ravel() for f in full])
-        scores = {policy: routers.scores(fitted[(policy, seed)], _concat(
-            [router_rows(policy, adapter, one, m, projection, s.validation) for one, m in zip(lat, medium)]))
-            for policy in wanted}
-        margin = _concat([margin_scores(m.take(s.validation)) for m in medium])
-        for price in protocol.price_grid:
-            chosen: dict[str, Any] = {}
-            for policy in wanted:
-                default, escalated = path_costs(lm, lf, paths(policy, components[str(seed)]), price)
-                pick = select_threshold(scores[policy], escalated, default, quantiles=protocol.threshold_quantiles)
-                chosen[policy] = pick
-                thresholds.append({"policy": policy, "checkpoint": seed, "price": price, "threshold": pick.threshold,
-                                   "validation_cost": pick.cost, "validation_escalations": pick.escalations, "rows": pick.rows})
-            if "medium-margin-router" in needed_policies(protocol):
-                target_count = chosen[protocol.router_candidate].escalations
-                text = rate_matched_threshold(margin, target_count)
-                thresholds.append({"policy": "medium-margin-router", "checkpoint": seed, "price": price, "threshold": text,
-                                   "validation_cost": None, "validation_escalations": int((margin > np.float32(text)).sum()),
-                                   "rows": int(margin.size)})
-        validation_summary.append({"checkpoint": seed, "regret_medium": float(lm.mean()), "regret_full": float(lf.mean())})
-    save_json("thresholds.json", thresholds)
-
+    thresholds, validation_summary = _choose_thresholds(d, components)
+    d.save_json("thresholds.json", thresholds)
     record = {
         "format": "wmaudit-develop/1",
         "protocol": protocol.id,
         "encoder": dict(encoder_record),
-        "splits": {k: [v.start, v.stop] for k, v in vars(s).items()},
+        "splits": {k: [v.start, v.stop] for k, v in vars(d.splits).items()},
         "banks": [{"name": b.name, "regime": b.regime, "states": b.states, "shards_sha256": list(b.shard_sha256)} for b in banks],
-        "models": models,
-        "routers": wanted,
+        "models": d.models,
+        "routers": protocol.score_routers,
         "latency": components,
         "validation": validation_summary,
-        "artifacts": artifacts,
+        "artifacts": d.artifacts,
         "torch": torch.__version__,
     }
     write_text_atomically(out / "develop.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
     return record
 
 
+def _fit_latents(d: Development) -> None:
+    """PCA fit on the training states' observations only (base and candidate outcomes)."""
+    training = d.splits.training
+    train_features = _concat([b.features[training].reshape(-1, b.features.shape[2]) for b in d.banks]).astype(np.float64)
+    pca = PCA(d.protocol.pca_dim).fit(train_features)
+    d.save_json("pca.json", pca.to_dict())
+    d.lat = [latents(d.adapter, pca, b) for b in d.banks]
+    d.log(f"develop: PCA {train_features.shape[1]} → {d.protocol.pca_dim} on {train_features.shape[0]} training-state observations")
+
+
+def _fit_capacity(d: Development, capacity: str) -> None:
+    """One predictor per checkpoint seed and its ridge calibrator, from ``[predicted latent,
+    current latent]`` to the physical consequence."""
+    from wmaudit.models.predictors import FrozenPredictor, macs_per_candidate, parameter_count, save_checkpoint, train_predictor
+    from wmaudit.models.predictors import build_predictor as build
+
+    s, setup, protocol, adapter = d.splits, d.protocol.training, d.protocol, d.adapter
+    train_rows, val_rows = _transitions(d.lat, s.predictor_training), _transitions(d.lat, s.predictor_validation)
+    realized = [true_losses(adapter, b) for b in d.banks]
+    spec = predictor_spec(protocol, adapter, capacity)
+    params = parameter_count(build(spec))
+    d.models.append({"capacity": capacity, "architecture": spec.architecture, "spec": spec.to_dict(), "parameters": params,
+                     "macs_per_candidate": macs_per_candidate(spec), "checkpoints": list(protocol.checkpoint_seeds)})
+    (d.out / "models").mkdir(parents=True, exist_ok=True)
+    (d.out / "calibrators").mkdir(parents=True, exist_ok=True)
+    for seed in protocol.checkpoint_seeds:
+        bar = iter(d.log.bar(range(setup["epochs"]), f"{capacity} seed {seed}"))
+
+        def tick(epoch: int, train_mse: float, val_mse: float) -> None:
+            next(bar, None)
+
+        ckpt = train_predictor(spec, train_rows, val_rows, seed=seed, epochs=setup["epochs"], batch_size=setup["batch_size"],
+                               lr=setup["learning_rate"], weight_decay=setup["weight_decay"], device=d.device, progress=tick)
+        name = f"models/{capacity}-{seed}.pt"
+        d.artifacts[name] = save_checkpoint(ckpt, d.out / name)
+        frozen = FrozenPredictor(ckpt, d.device)
+        x = _concat([calibrator_inputs(predicted_latents(frozen, one.take(s.calibration)), one.z[s.calibration]) for one in d.lat])
+        y = _concat([adapter.encode(b.outcomes[s.calibration], b.base[s.calibration]).reshape(-1, len(adapter.consequence_fields))
+                     for b in d.banks])
+        calibrator = Ridge(setup["calibrator_alpha"]).fit(x, y)
+        d.save_json(f"calibrators/{capacity}-{seed}.json", calibrator.to_dict())
+        d.predictors[(capacity, seed)], d.calibrators[(capacity, seed)] = frozen, calibrator
+        d.views[(capacity, seed)] = [model_view(adapter, frozen, calibrator, one, b, r) for one, b, r in zip(d.lat, d.banks, realized)]
+        d.log(f"develop: {capacity} seed {seed}: epoch {ckpt.selected_epoch} selected (validation MSE "
+              f"{ckpt.selected_validation_mse:.4g}), {params:,} parameters")
+
+
+def _fit_routers(d: Development) -> None:
+    """Score routers on training rows, per checkpoint pair; the current-state projection first."""
+    wanted, training = d.protocol.score_routers, d.splits.training
+    block = interfaces.prediction_block_dim(d.protocol.candidates, len(d.adapter.consequence_fields))
+    if "current-state-actions-router" in wanted:
+        d.projection = interfaces.StateProjection(block).fit(
+            _concat([one.z[training] for one in d.lat]), _concat([one.actions[training] for one in d.lat]))
+        d.save_json("projection.json", d.projection.to_dict())
+    (d.out / "routers").mkdir(parents=True, exist_ok=True)
+    for seed in d.protocol.checkpoint_seeds:
+        medium, full = d.views[("medium", seed)], d.views[("full", seed)]
+        target = _concat([(m.regret[training] - f.regret[training]).ravel() for m, f in zip(medium, full)])
+        for policy in wanted:
+            x = _concat([router_rows(policy, d.adapter, one, m, d.projection, training) for one, m in zip(d.lat, medium)])
+            model = routers.fit_router(x, target, hidden=d.protocol.router_hidden, seed=seed, max_iter=d.protocol.router_max_iter,
+                                       early_stopping=d.protocol.router_early_stopping)
+            name = f"routers/{policy}-{seed}.pkl"
+            d.artifacts[name] = routers.save_router(model, d.out / name)
+            d.routers[(policy, seed)] = model
+            d.log(f"develop: router {policy} seed {seed} fit on {x.shape[0]:,} training rows × {x.shape[1]} features")
+
+
+def _choose_thresholds(d: Development, components: Mapping[str, Mapping[str, float]]
+                       ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Every router's threshold per checkpoint pair and price, on validation rows only; the
+    Medium-margin router is matched to the candidate's validation escalation count."""
+    protocol, validation = d.protocol, d.splits.validation
+    thresholds: list[dict[str, Any]] = []
+    summary: list[dict[str, Any]] = []
+    for seed in protocol.checkpoint_seeds:
+        medium, full = d.views[("medium", seed)], d.views[("full", seed)]
+        lm = _concat([m.regret[validation].ravel() for m in medium])
+        lf = _concat([f.regret[validation].ravel() for f in full])
+        scores = {policy: routers.scores(d.routers[(policy, seed)], _concat(
+            [router_rows(policy, d.adapter, one, m, d.projection, validation) for one, m in zip(d.lat, medium)]))
+            for policy in protocol.score_routers}
+        margin = _concat([margin_scores(m.take(validation)) for m in medium])
+        for price in protocol.price_grid:
+            chosen: dict[str, Any] = {}
+            for policy in protocol.score_routers:
+                default, escalated = path_costs(lm, lf, paths(policy, components[str(seed)]), price)
+                pick = select_threshold(scores[policy], escalated, default, quantiles=protocol.threshold_quantiles)
+                chosen[policy] = pick
+                thresholds.append({"policy": policy, "checkpoint": seed, "price": price, "threshold": pick.threshold,
+                                   "validation_cost": pick.cost, "validation_escalations": pick.escalations, "rows": pick.rows})
+            if MARGIN_ROUTER in protocol.policies_used:
+                text = rate_matched_threshold(margin, chosen[protocol.router_candidate].escalations)
+                thresholds.append({"policy": MARGIN_ROUTER, "checkpoint": seed, "price": price, "threshold": text,
+                                   "validation_cost": None, "validation_escalations": int((margin > np.float32(text)).sum()),
+                                   "rows": int(margin.size)})
+        summary.append({"checkpoint": seed, "regret_medium": float(lm.mean()), "regret_full": float(lf.mean())})
+    return thresholds, summary
+
+
 def _components(ledger: Any, seed: int) -> dict[str, float]:
     c = ledger.components
     out = {"medium": c[f"medium/{seed}"].median_ms, "full": c[f"full/{seed}"].median_ms, "task": c["task"].median_ms,
            "margin": c["margin"].median_ms}
-    for policy, interface in SCORE_ROUTERS.items():
+    for interface in SCORE_ROUTERS.values():
         key = f"router:{interface}/{seed}"
         if key in c:
             out[f"router:{interface}"] = c[key].median_ms

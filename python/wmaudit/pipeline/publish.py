@@ -15,10 +15,12 @@ import numpy as np
 import polars as pl
 
 from wmaudit._files import sha256_file
-from wmaudit.pipeline.infer import THRESHOLD_POLICIES, Audit, PricedPolicies
+from wmaudit.pipeline.audit_rows import AuditRows, PricedPolicies
+from wmaudit.pipeline.infer import compared_policies
 from wmaudit.protocol import Protocol
-from wmaudit.release import ComparisonSpec, FixedPolicy, GateSpec, ThresholdPolicy, write_release
-from wmaudit.routing.policies import KINDS
+from wmaudit.release.write import ComparisonSpec, FixedPolicy, GateSpec, ThresholdPolicy, write_release
+from wmaudit.routing.policies import THRESHOLD_POLICIES
+from wmaudit.stats.bootstrap import CROSSED
 
 
 def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256: str) -> Path:
@@ -26,12 +28,11 @@ def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256:
     audit_record = json.loads((run_dir / "audit" / "audit.json").read_text())
     develop = json.loads((run_dir / "develop" / "develop.json").read_text())
     thresholds = json.loads((run_dir / "develop" / "thresholds.json").read_text())
-    banks = [(b["name"], int(b["states"])) for b in audit_record["banks"]]
-    tasks = int(rows["task"].to_numpy().max()) + 1
-    audit = Audit(protocol, rows, banks, tasks)
+    audit = AuditRows.read(protocol, rows, audit_record)
+    banks, tasks = audit.banks, audit.tasks
     price = protocol.primary_price
     by_key = {(t["policy"], int(t["checkpoint"]), float(t["price"])): t["threshold"] for t in thresholds}
-    policies = sorted({c.candidate for c in protocol.comparisons} | {c.reference for c in protocol.comparisons}, key=list(KINDS).index)
+    policies = compared_policies(protocol)
     priced = PricedPolicies(audit, price, by_key, develop["latency"], policies, protocol.router_candidate)
 
     columns: dict[str, np.ndarray] = {"regret_medium": audit.lm, "regret_full": audit.lf}
@@ -52,7 +53,7 @@ def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256:
         family = protocol.family_size if c.primary else 1
         schemes = [(c.name, protocol.scheme)]
         if protocol.crossed_sensitivity:  # released too, so verify recomputes the sensitivity quantiles
-            schemes.append((f"{c.name}.crossed", "crossed-seed-state"))
+            schemes.append((f"{c.name}.crossed", CROSSED))
         comparisons += [ComparisonSpec(name, c.candidate, c.reference, scheme, protocol.bootstrap_seed, protocol.reps,
                                        protocol.interval, protocol.alpha, family) for name, scheme in schemes]
     gates = [GateSpec(f"{g.name}.{name}", name, g.kind, g.bound) for g in protocol.gates for name in g.comparisons]

@@ -31,17 +31,19 @@ from typing import Any
 
 import polars as pl
 
+from wmaudit._core import RNG_IDENTITY
 from wmaudit._files import sha256_file, write_text_atomically
 from wmaudit.adapters import adapter as make_adapter
 from wmaudit.banks import state_seed
 from wmaudit.pipeline import STAGES, data
 from wmaudit.pipeline.log import Log
+from wmaudit.errors import WmauditError
 from wmaudit.protocol import Protocol, load_protocol
-from wmaudit.seal import SealError, Threshold, check_seal, claim_outputs, write_seal
+from wmaudit.routing.policies import THRESHOLD_POLICIES
+from wmaudit.seal import SealError, Threshold, check_seal, claim_outputs, code_fingerprint, write_seal
 
 
-
-class RunError(RuntimeError):
+class RunError(WmauditError, RuntimeError):
     """A run that cannot go on; the message names the file or stage."""
 
 
@@ -150,12 +152,10 @@ class Run:
                 "state_seeds_sha256": hashlib.sha256(json.dumps(seeds).encode()).hexdigest()}
 
     def bootstrap_record(self) -> dict[str, Any]:
-        import wmaudit
-
         p = self.protocol
         return {"scheme": p.scheme, "reps": p.reps, "seed": p.bootstrap_seed, "interval": list(p.interval), "alpha": p.alpha,
                 "correction": p.correction, "family_size": p.family_size, "crossed_sensitivity": p.crossed_sensitivity,
-                "matched_count_draws": p.matched_count_draws, "rng": wmaudit.RNG_IDENTITY}
+                "matched_count_draws": p.matched_count_draws, "rng": RNG_IDENTITY}
 
     def thresholds(self) -> list[dict[str, Any]]:
         return json.loads((self.dir / "develop" / "thresholds.json").read_text())  # type: ignore[no-any-return]
@@ -173,8 +173,7 @@ class Run:
         if self.protocol.development_from is not None:
             self._copy_development(protocol_sha)
             return
-        inputs = {"protocol_sha256": protocol_sha, "encoder": self.encoder_record(),
-                  "code": __import__("wmaudit.seal", fromlist=["code_fingerprint"]).code_fingerprint()}
+        inputs = {"protocol_sha256": protocol_sha, "encoder": self.encoder_record(), "code": code_fingerprint()}
         if (self.dir / "seal.json").exists():
             if not self.up_to_date("develop", inputs):
                 self.log("develop: sealed run; not redeveloped (the seal stage checks every frozen artifact)")
@@ -212,13 +211,10 @@ class Run:
         if list(self.protocol.checkpoint_seeds) != seeds:
             raise RunError(f"{self.protocol.path}: models.checkpoint_seeds {list(self.protocol.checkpoint_seeds)} differ from "
                            f"the development's {seeds}")
-        from wmaudit.pipeline.develop import needed_policies
-        from wmaudit.routing.policies import SCORE_ROUTERS
-
         thresholds = json.loads((source / "develop" / "thresholds.json").read_text())
         have = {(t["policy"], int(t["checkpoint"]), float(t["price"])) for t in thresholds}
-        for policy in sorted(needed_policies(self.protocol)):
-            if policy not in SCORE_ROUTERS and policy != "medium-margin-router":
+        for policy in sorted(self.protocol.policies_used):
+            if policy not in THRESHOLD_POLICIES:
                 continue
             for seed in self.protocol.checkpoint_seeds:
                 for price in self.protocol.price_grid:

@@ -25,8 +25,8 @@ from wmaudit.adapters import Adapter
 from wmaudit.latency import Component, Ledger, measure
 from wmaudit.linalg import Ridge
 from wmaudit.pipeline.data import BankArrays
-from wmaudit.pipeline.develop import interface_inputs
 from wmaudit.pipeline.evaluate import Latents, ModelView, calibrator_inputs
+from wmaudit.pipeline.interface_rows import interface_inputs
 from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol
 from wmaudit.routing import interfaces

@@ -1,6 +1,8 @@
-"""What a release's statistics are computed from: the rows table, escalation masks, routed
-costs, per-bank difference arrays, bootstraps and gates. The writer records these numbers
-and ``verify`` recomputes them, both through this module and the Rust core."""
+"""What a release's statistics are computed from: the rows table, routed costs, per-bank
+difference arrays and the statistics a gate reads. The writer records these numbers and
+``verify`` recomputes them, both through this module, the shared rules (scheme dispatch in
+:func:`wmaudit.stats.bootstrap`, mask replay in :func:`wmaudit.stats.replay_per_checkpoint`,
+gates in :mod:`wmaudit.gates`) and the Rust core; inference uses the same functions."""
 
 from __future__ import annotations
 
@@ -10,8 +12,8 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from wmaudit.release.manifest import KEY_COLUMNS, Comparison, Gate, ManifestError
-from wmaudit.stats import bootstrap_clustered, bootstrap_crossed, bootstrap_stratified, replay_thresholds
+from wmaudit.gates import GateStatistics
+from wmaudit.release.manifest import KEY_COLUMNS, ManifestError
 from wmaudit.stats.bootstrap import BootstrapResult
 
 
@@ -49,27 +51,6 @@ def value_column(rows: pl.DataFrame, name: str, dtype: type) -> NDArray:
     return values
 
 
-def escalation_mask(
-    scores: NDArray[np.float32], threshold: str | Sequence[str], checkpoint: NDArray[np.int64] | None = None
-) -> NDArray[np.bool_]:
-    """``score > float32(threshold)``; a per-checkpoint list applies entry ``r`` to the rows whose
-    ``checkpoint`` is ``r``."""
-    if isinstance(threshold, str):
-        return replay_thresholds(scores, threshold)
-    if checkpoint is None:
-        raise ValueError("escalation_mask: per-checkpoint thresholds need the checkpoint column")
-    mask = np.zeros(scores.shape, dtype=np.bool_)
-    for r, text in enumerate(threshold):
-        rows = checkpoint == r
-        mask[rows] = replay_thresholds(np.ascontiguousarray(scores[rows]), text)
-    return mask
-
-
-def routed_cost(mask: NDArray[np.bool_], escalated: NDArray[np.float64], default: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Per-row cost of a threshold router: the escalated path where it escalates."""
-    return np.where(mask, escalated, default)
-
-
 def difference_banks(
     candidate: NDArray[np.float64], reference: NDArray[np.float64], banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int
 ) -> list[NDArray[np.float64]]:
@@ -83,25 +64,16 @@ def difference_banks(
     return out
 
 
-def run_comparison(c: Comparison, banks: list[NDArray[np.float64]]) -> BootstrapResult:
-    if c.scheme == "state-clustered":
-        if len(banks) != 1:
-            raise ManifestError(f"comparison {c.name}: the state-clustered scheme takes one bank, the design has {len(banks)}")
-        return bootstrap_clustered(
-            banks[0], reps=c.reps, seed=c.seed, interval=c.interval, alpha=c.alpha, family_size=c.family_size
-        )
-    scheme = bootstrap_stratified if c.scheme == "bank-stratified" else bootstrap_crossed
-    return scheme(banks, reps=c.reps, seed=c.seed, interval=c.interval, alpha=c.alpha, family_size=c.family_size)
-
-
 def checkpoint_points(banks: list[NDArray[np.float64]]) -> list[float]:
     """Per checkpoint: the mean over banks of the task-then-state mean of ``D``."""
     return [float(np.mean([b[r].mean(axis=1).mean() for b in banks])) for r in range(banks[0].shape[0])]
 
 
-def gate_passes(gate: Gate, result: BootstrapResult, banks: list[NDArray[np.float64]]) -> bool:
-    if gate.kind == "point_below":
-        return result.point < gate.bound
-    if gate.kind == "upper_below":
-        return result.upper < gate.bound
-    return all(p < gate.bound for p in checkpoint_points(banks))
+def bank_points(banks: list[NDArray[np.float64]]) -> list[float]:
+    """Per bank: the task-, state- then checkpoint-averaged mean of ``D``."""
+    return [float(b.mean(axis=2).mean(axis=1).mean()) for b in banks]
+
+
+def gate_statistics(result: BootstrapResult, banks: list[NDArray[np.float64]]) -> GateStatistics:
+    """What a gate reads of a comparison: its point, upper bound and checkpoint-pair points."""
+    return GateStatistics(result.point, result.upper, checkpoint_points(banks))

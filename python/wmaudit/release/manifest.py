@@ -15,6 +15,10 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+from wmaudit.errors import WmauditError
+from wmaudit.gates import GATE_KINDS
+from wmaudit.stats.bootstrap import SCHEMES
+
 FORMAT = "wmaudit-release/1"
 MAX_MANIFEST_BYTES = 16 * 2**20
 MAX_FILES = 64
@@ -22,14 +26,12 @@ MAX_FILE_BYTES = 8 * 2**30
 MAX_ENTRIES = 10_000
 # reps × states a comparison may ask verify to draw (about a minute of work on two cores).
 MAX_RESAMPLED_INDICES = 5 * 10**10
-SCHEMES = ("state-clustered", "bank-stratified", "crossed-seed-state")
-GATE_KINDS = ("point_below", "upper_below", "every_checkpoint_point_below")
 KEY_COLUMNS = ("bank", "checkpoint", "state", "task")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,127}$")
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
-class ManifestError(ValueError):
+class ManifestError(WmauditError, ValueError):
     """The manifest (or a file it names) cannot be used; the message names the field."""
 
 

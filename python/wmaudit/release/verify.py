@@ -15,11 +15,15 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from wmaudit import RNG_IDENTITY
+from wmaudit._core import RNG_IDENTITY
+from wmaudit._files import sha256_file
+from wmaudit.gates import passes
 from wmaudit.release import compute
 from wmaudit.release.manifest import Manifest, ManifestError, load_manifest, safe_path
-from wmaudit._files import sha256_file
+from wmaudit.routing.policies import routed_cost
 from wmaudit.stats import mask_digest
+from wmaudit.stats.bootstrap import BootstrapResult, bootstrap
+from wmaudit.stats.thresholds import replay_per_checkpoint
 
 
 @dataclass(frozen=True)
@@ -85,20 +89,25 @@ def verify(path: str | os.PathLike[str]) -> VerifyReport:
         report.add("rows keys", "complete design in canonical order", str(err), ok=False)
         return report
     report.add("rows keys", f"{rows.height} rows", f"{rows.height} rows", ok=True)
+    costs = _check_policies(m, rows, report)
+    results = _check_comparisons(m, costs, report)
+    _check_gates(m, results, report)
+    return report
 
+
+def _check_policies(m: Manifest, rows: pl.DataFrame, report: VerifyReport) -> dict[str, np.ndarray]:
+    """Replay every router's mask and routed cost; returns each policy's released cost column."""
     costs: dict[str, np.ndarray] = {}
     for p in m.policies:
         try:
             released = compute.value_column(rows, p.cost, np.float64)
             if p.score is not None and p.threshold is not None and p.escalated is not None and p.default is not None:
-                mask = compute.escalation_mask(
-                    compute.value_column(rows, p.score, np.float32), p.threshold, rows["checkpoint"].cast(pl.Int64).to_numpy()
-                )
+                mask = replay_per_checkpoint(compute.value_column(rows, p.score, np.float32), p.threshold,
+                                             rows["checkpoint"].cast(pl.Int64).to_numpy())
                 report.add(f"policy {p.name} mask sha256", p.mask_sha256, mask_digest(mask))
                 report.add(f"policy {p.name} escalations", p.escalations, int(mask.sum()))
-                routed = compute.routed_cost(
-                    mask, compute.value_column(rows, p.escalated, np.float64), compute.value_column(rows, p.default, np.float64)
-                )
+                routed = routed_cost(mask, compute.value_column(rows, p.escalated, np.float64),
+                                     compute.value_column(rows, p.default, np.float64))
                 same = bool(np.array_equal(routed.view(np.uint64), released.view(np.uint64)))
                 differing = int(np.sum(routed.view(np.uint64) != released.view(np.uint64)))
                 report.add(f"policy {p.name} cost", f"column {p.cost}", "identical" if same else f"{differing} rows differ", ok=same)
@@ -107,7 +116,12 @@ def verify(path: str | os.PathLike[str]) -> VerifyReport:
             costs[p.name] = released
         except (ManifestError, ValueError, TypeError) as err:
             report.add(f"policy {p.name}", "recomputable", str(err), ok=False)
+    return costs
 
+
+def _check_comparisons(
+    m: Manifest, costs: dict[str, np.ndarray], report: VerifyReport
+) -> dict[str, tuple[BootstrapResult, list[np.ndarray]]]:
     results = {}
     for c in m.comparisons:
         if c.candidate not in costs or c.reference not in costs:
@@ -117,20 +131,23 @@ def verify(path: str | os.PathLike[str]) -> VerifyReport:
             continue
         diff = compute.difference_banks(costs[c.candidate], costs[c.reference], m.banks, m.checkpoints, m.tasks)
         try:
-            result = compute.run_comparison(c, diff)
+            result = bootstrap(c.scheme, diff, reps=c.reps, seed=c.seed, interval=c.interval, alpha=c.alpha,
+                               family_size=c.family_size)
         except (ManifestError, ValueError, TypeError) as err:
-            report.add(f"comparison {c.name}", "recomputable", str(err), ok=False)
+            report.add(f"comparison {c.name}", "recomputable", f"comparison {c.name}: {err}", ok=False)
             continue
         if not report.add(f"comparison {c.name} scheme", c.scheme, result.scheme):
             continue
         for key in ("point", "low", "high", "upper"):
             report.add(f"comparison {c.name} {key}", repr(c.recorded[key]), repr(getattr(result, key)))
         results[c.name] = (result, diff)
+    return results
 
+
+def _check_gates(m: Manifest, results: dict[str, tuple[BootstrapResult, list[np.ndarray]]], report: VerifyReport) -> None:
     for g in m.gates:
         if g.comparison not in results:
             report.add(f"gate {g.name}", g.verdict, "not recomputable (its comparison failed)", ok=False)
             continue
-        passes = compute.gate_passes(g, *results[g.comparison])
-        report.add(f"gate {g.name} ({g.kind} {g.bound!r})", g.verdict, "pass" if passes else "fail")
-    return report
+        ok = passes(g.kind, g.bound, compute.gate_statistics(*results[g.comparison]))
+        report.add(f"gate {g.name} ({g.kind} {g.bound!r})", g.verdict, "pass" if ok else "fail")

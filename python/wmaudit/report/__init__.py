@@ -9,7 +9,6 @@ replaced only after the new one is complete, and is left untouched when anything
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tempfile
@@ -18,15 +17,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from wmaudit.errors import WmauditError
 from wmaudit.report.figures import FIGURES, render_figures
-from wmaudit.report.markdown import FORMAT, ResultsError, check_results, render_markdown
+from wmaudit.report.markdown import render_markdown
 from wmaudit.report.wording import FORBIDDEN_PHRASES, conclusions, find_forbidden
+from wmaudit.results import FORMAT, ResultsError, check_results, read_results
 
 REPORT_FILE = "report.md"
 FIGURE_DIR = "figures"
 
 
-class ReportError(RuntimeError):
+class ReportError(WmauditError, RuntimeError):
     """The report could not be written (the existing one, if any, is unchanged)."""
 
 
@@ -40,16 +41,8 @@ class ReportPaths:
 
 
 def load_results(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read ``results.json`` and check it; raises :class:`ResultsError` naming the file."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise ResultsError(f"{path}: {exc}") from None
-    try:
-        check_results(data)
-    except ResultsError as exc:
-        raise ResultsError(f"{path}: {exc}") from None
-    return data  # type: ignore[no-any-return]
+    """Read ``results.json`` and check it (:func:`wmaudit.results.read_results`)."""
+    return read_results(path)
 
 
 def _is_replaceable(out: Path) -> bool:

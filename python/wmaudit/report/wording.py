@@ -1,7 +1,7 @@
 """Conclusions worded from the recorded numbers, within the protocol's claim guardrails.
 
 Every sentence here is derived from a ``wmaudit-results/1`` mapping (already checked by
-:func:`wmaudit.report.markdown.check_results`): which policies the candidate is slower than,
+:func:`wmaudit.results.check_results`): which policies the candidate is slower than,
 which capacity wins where, whether a gap remains to the clairvoyant bound, which gates passed.
 The protocol's "Claim guardrails" table lists wording that the evidence does not support;
 :data:`FORBIDDEN_PHRASES` holds it (and a few neighbours), and :func:`find_forbidden` is what
@@ -29,6 +29,10 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from typing import Any
+
+from wmaudit.gates import KINDS as GATE_CRITERIA
+from wmaudit.gates import GateStatistics
+from wmaudit.gates import verdict as gate_verdict
 
 FORBIDDEN_PHRASES: tuple[str, ...] = (
     # "The router saves compute."
@@ -190,32 +194,20 @@ def gate_is_primary(results: Mapping[str, Any], gate: Mapping[str, Any]) -> bool
     return False
 
 
-GATE_KINDS = {
-    "upper_below": "one-sided upper bound below",
-    "point_below": "point estimate below",
-    "every_checkpoint_point_below": "every checkpoint-pair point below",
-}
-
-
 def recompute_gate(results: Mapping[str, Any], gate: Mapping[str, Any]) -> str | None:
-    """The verdict the recorded statistics imply (strict ``<``, as the release verifier), or
-    ``None`` when they do not determine one (no checkpoint rows for ``every_checkpoint_point_below``)."""
-    bound = float(gate["bound"])
-    ok = True
+    """The verdict the recorded statistics imply (:func:`wmaudit.gates.verdict`, as inference and
+    the release verifier decide it), or ``None`` when they do not determine one (a listed
+    comparison is missing, or ``every_checkpoint_point_below`` has no checkpoint rows)."""
+    statistics = []
     for name in gate["comparisons"]:
         c = comparison(results, name)
         if c is None:
             return None
-        if gate["kind"] == "upper_below":
-            ok = ok and float(c["upper"]) < bound
-        elif gate["kind"] == "point_below":
-            ok = ok and float(c["point"]) < bound
-        else:
-            rows = c["per_checkpoint"]
-            if not rows:
-                return None
-            ok = ok and all(float(r["point"]) < bound for r in rows)
-    return "pass" if ok else "fail"
+        points = [float(row["point"]) for row in c["per_checkpoint"]]
+        if gate["kind"] == "every_checkpoint_point_below" and not points:
+            return None
+        statistics.append(GateStatistics(float(c["point"]), float(c["upper"]), points))
+    return gate_verdict(gate["kind"], float(gate["bound"]), statistics)
 
 
 def failed_gates(results: Mapping[str, Any]) -> list[Mapping[str, Any]]:
@@ -241,7 +233,7 @@ def gate_sentences(results: Mapping[str, Any]) -> list[str]:
         names = join([_comparison_text(results, str(n)) for n in g["comparisons"]])
         role = "Primary gate" if gate_is_primary(results, g) else "Gate"
         detail = str(g.get("detail") or "").strip().rstrip(".")
-        sentence = (f"{role} {g['name']} ({GATE_KINDS[g['kind']]} {bound(g['bound'])} for {names}): "
+        sentence = (f"{role} {g['name']} ({GATE_CRITERIA[g['kind']]} {bound(g['bound'])} for {names}): "
                     f"recorded verdict {g['verdict']}")
         out.append(sentence + (f" ({detail})." if detail else "."))
         again = recompute_gate(results, g)

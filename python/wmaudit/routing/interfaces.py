@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from sklearn.preprocessing import StandardScaler
 
 from wmaudit.linalg import PCA
+from wmaudit.errors import WmauditError
 
 FORBIDDEN_GROUPS = frozenset(
     {"simulator_state", "true_future", "future_latent", "realized_losses", "regret", "oracle_action", "full_prediction",
@@ -35,7 +36,7 @@ FORBIDDEN_GROUPS = frozenset(
 ALLOWED_GROUPS = frozenset({"task", "context", "medium_consequence", "medium_losses", "current_latent", "candidate_actions"})
 
 
-class InformationRestrictionError(ValueError):
+class InformationRestrictionError(WmauditError, ValueError):
     """An interface was offered, or asked for, an input it may not see."""
 
 

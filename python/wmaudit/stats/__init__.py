@@ -1,19 +1,32 @@
 """Statistics of the audit: bootstraps, the matched-count benchmark, threshold replay."""
 
 from wmaudit.stats.benchmark import MatchedCountResult, matched_count_benchmark
-from wmaudit.stats.bootstrap import BootstrapResult, bootstrap_clustered, bootstrap_crossed, bootstrap_stratified
+from wmaudit.stats.bootstrap import (
+    PRIMARY_SCHEMES,
+    SCHEMES,
+    BootstrapResult,
+    bootstrap,
+    bootstrap_clustered,
+    bootstrap_crossed,
+    bootstrap_stratified,
+)
 from wmaudit.stats.thresholds import (
     Divergence,
     ThresholdSelection,
     mask_digest,
+    rate_matched_threshold,
     replay_divergence,
+    replay_per_checkpoint,
     replay_thresholds,
     select_threshold,
     serialize_threshold,
 )
 
 __all__ = [
+    "PRIMARY_SCHEMES",
+    "SCHEMES",
     "BootstrapResult",
+    "bootstrap",
     "Divergence",
     "MatchedCountResult",
     "bootstrap_clustered",
@@ -21,7 +34,9 @@ __all__ = [
     "bootstrap_stratified",
     "mask_digest",
     "matched_count_benchmark",
+    "rate_matched_threshold",
     "replay_divergence",
+    "replay_per_checkpoint",
     "replay_thresholds",
     "select_threshold",
     "serialize_threshold",

@@ -17,6 +17,13 @@ from wmaudit import _core
 from wmaudit.stats._inputs import as_bank_list, as_count, as_float64, as_interval, as_level, as_seed
 
 DEFAULT_INTERVAL = (0.025, 0.975)
+CLUSTERED, STRATIFIED, CROSSED = "state-clustered", "bank-stratified", "crossed-seed-state"
+#: Every scheme's name, as results, releases and protocols spell it (the core reports the same).
+SCHEMES = (CLUSTERED, STRATIFIED, CROSSED)
+#: Schemes a protocol may declare as primary; the crossed one is a sensitivity only.
+PRIMARY_SCHEMES = (CLUSTERED, STRATIFIED)
+#: The command line's short names.
+SHORT_NAMES = {"clustered": CLUSTERED, "stratified": STRATIFIED, "crossed": CROSSED}
 
 
 @dataclass(frozen=True)
@@ -136,3 +143,28 @@ def bootstrap_crossed(
     all banks, and within a bank one state-index vector is shared by the sampled seeds.
     """
     return _bank_scheme("crossed", banks, reps, seed, interval, alpha, family_size, keep_replicates)
+
+
+def bootstrap(
+    scheme: str,
+    banks: Sequence[ArrayLike],
+    *,
+    reps: int = 20_000,
+    seed: int,
+    interval: tuple[float, float] = DEFAULT_INTERVAL,
+    alpha: float = 0.05,
+    family_size: int = 1,
+    keep_replicates: bool = False,
+) -> BootstrapResult:
+    """The bootstrap named ``scheme`` (one of :data:`SCHEMES`) over ``banks``: the one dispatch
+    that inference, releases, ``verify`` and the command line share. The state-clustered scheme
+    takes exactly one bank."""
+    if scheme == CLUSTERED:
+        if len(banks) != 1:
+            raise ValueError(f"scheme: {CLUSTERED} takes one bank, got {len(banks)}")
+        return bootstrap_clustered(banks[0], reps=reps, seed=seed, interval=interval, alpha=alpha,
+                                   family_size=family_size, keep_replicates=keep_replicates)
+    if scheme not in (STRATIFIED, CROSSED):
+        raise ValueError(f"scheme: {scheme!r} is not one of {', '.join(SCHEMES)}")
+    kind = "stratified" if scheme == STRATIFIED else "crossed"
+    return _bank_scheme(kind, banks, reps, seed, interval, alpha, family_size, keep_replicates)

@@ -95,6 +95,38 @@ def replay_thresholds(scores: ArrayLike, thresholds: str | Sequence[str]) -> NDA
     return _core.replay_thresholds(s, as_thresholds("thresholds", thresholds, s.size))
 
 
+def replay_per_checkpoint(
+    scores: ArrayLike, thresholds: str | Sequence[str], checkpoint: ArrayLike | None = None
+) -> NDArray[np.bool_]:
+    """The escalation mask of a router with one threshold string per checkpoint pair:
+    ``thresholds[r]`` replays on the rows whose ``checkpoint`` is ``r``. A single string applies
+    to every row (and needs no checkpoint column)."""
+    if isinstance(thresholds, str):
+        return replay_thresholds(scores, thresholds)
+    if checkpoint is None:
+        raise ValueError("checkpoint: per-checkpoint thresholds need the checkpoint column")
+    s = as_float32_scores("scores", scores)
+    index = np.asarray(checkpoint)
+    if index.shape != s.shape:
+        raise ValueError(f"checkpoint: shape {index.shape} differs from the scores {s.shape}")
+    mask = np.zeros(s.shape, dtype=np.bool_)
+    for r, text in enumerate(thresholds):
+        rows = index == r
+        mask[rows] = replay_thresholds(np.ascontiguousarray(s[rows]), text)
+    return mask
+
+
+def rate_matched_threshold(scores: ArrayLike, escalations: int) -> str:
+    """A threshold under which at most ``escalations`` rows (exactly, barring ties) score above
+    it: how the Medium-margin router is matched to the candidate's validation escalation count."""
+    s = as_float32_scores("scores", scores)
+    if escalations <= 0:
+        return serialize_threshold(np.float32(np.inf))
+    if escalations >= s.size:
+        return serialize_threshold(np.float32(-np.inf))
+    return serialize_threshold(np.sort(s)[::-1][escalations])
+
+
 def replay_divergence(scores: ArrayLike, thresholds: str | Sequence[str]) -> Divergence:
     """Score–threshold equalities and decisions the float64 path would flip."""
     s = as_float32_scores("scores", scores)

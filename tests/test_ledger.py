@@ -1,10 +1,23 @@
-"""The decision ledger's prices and the latency measurement protocol."""
+"""The decision ledger (``wmaudit.routing.policies``: the code the pipeline prices with) and the
+latency measurement protocol."""
 
 import numpy as np
 import pytest
 
 from wmaudit.latency import Ledger, measure
-from wmaudit.prices import Latencies, clairvoyant_cost, fixed_cost, net_benefit, sequential_cost
+from wmaudit.routing.policies import (
+    POLICIES,
+    THRESHOLD_POLICIES,
+    Latencies,
+    clairvoyant_cost,
+    component_totals,
+    fixed_cost,
+    net_benefit,
+    path_costs,
+    paths,
+    policy_cost,
+    sequential_cost,
+)
 
 LAT = Latencies(medium=0.3, full=0.9, sequential=0.364, escalation=0.9)
 
@@ -31,6 +44,63 @@ def test_clairvoyant_bound_is_below_every_policy():
     for mask in (np.zeros(500, bool), np.ones(500, bool), rng.random(500) < 0.5):
         assert np.all(bound <= sequential_cost(lm, lf, mask, LAT, 0.01) + 1e-15)
     assert np.all(bound <= fixed_cost(lm, LAT.medium, 0.01)) and np.all(bound <= fixed_cost(lf, LAT.full, 0.01))
+
+
+COMPONENTS = {"medium": 0.25, "full": 0.5, "task": 0.03125, "margin": 0.0078125, "router:prediction": 0.0625,
+              "router:task-only": 0.046875, "router:current-state-actions": 0.0546875}
+
+
+def test_component_totals_are_the_ledger_of_the_prediction_router():
+    totals = component_totals(COMPONENTS)
+    c_m, c_f = 0.25 + 0.03125, 0.5 + 0.03125
+    assert totals == {"medium": c_m, "full": c_f, "sequential": c_m + 0.0625, "escalation": c_f,
+                      "kappa": c_m + 0.0625 + c_f - c_f}
+    p = paths("prediction-router", COMPONENTS)
+    assert (p.default_ms, p.escalated_ms) == (totals["sequential"], totals["sequential"] + totals["escalation"])
+
+
+@pytest.mark.parametrize("policy,default_ms,escalated_ms", [
+    ("fixed-medium", 0.28125, 0.53125),
+    ("fixed-full", 0.28125, 0.53125),
+    ("matched-random", 0.28125, 0.53125),
+    ("clairvoyant", 0.28125, 0.53125),
+    ("prediction-router", 0.28125 + 0.0625, 0.28125 + 0.0625 + 0.53125),
+    ("medium-margin-router", 0.28125 + 0.0078125, 0.28125 + 0.0078125 + 0.53125),
+    ("task-only-router", 0.046875 + 0.28125, 0.046875 + 0.53125),
+    ("current-state-actions-router", 0.0546875 + 0.28125, 0.0546875 + 0.53125),
+])
+def test_every_policy_has_its_two_priced_paths(policy, default_ms, escalated_ms):
+    p = paths(policy, COMPONENTS)
+    assert (p.default_ms, p.escalated_ms) == (default_ms, escalated_ms)
+    lm, lf = np.array([0.5, 0.125, 0.25]), np.array([0.25, 0.375, 0.25])
+    default, escalated = path_costs(lm, lf, p, 0.01)
+    np.testing.assert_array_equal(default, lm + 0.01 * default_ms)
+    np.testing.assert_array_equal(escalated, lf + 0.01 * escalated_ms)
+    mask = np.array([True, False, True])
+    cost = policy_cost(policy, default, escalated, mask=mask, rate=0.25)
+    expected = {"fixed-medium": default, "fixed-full": escalated, "clairvoyant": np.minimum(default, escalated),
+                "matched-random": 0.25 * escalated + 0.75 * default}.get(policy, np.where(mask, escalated, default))
+    np.testing.assert_array_equal(cost, expected)
+    assert (policy in THRESHOLD_POLICIES) == POLICIES[policy].thresholded
+
+
+def test_routers_need_their_mask_and_random_its_rate():
+    with pytest.raises(ValueError, match="needs an escalation mask"):
+        policy_cost("prediction-router", np.zeros(2), np.ones(2))
+    with pytest.raises(ValueError, match="escalation rate"):
+        policy_cost("matched-random", np.zeros(2), np.ones(2))
+    with pytest.raises(ValueError, match="unknown policy"):
+        paths("oracle", COMPONENTS)
+
+
+def test_the_old_prices_module_still_imports_with_a_deprecation_warning():
+    import importlib
+    import sys
+
+    sys.modules.pop("wmaudit.prices", None)
+    with pytest.warns(DeprecationWarning, match="wmaudit.routing.policies"):
+        prices = importlib.import_module("wmaudit.prices")
+    assert prices.sequential_cost is sequential_cost and prices.Latencies is Latencies
 
 
 @pytest.mark.parametrize("call,words", [
