@@ -36,7 +36,7 @@ def assert_same_bits(result, point, replicates, **levels):
 def test_clustered_matches_reference(effects, reps, seed):
     result = wmaudit.bootstrap_clustered(effects, reps=reps, seed=seed, keep_replicates=True)
     assert_same_bits(result, ref.state_effects(effects).mean(), ref.clustered_replicates(effects, reps, seed))
-    assert (result.scheme, result.rng, result.reps, result.seed) == ("state-clustered", "numpy-pcg64", reps, seed)
+    assert (result.scheme, result.rng_algorithm, result.reps, result.seed) == ("state-clustered", "numpy-pcg64", reps, seed)
 
 
 def test_clustered_levels_and_chunked_reference():

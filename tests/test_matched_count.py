@@ -20,7 +20,7 @@ def check(medium, full, counts, draws, seed, candidate):
     summary = ref.matched_count_summary(want, candidate)
     assert result.expected_cost == summary["expected_cost"]
     assert result.tail_fraction == summary["tail_fraction"]
-    assert (result.draws, result.seed, result.rng) == (draws, seed, "numpy-pcg64")
+    assert (result.draws, result.seed, result.rng_algorithm) == (draws, seed, "numpy-pcg64")
     return result
 
 

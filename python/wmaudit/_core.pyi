@@ -1,4 +1,9 @@
-"""Type stubs of the compiled core (crates/wmaudit-py). Call the wrappers in wmaudit.stats."""
+"""Type stubs of the compiled core (crates/wmaudit-py). Call the wrappers in wmaudit.stats.
+
+Every seeded function takes ``seed`` (recorded as given) and an optional ``pool``: the four mixed
+words of a NumPy ``SeedSequence`` (``SeedSequence.pool``), from which the generator starts instead
+of ``SeedSequence(seed)`` (how spawn keys reach the core).
+"""
 
 from typing import Any
 
@@ -24,6 +29,7 @@ def bootstrap_clustered(
     alpha: float,
     family_size: int,
     keep_replicates: bool,
+    pool: tuple[int, int, int, int] | None = None,
 ) -> dict[str, Any]: ...
 def bootstrap_banks(
     scheme: str,
@@ -34,6 +40,16 @@ def bootstrap_banks(
     alpha: float,
     family_size: int,
     keep_replicates: bool,
+    pool: tuple[int, int, int, int] | None = None,
+) -> dict[str, Any]: ...
+def break_even(
+    scheme: str,
+    regret: list[NDArray[np.float64]],
+    latency: list[NDArray[np.float64]],
+    reps: int,
+    seed: int,
+    interval: tuple[float, float],
+    pool: tuple[int, int, int, int] | None = None,
 ) -> dict[str, Any]: ...
 def matched_count_benchmark(
     cost_medium: list[NDArray[np.float64]],
@@ -42,6 +58,7 @@ def matched_count_benchmark(
     candidate_cost: float,
     draws: int,
     seed: int,
+    pool: tuple[int, int, int, int] | None = None,
 ) -> dict[str, Any]: ...
 def replay_thresholds(scores: NDArray[np.float32], thresholds: str | list[str]) -> NDArray[np.bool_]: ...
 def replay_divergence(scores: NDArray[np.float32], thresholds: str | list[str]) -> dict[str, int]: ...

@@ -4,7 +4,7 @@
 use crate::error::{require_finite, require_nonempty, InvalidInput, Result};
 use crate::quantile::{check_level, quantile_sorted};
 use crate::reduce::{mean, mean_columns, mean_gather, mean_gather_sequential, mean_rows};
-use crate::rng::{run_units, Generator, Segment, RNG_IDENTITY};
+use crate::rng::{run_units, Generator, SeedSequence, Segment, RNG_IDENTITY};
 
 /// A borrowed C-contiguous float64 array with its shape.
 #[derive(Debug, Clone, Copy)]
@@ -80,11 +80,10 @@ pub struct BootstrapSummary {
     pub upper: f64,
     pub replicates: Vec<f64>,
     pub reps: usize,
-    pub seed: u128,
     pub rng: &'static str,
 }
 
-fn summarize(scheme: Scheme, point: f64, replicates: Vec<f64>, levels: Levels, seed: u128) -> BootstrapSummary {
+fn summarize(scheme: Scheme, point: f64, replicates: Vec<f64>, levels: Levels) -> BootstrapSummary {
     let mut sorted = replicates.clone();
     sorted.sort_unstable_by(f64::total_cmp);
     BootstrapSummary {
@@ -95,7 +94,6 @@ fn summarize(scheme: Scheme, point: f64, replicates: Vec<f64>, levels: Levels, s
         upper: quantile_sorted(&sorted, levels.upper),
         reps: replicates.len(),
         replicates,
-        seed,
         rng: RNG_IDENTITY,
     }
 }
@@ -153,14 +151,14 @@ pub fn seed_state_effects(argument: &str, view: ArrayView) -> Result<(usize, usi
 }
 
 /// State-clustered bootstrap of the mean state effect.
-pub fn clustered(effects: ArrayView, reps: usize, seed: u128, levels: Levels) -> Result<BootstrapSummary> {
+pub fn clustered(effects: ArrayView, reps: usize, seed: &SeedSequence, levels: Levels) -> Result<BootstrapSummary> {
     check_reps(reps)?;
     let state = state_effects("effects", effects)?;
     let n = state.len();
-    let mut gen = Generator::from_seed(seed);
+    let mut gen = Generator::from_seed_sequence(seed);
     let program = [Segment { n: n as u64, count: n }];
     let replicates = run_units(&mut gen, &program, reps, || (), |_, idx| mean_gather(&state, idx));
-    Ok(summarize(Scheme::Clustered, mean(&state), replicates, levels, seed))
+    Ok(summarize(Scheme::Clustered, mean(&state), replicates, levels))
 }
 
 fn check_banks(banks: &[ArrayView]) -> Result<()> {
@@ -168,13 +166,13 @@ fn check_banks(banks: &[ArrayView]) -> Result<()> {
 }
 
 /// Bank-stratified bootstrap: states resampled within each bank, banks weighted equally.
-pub fn stratified(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) -> Result<BootstrapSummary> {
+pub fn stratified(banks: &[ArrayView], reps: usize, seed: &SeedSequence, levels: Levels) -> Result<BootstrapSummary> {
     check_reps(reps)?;
     check_banks(banks)?;
     let states: Vec<Vec<f64>> =
         banks.iter().enumerate().map(|(b, v)| state_effects(&format!("banks[{b}]"), *v)).collect::<Result<_>>()?;
     let program: Vec<Segment> = states.iter().map(|s| Segment { n: s.len() as u64, count: s.len() }).collect();
-    let mut gen = Generator::from_seed(seed);
+    let mut gen = Generator::from_seed_sequence(seed);
     let replicates = run_units(
         &mut gen,
         &program,
@@ -190,12 +188,12 @@ pub fn stratified(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) 
         },
     );
     let point = mean(&states.iter().map(|s| mean(s)).collect::<Vec<_>>());
-    Ok(summarize(Scheme::Stratified, point, replicates, levels, seed))
+    Ok(summarize(Scheme::Stratified, point, replicates, levels))
 }
 
 /// Crossed bootstrap: seed positions resampled once per replicate and shared by all banks; in
 /// each bank one state-index vector shared by all sampled seeds.
-pub fn crossed(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) -> Result<BootstrapSummary> {
+pub fn crossed(banks: &[ArrayView], reps: usize, seed: &SeedSequence, levels: Levels) -> Result<BootstrapSummary> {
     check_reps(reps)?;
     check_banks(banks)?;
     let matrices: Vec<(usize, usize, Vec<f64>)> =
@@ -209,7 +207,7 @@ pub fn crossed(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) -> 
     }
     let mut program = vec![Segment { n: seeds as u64, count: seeds }];
     program.extend(matrices.iter().map(|m| Segment { n: m.1 as u64, count: m.1 }));
-    let mut gen = Generator::from_seed(seed);
+    let mut gen = Generator::from_seed_sequence(seed);
     let replicates = run_units(
         &mut gen,
         &program,
@@ -235,5 +233,5 @@ pub fn crossed(banks: &[ArrayView], reps: usize, seed: u128, levels: Levels) -> 
         },
     );
     let point = mean(&matrices.iter().map(|(_, s, d)| mean(&mean_rows(d, *s))).collect::<Vec<_>>());
-    Ok(summarize(Scheme::Crossed, point, replicates, levels, seed))
+    Ok(summarize(Scheme::Crossed, point, replicates, levels))
 }

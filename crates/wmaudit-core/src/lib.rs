@@ -5,6 +5,7 @@
 //! floating-point sums, quantile interpolation and float32 threshold parsing.
 
 pub mod bootstrap;
+pub mod break_even;
 pub mod digest;
 pub mod error;
 pub mod linalg;

@@ -13,7 +13,7 @@ use rayon::prelude::*;
 
 use crate::error::{require_finite, require_nonempty, InvalidInput, Result};
 use crate::reduce::{mean, mean_select};
-use crate::rng::{uses_tail_shuffle, Generator, RNG_IDENTITY};
+use crate::rng::{uses_tail_shuffle, Generator, SeedSequence, RNG_IDENTITY};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct MatchedCountResult {
@@ -22,7 +22,6 @@ pub struct MatchedCountResult {
     pub tail_fraction: f64,
     pub candidate_cost: f64,
     pub draws: usize,
-    pub seed: u128,
     pub rng: &'static str,
 }
 
@@ -191,7 +190,7 @@ pub fn matched_count(
     counts: &[u64],
     candidate_cost: f64,
     draws: usize,
-    seed: u128,
+    seed: &SeedSequence,
 ) -> Result<MatchedCountResult> {
     require_nonempty("cost_medium", cost_medium.len())?;
     if cost_full.len() != cost_medium.len() || counts.len() != cost_medium.len() {
@@ -240,7 +239,7 @@ pub fn matched_count(
     }
 
     let per_draw: usize = seeds.iter().map(SeedRows::draws_recorded).sum();
-    let mut gen = Generator::from_seed(seed);
+    let mut gen = Generator::from_seed_sequence(seed);
     let mut draw_costs = Vec::with_capacity(draws);
     let mut next: Option<Vec<u32>> = None;
     let record_chunk = |gen: &mut Generator, chunk: usize| {
@@ -288,7 +287,6 @@ pub fn matched_count(
         candidate_cost,
         draw_costs,
         draws,
-        seed,
         rng: RNG_IDENTITY,
     })
 }

@@ -2,7 +2,7 @@
 //! RNG contract without Python. The pytest suite compares against the installed NumPy at scale.
 
 use wmaudit_core::quantile::quantiles;
-use wmaudit_core::rng::Generator;
+use wmaudit_core::rng::{Generator, SeedSequence};
 
 const SEEDS: [u128; 3] = [0, 12345, (1 << 64) + 7];
 
@@ -17,6 +17,18 @@ fn pcg64_raw_outputs() {
         let mut g = Generator::from_seed(*seed);
         assert_eq!([g.next_u64(), g.next_u64(), g.next_u64()], want, "seed {seed}");
     }
+}
+
+#[test]
+fn a_spawned_sequence_starts_from_its_pool() {
+    // SeedSequence(5, spawn_key=(1, 2)).pool, then default_rng(that).bit_generator.random_raw(3).
+    let seq = SeedSequence::from_pool([2984470531, 1452087340, 4123593820, 2620658448]);
+    let mut g = Generator::from_seed_sequence(&seq);
+    assert_eq!(
+        [g.next_u64(), g.next_u64(), g.next_u64()],
+        [15899046961126239597, 18039045171110395123, 3631125160293400918]
+    );
+    assert_eq!(SeedSequence::from_pool(SeedSequence::from_u128(12345).pool()), SeedSequence::from_u128(12345));
 }
 
 #[test]

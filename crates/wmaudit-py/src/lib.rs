@@ -44,7 +44,14 @@ fn contiguous_1d<'a, T: numpy::Element>(argument: &str, array: &'a PyReadonlyArr
     array.as_slice().map_err(|_| PyValueError::new_err(format!("{argument}: must be C-contiguous")))
 }
 
-fn summary_dict<'py>(py: Python<'py>, s: BootstrapSummary, keep: bool) -> PyResult<Bound<'py, PyDict>> {
+/// The generator's start: `SeedSequence(seed)`, or the mixed pool of any other NumPy
+/// `SeedSequence` (a spawn key, sequence entropy) when `pool` is given; `seed` is what the result
+/// records either way.
+fn seed_sequence(seed: u128, pool: Option<[u32; 4]>) -> rng::SeedSequence {
+    pool.map_or_else(|| rng::SeedSequence::from_u128(seed), rng::SeedSequence::from_pool)
+}
+
+fn summary_dict<'py>(py: Python<'py>, s: BootstrapSummary, seed: u128, keep: bool) -> PyResult<Bound<'py, PyDict>> {
     let out = PyDict::new(py);
     out.set_item("scheme", s.scheme.name())?;
     out.set_item("point", s.point)?;
@@ -52,7 +59,7 @@ fn summary_dict<'py>(py: Python<'py>, s: BootstrapSummary, keep: bool) -> PyResu
     out.set_item("high", s.high)?;
     out.set_item("upper", s.upper)?;
     out.set_item("reps", s.reps)?;
-    out.set_item("seed", s.seed)?;
+    out.set_item("seed", seed)?;
     out.set_item("rng", s.rng)?;
     if keep {
         out.set_item("replicates", PyArray1::from_vec(py, s.replicates))?;
@@ -67,7 +74,7 @@ fn levels(interval: (f64, f64), alpha: f64, family_size: u64) -> PyResult<Levels
 }
 
 #[pyfunction]
-#[pyo3(signature = (effects, reps, seed, interval, alpha, family_size, keep_replicates))]
+#[pyo3(signature = (effects, reps, seed, interval, alpha, family_size, keep_replicates, pool = None))]
 #[allow(clippy::too_many_arguments)]
 fn bootstrap_clustered<'py>(
     py: Python<'py>,
@@ -78,17 +85,19 @@ fn bootstrap_clustered<'py>(
     alpha: f64,
     family_size: u64,
     keep_replicates: bool,
+    pool: Option<[u32; 4]>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let levels = levels(interval, alpha, family_size)?;
     let shape = effects.shape().to_vec();
     let data = contiguous("effects", &effects)?;
-    let summary = detached(py, || bootstrap::clustered(ArrayView::new(data, &shape), reps, seed, levels))?;
-    summary_dict(py, summary, keep_replicates)
+    let start = seed_sequence(seed, pool);
+    let summary = detached(py, || bootstrap::clustered(ArrayView::new(data, &shape), reps, &start, levels))?;
+    summary_dict(py, summary, seed, keep_replicates)
 }
 
 /// The bank schemes: `"stratified"` (states within banks) or `"crossed"` (seeds × states).
 #[pyfunction]
-#[pyo3(signature = (scheme, banks, reps, seed, interval, alpha, family_size, keep_replicates))]
+#[pyo3(signature = (scheme, banks, reps, seed, interval, alpha, family_size, keep_replicates, pool = None))]
 #[allow(clippy::too_many_arguments)]
 fn bootstrap_banks<'py>(
     py: Python<'py>,
@@ -100,6 +109,7 @@ fn bootstrap_banks<'py>(
     alpha: f64,
     family_size: u64,
     keep_replicates: bool,
+    pool: Option<[u32; 4]>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let run = match scheme {
         "stratified" => bootstrap::stratified,
@@ -110,13 +120,64 @@ fn bootstrap_banks<'py>(
     let shapes: Vec<Vec<usize>> = banks.iter().map(|b| b.shape().to_vec()).collect();
     let data: Vec<&[f64]> =
         banks.iter().enumerate().map(|(i, b)| contiguous(&format!("banks[{i}]"), b)).collect::<PyResult<_>>()?;
-    let views: Vec<ArrayView> = data.iter().zip(&shapes).map(|(d, s)| ArrayView::new(d, s)).collect();
-    let summary = detached(py, || run(&views, reps, seed, levels))?;
-    summary_dict(py, summary, keep_replicates)
+    let views = bank_views(&data, &shapes);
+    let start = seed_sequence(seed, pool);
+    let summary = detached(py, || run(&views, reps, &start, levels))?;
+    summary_dict(py, summary, seed, keep_replicates)
+}
+
+fn bank_views<'a>(data: &'a [&'a [f64]], shapes: &'a [Vec<usize>]) -> Vec<ArrayView<'a>> {
+    data.iter().zip(shapes).map(|(d, s)| ArrayView::new(d, s)).collect()
+}
+
+fn scheme_named(scheme: &str) -> PyResult<bootstrap::Scheme> {
+    match scheme {
+        "state-clustered" => Ok(bootstrap::Scheme::Clustered),
+        "bank-stratified" => Ok(bootstrap::Scheme::Stratified),
+        "crossed-seed-state" => Ok(bootstrap::Scheme::Crossed),
+        other => Err(PyValueError::new_err(format!("scheme: unknown scheme {other:?}"))),
+    }
+}
+
+/// Break-even price of a frozen-threshold comparison: the regret and latency differences
+/// bootstrapped with the same resampled states, and every replicate's root.
+#[pyfunction]
+#[pyo3(signature = (scheme, regret, latency, reps, seed, interval, pool = None))]
+fn break_even<'py>(
+    py: Python<'py>,
+    scheme: &str,
+    regret: Vec<PyReadonlyArrayDyn<'py, f64>>,
+    latency: Vec<PyReadonlyArrayDyn<'py, f64>>,
+    reps: usize,
+    seed: u128,
+    interval: (f64, f64),
+    pool: Option<[u32; 4]>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let scheme = scheme_named(scheme)?;
+    let regret_shapes: Vec<Vec<usize>> = regret.iter().map(|b| b.shape().to_vec()).collect();
+    let latency_shapes: Vec<Vec<usize>> = latency.iter().map(|b| b.shape().to_vec()).collect();
+    let regret_data: Vec<&[f64]> =
+        regret.iter().enumerate().map(|(i, b)| contiguous(&format!("regret[{i}]"), b)).collect::<PyResult<_>>()?;
+    let latency_data: Vec<&[f64]> =
+        latency.iter().enumerate().map(|(i, b)| contiguous(&format!("latency[{i}]"), b)).collect::<PyResult<_>>()?;
+    let start = seed_sequence(seed, pool);
+    let regret_views = bank_views(&regret_data, &regret_shapes);
+    let latency_views = bank_views(&latency_data, &latency_shapes);
+    let out = detached(py, || {
+        wmaudit_core::break_even::break_even(scheme, &regret_views, &latency_views, reps, &start, interval)
+    })?;
+    let dict = PyDict::new(py);
+    dict.set_item("regret", summary_dict(py, out.regret, seed, true)?)?;
+    dict.set_item("latency", summary_dict(py, out.latency, seed, true)?)?;
+    dict.set_item("roots", PyArray1::from_vec(py, out.roots))?;
+    dict.set_item("defined", out.defined)?;
+    dict.set_item("crossing", out.crossing)?;
+    dict.set_item("interval", out.interval)?;
+    Ok(dict)
 }
 
 #[pyfunction]
-#[pyo3(signature = (cost_medium, cost_full, counts, candidate_cost, draws, seed))]
+#[pyo3(signature = (cost_medium, cost_full, counts, candidate_cost, draws, seed, pool = None))]
 fn matched_count_benchmark<'py>(
     py: Python<'py>,
     cost_medium: Vec<PyReadonlyArray1<'py, f64>>,
@@ -125,6 +186,7 @@ fn matched_count_benchmark<'py>(
     candidate_cost: f64,
     draws: usize,
     seed: u128,
+    pool: Option<[u32; 4]>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let medium: Vec<&[f64]> = cost_medium
         .iter()
@@ -136,14 +198,15 @@ fn matched_count_benchmark<'py>(
         .enumerate()
         .map(|(i, a)| contiguous_1d(&format!("cost_full[{i}]"), a))
         .collect::<PyResult<_>>()?;
-    let result = detached(py, || matched::matched_count(&medium, &full, &counts, candidate_cost, draws, seed))?;
+    let start = seed_sequence(seed, pool);
+    let result = detached(py, || matched::matched_count(&medium, &full, &counts, candidate_cost, draws, &start))?;
     let out = PyDict::new(py);
     out.set_item("draw_costs", PyArray1::from_vec(py, result.draw_costs))?;
     out.set_item("expected_cost", result.expected_cost)?;
     out.set_item("tail_fraction", result.tail_fraction)?;
     out.set_item("candidate_cost", result.candidate_cost)?;
     out.set_item("draws", result.draws)?;
-    out.set_item("seed", result.seed)?;
+    out.set_item("seed", seed)?;
     out.set_item("rng", result.rng)?;
     Ok(out)
 }
@@ -437,6 +500,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mask_digest, m)?)?;
     m.add_function(wrap_pyfunction!(sha256_hex, m)?)?;
     m.add_function(wrap_pyfunction!(quantiles, m)?)?;
+    m.add_function(wrap_pyfunction!(break_even, m)?)?;
     m.add_function(wrap_pyfunction!(pusht_rapier_rollouts, m)?)?;
     m.add_function(wrap_pyfunction!(pca_fit, m)?)?;
     m.add_function(wrap_pyfunction!(pca_transform, m)?)?;

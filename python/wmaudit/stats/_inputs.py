@@ -7,13 +7,27 @@ refused with a message that names the argument.
 from __future__ import annotations
 
 import operator
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple, TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
 
 MAX_SEED = 2**128
+
+#: What every seeded function takes: an integer in ``[0, 2**128)`` or a NumPy ``SeedSequence``.
+Seed: TypeAlias = int | np.random.SeedSequence
+
+
+class SeedSpec(NamedTuple):
+    """A checked seed: what a result records (``seed`` and ``spawn_key``, so that
+    ``SeedSequence(seed, spawn_key=spawn_key)`` replays it) and what the core starts from
+    (``pool``, the sequence's four mixed words; ``None`` for a plain integer seed, which the core
+    mixes itself)."""
+
+    seed: int
+    spawn_key: tuple[int, ...]
+    pool: tuple[int, int, int, int] | None
 
 
 def as_float64(name: str, values: Any) -> NDArray[np.float64]:
@@ -56,6 +70,30 @@ def as_seed(name: str, seed: Any) -> int:
     return value
 
 
+def as_seed_spec(name: str, seed: Any) -> SeedSpec:
+    """An integer seed or a NumPy ``SeedSequence`` (integer entropy, any spawn key). A
+    ``Generator``, ``BitGenerator`` or ``RandomState`` is refused: its state moves as it is used,
+    so a result could not record what it was drawn from."""
+    if isinstance(seed, np.random.SeedSequence):
+        entropy = seed.entropy
+        if isinstance(entropy, (bool, np.bool_)) or not isinstance(entropy, (int, np.integer)):
+            raise TypeError(
+                f"{name}: a SeedSequence is recorded by its integer entropy and spawn key; this one has "
+                f"{type(entropy).__name__} entropy ({entropy!r}); build it from one integer"
+            )
+        if seed.pool_size != 4:
+            raise ValueError(f"{name}: only SeedSequences with the default pool_size 4 are supported, got {seed.pool_size}")
+        words = tuple(int(w) for w in seed.pool)
+        return SeedSpec(int(entropy), tuple(int(k) for k in seed.spawn_key), (words[0], words[1], words[2], words[3]))
+    if isinstance(seed, (np.random.Generator, np.random.BitGenerator, np.random.RandomState)):
+        raise TypeError(
+            f"{name}: got a {type(seed).__module__}.{type(seed).__name__}, whose state moves as it is used, so it "
+            "cannot be recorded and replayed; pass an int or a numpy.random.SeedSequence (for a Generator made by "
+            "default_rng(s), its rng.bit_generator.seed_seq, which restarts its stream)"
+        )
+    return SeedSpec(as_seed(name, seed), (), None)
+
+
 def as_count(name: str, value: Any, minimum: int = 1) -> int:
     if isinstance(value, bool):
         raise TypeError(f"{name}: must be an integer, got bool")
@@ -82,10 +120,24 @@ def as_interval(interval: Any) -> tuple[float, float]:
     return as_level("interval", interval[0]), as_level("interval", interval[1])
 
 
+def per_bank(name: str, banks: Any, *, min_ndim: int = 2) -> list[Any]:
+    """The entries of a per-bank argument, in order: a list or tuple, a dict (insertion order;
+    the keys are not recorded) or one ndarray whose leading axis is the bank axis."""
+    expected = (f"{name}: must be a sequence (list or tuple) or a dict of per-bank arrays, or one array with a "
+                f"leading bank axis and at least {min_ndim} dimensions")
+    if isinstance(banks, np.ndarray):
+        if banks.ndim < min_ndim:
+            raise TypeError(f"{expected}; got one array of shape {banks.shape} (pass [array] for a single bank)")
+        return [banks[i] for i in range(banks.shape[0])]
+    if isinstance(banks, Mapping):
+        return list(banks.values())
+    if isinstance(banks, (str, bytes)) or not isinstance(banks, Sequence):
+        raise TypeError(f"{expected}; got {type(banks).__name__}")
+    return list(banks)
+
+
 def as_bank_list(name: str, banks: Any) -> list[NDArray[np.float64]]:
-    if isinstance(banks, np.ndarray) or not isinstance(banks, Sequence):
-        raise TypeError(f"{name}: must be a sequence (list or tuple) of per-bank arrays")
-    return [as_float64(f"{name}[{i}]", bank) for i, bank in enumerate(banks)]
+    return [as_float64(f"{name}[{i}]", bank) for i, bank in enumerate(per_bank(name, banks))]
 
 
 def as_thresholds(name: str, thresholds: Any, rows: int) -> str | list[str]:

@@ -143,3 +143,28 @@ def select_threshold(
 
 def mask_digest(mask: NDArray[np.bool_]) -> str:
     return hashlib.sha256(mask.astype(np.uint8).tobytes()).hexdigest()
+
+
+def scheme_replicates(scheme: str, banks: Sequence[NDArray[np.float64]], reps: int, seed: int) -> NDArray[np.float64]:
+    if scheme == "state-clustered":
+        return clustered_replicates(banks[0], reps, seed)
+    if scheme == "bank-stratified":
+        return stratified_replicates(banks, reps, seed)
+    return crossed_replicates(banks, reps, seed)
+
+
+def break_even(
+    scheme: str, regret: Sequence[NDArray[np.float64]], latency: Sequence[NDArray[np.float64]], reps: int, seed: int,
+    interval: tuple[float, float] = (0.025, 0.975),
+) -> dict[str, object]:
+    """Replicate roots ``-ΔR_b / ΔL_b`` from the same seed (hence the same resampled states) for
+    both differences; their percentile interval only when every ``ΔL_b > 0``."""
+    r = scheme_replicates(scheme, regret, reps, seed)
+    lat = scheme_replicates(scheme, latency, reps, seed)
+    slower = lat > 0
+    roots = np.full(reps, np.nan)
+    roots[slower] = -r[slower] / lat[slower]
+    bounds = None
+    if slower.all():
+        bounds = (float(np.quantile(roots, interval[0])), float(np.quantile(roots, interval[1])))
+    return {"roots": roots, "defined": int(slower.sum()), "crossing": int(np.sum(slower & (r < 0))), "interval": bounds}

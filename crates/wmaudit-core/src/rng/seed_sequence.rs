@@ -1,5 +1,7 @@
 //! NumPy's `SeedSequence` entropy mixing and `generate_state`, for integer entropy and no
-//! spawn key: `default_rng(seed)` seeds its PCG64 through exactly this.
+//! spawn key: `default_rng(seed)` seeds its PCG64 through exactly this. Any other
+//! `SeedSequence` (a spawn key, sequence entropy) is taken by its mixed pool
+//! (`SeedSequence.pool`), from which NumPy generates its state alone.
 
 const POOL_SIZE: usize = 4;
 const INIT_A: u32 = 0x43b0_d7e5;
@@ -10,7 +12,7 @@ const MIX_MULT_L: u32 = 0xca01_f9dd;
 const MIX_MULT_R: u32 = 0x4973_f715;
 const XSHIFT: u32 = 16;
 
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SeedSequence {
     pool: [u32; POOL_SIZE],
 }
@@ -65,6 +67,15 @@ impl SeedSequence {
 
     pub fn from_u128(seed: u128) -> Self {
         Self::from_words(&entropy_words(seed))
+    }
+
+    /// A sequence whose entropy NumPy has already mixed: `SeedSequence.pool` (four words).
+    pub fn from_pool(pool: [u32; POOL_SIZE]) -> Self {
+        Self { pool }
+    }
+
+    pub fn pool(&self) -> [u32; POOL_SIZE] {
+        self.pool
     }
 
     /// `generate_state(n_words, np.uint32)`.

@@ -1,0 +1,192 @@
+"""A finished run's results as polars frames: :func:`load_results`.
+
+``load_results(run_dir)`` reads ``run_dir/infer/results.json`` (format ``wmaudit-results/1``,
+checked by :func:`wmaudit.results.read_results`; ``docs/results-format.md`` documents every field)
+and returns :class:`RunFrames`: one long-format ``polars.DataFrame`` per table of the report, and
+the audit rows ``run_dir/audit/rows.parquet`` as a ``polars.LazyFrame``. Every frame has a fixed
+schema (a column the results leave out is null, never missing), so analyses can be written once.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import polars as pl
+
+from wmaudit.results import ResultsError, read_results
+
+RESULTS_FILE = Path("infer") / "results.json"
+ROWS_FILE = Path("audit") / "rows.parquet"
+
+POLICIES_SCHEMA = {"policy": pl.String, "label": pl.String, "kind": pl.String, "checkpoint": pl.Int64,
+                   "regret": pl.Float64, "latency_ms": pl.Float64, "cost": pl.Float64, "escalation_rate": pl.Float64}
+INTERVAL = ("point", "low", "high", "upper")
+BREAK_EVEN = {"break_even_status": pl.String, "break_even_price": pl.Float64, "break_even_root": pl.Float64,
+              "break_even_low": pl.Float64, "break_even_high": pl.Float64, "break_even_regret_difference": pl.Float64,
+              "break_even_latency_difference_ms": pl.Float64, "break_even_replicates_slower": pl.Int64,
+              "break_even_replicates_crossing": pl.Int64}
+COMPARISONS_SCHEMA = {"comparison": pl.String, "candidate": pl.String, "reference": pl.String, "primary": pl.Boolean,
+                      "scheme": pl.String, "reps": pl.Int64, "seed": pl.Int64, "family_size": pl.Int64,
+                      "upper_quantile": pl.Float64, **{k: pl.Float64 for k in INTERVAL},
+                      **{f"crossed_{k}": pl.Float64 for k in INTERVAL}, **BREAK_EVEN}
+ROBUSTNESS_SCHEMA = {"comparison": pl.String, "primary": pl.Boolean, "kind": pl.String, "unit": pl.String,
+                     "point": pl.Float64, "low": pl.Float64, "high": pl.Float64}
+#: ``kind`` of a robustness row and the key naming its unit.
+ROBUSTNESS_KINDS = {"per_checkpoint": "checkpoint", "per_bank": "bank", "per_profile": "profile"}
+SENSITIVITY_SCHEMA = {"thresholds": pl.String, "price": pl.Float64, "comparison": pl.String,
+                      "point": pl.Float64, "low": pl.Float64, "high": pl.Float64}
+COSTS_SCHEMA = {"thresholds": pl.String, "price": pl.Float64, "policy": pl.String, "cost": pl.Float64}
+GATES_SCHEMA = {"gate": pl.String, "kind": pl.String, "comparisons": pl.List(pl.String), "bound": pl.Float64,
+                "verdict": pl.String, "required": pl.Boolean, "detail": pl.String}
+QUALITY_SCHEMA = {"checkpoint": pl.Int64, "capacity": pl.String, "regret": pl.Float64, "oracle_agreement": pl.Float64,
+                  "clairvoyant_regret": pl.Float64, "random_candidate_regret": pl.Float64}
+#: ``thresholds`` of a price-sensitivity row: re-selected on validation at each price, or frozen at
+#: the primary price's values.
+RESELECTED, FROZEN = "reselected", "frozen"
+
+
+@dataclass(frozen=True)
+class RunFrames:
+    """The results of one run.
+
+    - ``policies``: one row per policy × checkpoint pair (``policy, label, kind, checkpoint,
+      regret, latency_ms, cost, escalation_rate``) at the primary price.
+    - ``comparisons``: one row per comparison: ``point, low, high, upper``, ``primary``,
+      ``scheme``, bootstrap settings, the crossed sensitivity (``crossed_*``) and the break-even
+      price with frozen thresholds (``break_even_*``), null where the results have none.
+    - ``robustness``: ``comparison, primary, kind, unit, point, low, high`` with ``kind`` one of
+      ``per_checkpoint`` / ``per_bank`` / ``per_profile`` and ``unit`` the checkpoint seed, bank or
+      profile (as a string).
+    - ``price_sensitivity``: ``thresholds, price, comparison, point, low, high`` with
+      ``thresholds`` ``"reselected"`` (``price_sensitivity``) or ``"frozen"``
+      (``frozen_price_sensitivity``); ``price_costs`` the policies' costs there
+      (``thresholds, price, policy, cost``).
+    - ``gates``: one row per gate as recorded.
+    - ``model_quality``: one row per checkpoint × capacity (``regret, oracle_agreement,
+      clairvoyant_regret, random_candidate_regret`` and one ``r2_<field>`` column per consequence
+      field), or None when the results have no ``model_quality``.
+    - ``rows``: ``pl.scan_parquet`` of the audit rows (one row per bank × checkpoint × state ×
+      task: regrets, float32 router scores).
+    - ``results``: the checked results mapping itself.
+    """
+
+    run_dir: Path
+    policies: pl.DataFrame
+    comparisons: pl.DataFrame
+    robustness: pl.DataFrame
+    price_sensitivity: pl.DataFrame
+    price_costs: pl.DataFrame
+    gates: pl.DataFrame
+    model_quality: pl.DataFrame | None
+    rows: pl.LazyFrame
+    results: dict[str, Any] = field(repr=False, compare=False)
+
+
+def _frame(rows: list[dict[str, Any]], schema: dict[str, Any]) -> pl.DataFrame:
+    return pl.DataFrame(rows, schema=schema, orient="row") if rows else pl.DataFrame(schema=schema)
+
+
+def policies_frame(results: dict[str, Any]) -> pl.DataFrame:
+    rows = [{"policy": p["name"], "label": p["label"], "kind": p["kind"], "checkpoint": row["checkpoint"],
+             "regret": row["regret"], "latency_ms": row["latency_ms"], "cost": row["cost"],
+             "escalation_rate": row.get("escalation_rate")}
+            for p in results["policies"] for row in p["per_checkpoint"]]
+    return _frame(rows, POLICIES_SCHEMA)
+
+
+def comparisons_frame(results: dict[str, Any]) -> pl.DataFrame:
+    rows = []
+    for c in results["comparisons"]:
+        crossed = c.get("crossed") or {}
+        be = c.get("break_even") or {}
+        rows.append({
+            "comparison": c["name"], "candidate": c["candidate"], "reference": c["reference"], "primary": c["primary"],
+            "scheme": c["scheme"], "reps": c["reps"], "seed": c["seed"], "family_size": c["family_size"],
+            "upper_quantile": c["upper_quantile"], **{k: c[k] for k in INTERVAL},
+            **{f"crossed_{k}": crossed.get(k) for k in INTERVAL},
+            **{key: be.get(key.removeprefix("break_even_")) for key in BREAK_EVEN},
+        })
+    return _frame(rows, COMPARISONS_SCHEMA)
+
+
+def robustness_frame(results: dict[str, Any]) -> pl.DataFrame:
+    rows = [{"comparison": c["name"], "primary": c["primary"], "kind": kind, "unit": str(row[unit]),
+             "point": row["point"], "low": row.get("low"), "high": row.get("high")}
+            for c in results["comparisons"] for kind, unit in ROBUSTNESS_KINDS.items() for row in c.get(kind, [])]
+    return _frame(rows, ROBUSTNESS_SCHEMA)
+
+
+def _sensitivity_lists(results: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    return [(RESELECTED, pt) for pt in results.get("price_sensitivity", [])] + \
+        [(FROZEN, pt) for pt in results.get("frozen_price_sensitivity", [])]
+
+
+def price_sensitivity_frame(results: dict[str, Any]) -> pl.DataFrame:
+    rows = [{"thresholds": how, "price": pt["price"], "comparison": name, "point": d["point"], "low": d["low"],
+             "high": d["high"]}
+            for how, pt in _sensitivity_lists(results) for name, d in pt["differences"].items()]
+    return _frame(rows, SENSITIVITY_SCHEMA)
+
+
+def price_costs_frame(results: dict[str, Any]) -> pl.DataFrame:
+    rows = [{"thresholds": how, "price": pt["price"], "policy": name, "cost": cost}
+            for how, pt in _sensitivity_lists(results) for name, cost in pt["costs"].items()]
+    return _frame(rows, COSTS_SCHEMA)
+
+
+def gates_frame(results: dict[str, Any]) -> pl.DataFrame:
+    rows = [{"gate": g["name"], "kind": g["kind"], "comparisons": list(g["comparisons"]), "bound": g["bound"],
+             "verdict": g["verdict"], "required": g.get("required", True), "detail": g["detail"]}
+            for g in results["gates"]]
+    return _frame(rows, GATES_SCHEMA)
+
+
+def model_quality_frame(results: dict[str, Any]) -> pl.DataFrame | None:
+    quality = results.get("model_quality")
+    if quality is None:
+        return None
+    fields: list[str] = list(quality.get("fields") or [])
+    for row in quality["per_checkpoint"]:
+        for capacity in ("medium", "full"):
+            fields += [f for f in row[capacity]["r2"] if f not in fields]
+    schema = {**QUALITY_SCHEMA, **{f"r2_{f}": pl.Float64 for f in fields}}
+    rows = [{"checkpoint": row["checkpoint"], "capacity": capacity, "regret": row[capacity]["regret"],
+             "oracle_agreement": row[capacity]["oracle_agreement"], "clairvoyant_regret": row["clairvoyant_regret"],
+             "random_candidate_regret": quality["random_candidate_regret"],
+             **{f"r2_{f}": row[capacity]["r2"].get(f) for f in fields}}
+            for row in quality["per_checkpoint"] for capacity in ("medium", "full")]
+    return _frame(rows, schema)
+
+
+def load_results(run_dir: str | os.PathLike[str]) -> RunFrames:
+    """The results of a finished ``wmaudit run`` directory as polars frames (see :class:`RunFrames`).
+
+    Raises :class:`~wmaudit.results.ResultsError` naming the file when ``infer/results.json`` or
+    ``audit/rows.parquet`` is missing or the results do not follow ``wmaudit-results/1``.
+    """
+    root = Path(run_dir)
+    if not root.is_dir():
+        raise ResultsError(f"{root}: no such run directory")
+    for relative, stage in ((RESULTS_FILE, "infer"), (ROWS_FILE, "audit")):
+        if not (root / relative).is_file():
+            raise ResultsError(f"{root / relative}: missing; is {root} a run whose {stage} stage finished "
+                               f"(wmaudit run PROTOCOL --out {root})?")
+    results = read_results(root / RESULTS_FILE)
+    return RunFrames(
+        run_dir=root,
+        policies=policies_frame(results),
+        comparisons=comparisons_frame(results),
+        robustness=robustness_frame(results),
+        price_sensitivity=price_sensitivity_frame(results),
+        price_costs=price_costs_frame(results),
+        gates=gates_frame(results),
+        model_quality=model_quality_frame(results),
+        rows=pl.scan_parquet(root / ROWS_FILE),
+        results=results,
+    )
+
+
+__all__ = ["FROZEN", "RESELECTED", "RunFrames", "load_results"]
