@@ -284,11 +284,11 @@ def trained() -> Checkpoint:
 
 
 def test_checkpoint_round_trip(tmp_path: Path, trained: Checkpoint):
-    path = tmp_path / "sub" / "medium.pt"
+    path = tmp_path / "sub" / "medium.safetensors"
     digest = save_checkpoint(trained, path)
     assert digest == hashlib.sha256(path.read_bytes()).hexdigest()
-    assert save_checkpoint(trained, tmp_path / "again.pt") == digest  # bytes do not depend on the name
-    assert sorted(p.name for p in (tmp_path / "sub").iterdir()) == ["medium.pt"]  # no staging file left
+    assert save_checkpoint(trained, tmp_path / "again.safetensors") == digest  # bytes do not depend on the name
+    assert sorted(p.name for p in (tmp_path / "sub").iterdir()) == ["medium.safetensors"]  # no staging file left
     loaded = load_checkpoint(path, expected_sha256=digest.upper())
     assert loaded.spec == trained.spec and loaded.seed == trained.seed
     assert loaded.selected_epoch == trained.selected_epoch
@@ -304,31 +304,33 @@ def test_checkpoint_round_trip(tmp_path: Path, trained: Checkpoint):
 
 
 def test_checkpoint_refusals(tmp_path: Path, trained: Checkpoint):
-    path = tmp_path / "ckpt.pt"
+    from safetensors.torch import save_file
+
+    path = tmp_path / "ckpt.safetensors"
     digest = save_checkpoint(trained, path)
-    with pytest.raises(ValueError, match=r"ckpt\.pt: sha256 [0-9a-f]{64} does not match the expected 00"):
+    with pytest.raises(ValueError, match=r"ckpt\.safetensors: sha256 [0-9a-f]{64} does not match the expected 00"):
         load_checkpoint(path, expected_sha256="00" * 32)
-    junk = tmp_path / "junk.pt"
+    junk = tmp_path / "junk.safetensors"
     junk.write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match=r"junk\.pt: not a wmaudit predictor checkpoint"):
+    with pytest.raises(ValueError, match=r"junk\.safetensors: not a wmaudit predictor checkpoint"):
         load_checkpoint(junk)
-    other = tmp_path / "other.pt"
-    torch.save({"weights": torch.zeros(3)}, other)
-    with pytest.raises(ValueError, match=r"other\.pt: not a wmaudit predictor checkpoint \(format"):
+    other = tmp_path / "other.safetensors"
+    save_file({"weights": torch.zeros(3)}, other)
+    with pytest.raises(ValueError, match=r"other\.safetensors: not a wmaudit predictor checkpoint \(format"):
         load_checkpoint(other)
-    unsafe = tmp_path / "unsafe.pt"
-    with open(unsafe, "wb") as handle:
+    old = tmp_path / "medium-0.pt"  # the torch-pickle checkpoints of older runs are never opened
+    with open(old, "wb") as handle:
         pickle.dump({"format": "wmaudit-predictor-checkpoint/1", "x": Path("/")}, handle, protocol=2)
-    with pytest.raises(ValueError, match=r"unsafe\.pt: not a wmaudit predictor checkpoint"):
-        load_checkpoint(unsafe)
-    tampered = tmp_path / "tampered.pt"
+    with pytest.raises(ValueError, match=r"medium-0\.pt: a torch-pickle checkpoint .* never opened"):
+        load_checkpoint(old)
+    tampered = tmp_path / "tampered.safetensors"
     state = dict(trained.state_dict)
     state.pop("head.bias")
     save_checkpoint(Checkpoint(trained.spec, 1, 1, (1.0,), (1.0,), state), tampered)
-    with pytest.raises(ValueError, match=r"tampered\.pt: state dict does not match its spec"):
+    with pytest.raises(ValueError, match=r"tampered\.safetensors: state dict does not match its spec"):
         load_checkpoint(tampered)
-    with pytest.raises(ValueError, match=r"missing\.pt: cannot read checkpoint"):
-        load_checkpoint(tmp_path / "missing.pt", expected_sha256=digest)
+    with pytest.raises(ValueError, match=r"missing\.safetensors: cannot read checkpoint"):
+        load_checkpoint(tmp_path / "missing.safetensors", expected_sha256=digest)
 
 
 def test_frozen_predictor(trained: Checkpoint):

@@ -204,11 +204,12 @@ def test_hostile_or_malformed_input_exits_2_with_one_line(tmp_path, case):
         wmaudit.verify(manifest)
 
 
-def test_design_mismatch_is_a_failed_check(tmp_path):
+def test_a_design_the_rows_do_not_have_is_unusable_input(tmp_path):
     manifest = make_release(tmp_path)
     edit_manifest(manifest, lambda d: d["design"]["banks"][0].update(states=39))
-    lines = failing(manifest)
-    assert any(line.startswith("FAIL  rows keys") for line in lines)
+    run = cli("verify", manifest)
+    assert run.returncode == 2 and run.stderr.count("\n") == 1
+    assert "arrays/rows.parquet: has 480 rows, design (banks, checkpoints, tasks) needs 468" in run.stderr
 
 
 

@@ -11,6 +11,7 @@ shards whose manifest and hash match and regenerates the rest. See ``docs/bank-f
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import multiprocessing
 import os
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 import polars as pl
 
-from wmaudit._files import sha256_file
+from wmaudit._files import sha256_file, write_bytes_atomically, write_text_atomically
 from wmaudit.envs.base import ExactResetEnv
 from wmaudit.errors import WmauditError
 
@@ -130,23 +131,18 @@ def generate_shard(
             "outcomes": pl.Series(np.stack(rows["outcomes"])),
         }
     )
-    name = shard_name(shard)
-    table_path, manifest_path = out_dir / f"{name}.parquet", out_dir / f"{name}.json"
-    staging = out_dir / f".{name}.parquet.staging-{os.getpid()}"
-    table.write_parquet(staging)
+    buffer = io.BytesIO()
+    table.write_parquet(buffer)
+    data = buffer.getvalue()
     manifest = {
         "format": FORMAT,
         "bank": _header(env, config),  # after generation: records a reset fallback
         "shard": shard,
         "rows": table.height,
-        "file": {"path": table_path.name, "bytes": staging.stat().st_size, "sha256": sha256_file(staging)},
+        "file": {"path": f"{shard_name(shard)}.parquet", "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()},
         "duplicate_replay": {"checked": checked, "mismatches": 0},
     }
-    manifest_staging = out_dir / f".{name}.json.staging-{os.getpid()}"
-    manifest_staging.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    os.replace(staging, table_path)
-    os.replace(manifest_staging, manifest_path)
-    return manifest
+    return _place_shard(out_dir, data, manifest)
 
 
 def check_shard(out_dir: Path, shard: int, header: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -186,12 +182,9 @@ def _place_shard(out_dir: Path, table: bytes, manifest: dict[str, Any]) -> dict[
     name = shard_name(manifest["shard"])
     if len(table) != manifest["file"]["bytes"] or hashlib.sha256(table).hexdigest() != manifest["file"]["sha256"]:
         raise BankError(f"shard {manifest['shard']}: bytes received from the worker do not match its manifest")
-    staging = out_dir / f".{name}.parquet.staging-{os.getpid()}"
-    staging.write_bytes(table)
-    manifest_staging = out_dir / f".{name}.json.staging-{os.getpid()}"
-    manifest_staging.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-    os.replace(staging, out_dir / manifest["file"]["path"])
-    os.replace(manifest_staging, out_dir / f"{name}.json")
+    # The table first, its manifest last: a manifest exists only for a complete shard.
+    write_bytes_atomically(out_dir / manifest["file"]["path"], table)
+    write_text_atomically(out_dir / f"{name}.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return manifest
 
 

@@ -1,9 +1,12 @@
 """Command line: ``wmaudit demo``, ``run``, ``develop``, ``verify``, ``bank``, ``selfcheck`` and friends.
 
 ``demo`` runs the shipped ``pusht-demo`` protocol end to end and verifies its release; ``run``
-does the same for any protocol file; ``selfcheck`` runs every statistic of the core on a seeded
-synthetic paired audit and checks each against the NumPy reference; ``bootstrap`` re-runs a
-bootstrap on arrays a study released.
+does the same for any protocol file; ``verify`` re-audits a release; ``selfcheck`` runs every
+statistic of the core on a seeded synthetic paired audit against the NumPy reference;
+``bootstrap`` re-runs a bootstrap on arrays a study released.
+
+Every failure is one line on stderr (``wmaudit: error: ...``, naming the file and field) and a
+non-zero exit status; ``--debug`` shows the traceback instead.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,25 +26,45 @@ from wmaudit._files import write_text_atomically
 from wmaudit.pipeline import STAGES
 from wmaudit.stats.bootstrap import SHORT_NAMES, bootstrap
 
+EXIT_CODES = """exit status:
+  0  done; for verify, run and demo: every check of the release passed
+  1  a check failed: a verify check, a self-check against NumPy, a bank's duplicate replay
+  2  unusable input or a refused request, explained in one line naming the file and field
+  3  an internal error (a bug in wmaudit; run again with --debug and report the traceback)"""
 
-def write_json_atomically(path: Path, payload: dict[str, Any]) -> None:
+
+class CommandError(Exception):
+    """A command that cannot go on: one line for the user and the exit status."""
+
+    def __init__(self, message: str, status: int = 2):
+        super().__init__(message)
+        self.status = status
+
+
+def write_json_atomically(path: Path, payload: Any) -> None:
     write_text_atomically(path, json.dumps(payload, indent=2, sort_keys=True) + "\n")
 
 
+def emit_json(payload: Any) -> None:
+    print(json.dumps(payload, indent=2, sort_keys=True))
+
+
 def load_banks(path: Path) -> list[np.ndarray]:
-    """A ``.npy`` holds one array; an ``.npz`` holds one array per bank (in name order)."""
+    """A ``.npy`` holds one array; an ``.npz`` holds one array per bank, taken in the order they
+    are stored in the archive (``np.savez(f, *banks)`` and ``np.savez(f, a=..., b=...)`` keep the
+    order they were given in; name order would put ``arr_10`` before ``arr_2``)."""
     if not path.exists():
-        raise ValueError(f"{path}: no such file")
+        raise CommandError(f"{path}: no such file")
     try:
         loaded = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as err:
-        raise ValueError(f"{path}: not a readable .npy/.npz array file ({err})") from None
+        raise CommandError(f"{path}: not a readable .npy/.npz array file ({err})") from None
     if isinstance(loaded, np.ndarray):
         return [loaded]
     with loaded:
         if not loaded.files:
-            raise ValueError(f"{path}: the archive holds no arrays")
-        return [loaded[name] for name in sorted(loaded.files)]
+            raise CommandError(f"{path}: the archive holds no arrays")
+        return [loaded[name] for name in loaded.files]
 
 
 def run_bootstrap(args: argparse.Namespace) -> dict[str, Any]:
@@ -51,76 +75,89 @@ def run_bootstrap(args: argparse.Namespace) -> dict[str, Any]:
         result = bootstrap(SHORT_NAMES[args.scheme], banks, reps=args.reps, seed=args.seed, alpha=args.alpha,
                            family_size=args.family_size)
     except (ValueError, TypeError) as err:
-        raise ValueError(f"{args.path}: {err}") from None
-    return {"input": str(args.path), **result.to_dict()}
+        raise CommandError(f"{args.path}: {err}") from None
+    record = result.to_dict()
+    record.pop("bootstrap_distribution", None)
+    record.pop("replicates", None)
+    return {"input": str(args.path), **record}
+
+
+def run_bootstrap_command(args: argparse.Namespace) -> int:
+    report = run_bootstrap(args)
+    if args.out:
+        write_json_atomically(args.out, report)
+    else:
+        emit_json(report)
+    return 0
 
 
 def run_verify(args: argparse.Namespace) -> int:
     """Exit 0 when every check passes, 1 when any fails, 2 when the input is unusable."""
-    from wmaudit.release import ManifestError, verify
+    from wmaudit.release.verify import verify
 
-    try:
-        report = verify(args.manifest)
-    except ManifestError as err:
-        print(f"wmaudit: error: {err}", file=sys.stderr)
-        return 2
+    report = verify(args.manifest, engine=args.engine)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        emit_json(report.to_dict())
     else:
         for check in report.checks:
             print(check.line())
+        for note in [f"recomputed with the {report.engine} engine", *report.notes]:
+            print(f"NOTE  {note}")
         failed = sum(not c.ok for c in report.checks)
         print(f"{len(report.checks) - failed} passed, {failed} failed")
     return 0 if report.ok else 1
 
 
-def run_bank(args: argparse.Namespace) -> int:
+def _factory(args: argparse.Namespace) -> tuple[Any, int]:
     import functools
 
-    from wmaudit.banks import BankConfig, BankError, EnvFactory, generate_bank
     from wmaudit.envs.kinematic import KinematicPush
 
-    factory: EnvFactory = KinematicPush
-    horizon = args.horizon or 30
     if args.environment == "pybullet":
         try:
             from wmaudit.envs.pybullet_push import REGIMES, PyBulletPush
         except ImportError:
-            print("wmaudit: error: the pybullet environment needs the extra: pip install 'wmaudit[pybullet]'", file=sys.stderr)
-            return 2
+            raise CommandError("the pybullet environment needs the extra: pip install 'wmaudit[pybullet]'") from None
         if args.regime not in REGIMES:
-            print(f"wmaudit: error: --regime: {args.regime!r} is not one of {', '.join(REGIMES)}", file=sys.stderr)
-            return 2
-        factory = functools.partial(PyBulletPush, regime=args.regime)
-        horizon = args.horizon or REGIMES[args.regime].horizon
+            raise CommandError(f"--regime: {args.regime!r} is not one of {', '.join(REGIMES)}")
+        return functools.partial(PyBulletPush, regime=args.regime), args.horizon or REGIMES[args.regime].horizon
     if args.environment == "pusht" and args.backend == "rapier":
         from wmaudit.envs.pusht_rapier import PushTRapier
 
-        factory = PushTRapier
-    elif args.environment == "pusht":
+        return PushTRapier, args.horizon or 30
+    if args.environment == "pusht":
         try:
             from wmaudit.envs.pusht_pymunk import PushTPymunk
         except ImportError:
-            print("wmaudit: error: the pymunk PushT backend needs the extra: pip install 'wmaudit[pusht]'", file=sys.stderr)
-            return 2
-        factory = PushTPymunk
+            raise CommandError("the pymunk PushT backend needs the extra: pip install 'wmaudit[pusht]'") from None
+        return PushTPymunk, args.horizon or 30
+    return KinematicPush, args.horizon or 30
+
+
+def run_bank(args: argparse.Namespace) -> int:
+    from wmaudit.banks import BankConfig, BankError, generate_bank
+
+    factory, horizon = _factory(args)
     for name, value in (("states", args.states), ("shards", args.shards), ("candidates", args.candidates),
                         ("horizon", horizon), ("workers", args.workers)):
         if value < 1:
-            print(f"wmaudit: error: --{name}: must be at least 1", file=sys.stderr)
-            return 2
+            raise CommandError(f"--{name}: must be at least 1")
     config = BankConfig(f"cli-{args.environment}", args.seed, args.states, args.candidates, horizon)
     started = time.perf_counter()
     try:
         manifests = generate_bank(factory, config, args.out, range(args.shards), workers=args.workers, executor=args.executor)
-    except (BankError, OSError) as err:
-        print(f"wmaudit: error: {err}", file=sys.stderr)
-        return 1
+    except BankError as err:
+        raise CommandError(str(err), status=1) from None
     checked = sum(m["duplicate_replay"]["checked"] for m in manifests)
     resets = sorted({m["bank"]["reset"] for m in manifests})
-    print(f"{len(manifests)} shards in {args.out}: {sum(m['rows'] for m in manifests)} states, "
-          f"{checked} duplicate replays bit-identical, reset: {'; '.join(resets)} "
-          f"({time.perf_counter() - started:.1f} s)")
+    seconds = time.perf_counter() - started
+    if args.json:
+        emit_json({"out": str(args.out), "shards": len(manifests), "states": sum(m["rows"] for m in manifests),
+                   "duplicate_replays": checked, "reset": resets, "seconds": round(seconds, 3),
+                   "files": [m["file"] for m in manifests]})
+    else:
+        print(f"{len(manifests)} shards in {args.out}: {sum(m['rows'] for m in manifests)} states, "
+              f"{checked} duplicate replays bit-identical, reset: {'; '.join(resets)} ({seconds:.1f} s)")
     return 0
 
 
@@ -128,33 +165,39 @@ def run_fidelity(args: argparse.Namespace) -> int:
     try:
         from wmaudit.envs.fidelity import compare_pusht_backends
     except ImportError:
-        print("wmaudit: error: the fidelity check needs the pymunk backend: pip install 'wmaudit[pusht]'", file=sys.stderr)
-        return 2
+        raise CommandError("the fidelity check needs the pymunk backend: pip install 'wmaudit[pusht]'") from None
     if args.queries < 1:
-        print("wmaudit: error: --queries: must be at least 1", file=sys.stderr)
-        return 2
-    print(compare_pusht_backends(args.queries, args.seed).table())
+        raise CommandError("--queries: must be at least 1")
+    result = compare_pusht_backends(args.queries, args.seed)
+    if args.json:
+        emit_json(result.to_dict())
+    else:
+        print(result.table())
     return 0
 
 
 def run_protocol_check(args: argparse.Namespace) -> int:
     from wmaudit.protocol import ProtocolError, load_protocol
 
-    status = 0
+    status, checked = 0, []
     for path in args.files:
         try:
-            print(f"ok  {load_protocol(path).summary()}")
+            protocol = load_protocol(path)
+            checked.append({"file": str(path), "ok": True, "summary": protocol.summary()})
+            if not args.json:
+                print(f"ok  {protocol.summary()}")
         except ProtocolError as err:
+            checked.append({"file": str(path), "ok": False, "error": str(err)})
             print(f"wmaudit: error: {err}", file=sys.stderr)
             status = 2
+    if args.json:
+        emit_json(checked)
     return status
 
 
 def run_protocol(args: argparse.Namespace) -> int:
     """``run``, ``develop`` and ``demo``: a declared protocol through its stages."""
-    from wmaudit.pipeline.run import RunError, run
-    from wmaudit.protocol import ProtocolError
-    from wmaudit.seal import SealError
+    from wmaudit.pipeline.run import run
 
     started = time.perf_counter()
     if args.command == "demo":
@@ -162,35 +205,37 @@ def run_protocol(args: argparse.Namespace) -> int:
         weights, development, workers = None, None, 1
     else:
         protocol, until = args.protocol, "develop" if args.command == "develop" else args.until
-        weights, workers = args.encoder_weights, args.workers
-        development = getattr(args, "development_from", None)
+        weights, workers, development = args.encoder_weights, args.workers, args.development_from
     try:
         out = run(protocol, args.out, encoder_weights=str(weights) if weights else None, device=args.device, workers=workers,
                   development_from=str(development) if development else None, until=until)
     except ModuleNotFoundError as err:
         if err.name is None or err.name.split(".")[0] == "wmaudit":
             raise
-        print(f"wmaudit: error: {err.name} is not installed; the full pipeline needs the extra: "
-              "pip install 'wmaudit[models]'", file=sys.stderr)
-        return 2
-    except (ProtocolError, SealError, RunError, ValueError, OSError) as err:
-        print(f"wmaudit: error: {err}", file=sys.stderr)
-        return 2
+        raise CommandError(f"{err.name} is not installed; the full pipeline needs the extra: pip install 'wmaudit[models]'") from None
     elapsed = time.perf_counter() - started
+    summary: dict[str, Any] = {"protocol": str(protocol), "out": str(out), "until": until, "seconds": round(elapsed, 1)}
     if until != "release":
-        print(f"wmaudit: {args.command} finished in {elapsed:.0f} s: {out}")
+        if args.json:
+            emit_json(summary)
+        else:
+            print(f"wmaudit: {args.command} finished in {elapsed:.0f} s: {out}")
         return 0
     from wmaudit.release.verify import verify
 
     report = verify(out / "release" / "manifest.json")
     failed = [c for c in report.checks if not c.ok]
-    print(f"wmaudit: {protocol.name if isinstance(protocol, Path) else protocol} finished in {elapsed:.0f} s")
-    print(f"  report:    {out / 'report' / 'report.md'}")
-    print(f"  figures:   {out / 'report' / 'figures'}")
-    print(f"  results:   {out / 'infer' / 'results.json'}")
-    print(f"  manifest:  {out / 'release' / 'manifest.json'}")
-    print(f"  verify:    {len(report.checks) - len(failed)} of {len(report.checks)} checks pass"
-          f" (wmaudit verify {out / 'release' / 'manifest.json'})")
+    paths = {"report": out / "report" / "report.md", "figures": out / "report" / "figures",
+             "results": out / "infer" / "results.json", "manifest": out / "release" / "manifest.json"}
+    if args.json:
+        emit_json({**summary, **{k: str(v) for k, v in paths.items()},
+                   "verify": {"checks": len(report.checks), "failed": len(failed)}})
+    else:
+        print(f"wmaudit: {Path(protocol).name} finished in {elapsed:.0f} s")
+        for key, value in paths.items():
+            print(f"  {key + ':':<10} {value}")
+        print(f"  verify:    {len(report.checks) - len(failed)} of {len(report.checks)} checks pass"
+              f" (wmaudit verify {paths['manifest']})")
     return 0 if not failed else 1
 
 
@@ -198,115 +243,122 @@ def run_selfcheck(args: argparse.Namespace) -> int:
     from wmaudit.selfcheck import print_selfcheck
     from wmaudit.selfcheck import run_selfcheck as selfcheck
 
-    try:
-        report = selfcheck(args)
-        print_selfcheck(report)
-        if not all(report["identical_to_numpy_reference"].values()):
-            print("wmaudit: error: a self-check failed (see above)", file=sys.stderr)
-            return 1
-        if args.out:
-            write_json_atomically(args.out, report)
-    except (ValueError, TypeError, OSError) as err:
-        print(f"wmaudit: error: {err}", file=sys.stderr)
-        return 2
+    report = selfcheck(args)
+    print_selfcheck(report)
+    if not all(report["identical_to_numpy_reference"].values()):
+        raise CommandError("a self-check failed (see above)", status=1)
+    if args.out:
+        write_json_atomically(args.out, report)
     return 0
 
 
-def run_bootstrap_command(args: argparse.Namespace) -> int:
-    try:
-        report = run_bootstrap(args)
-        if args.out:
-            write_json_atomically(args.out, report)
-        else:
-            print(json.dumps(report, indent=2, sort_keys=True))
-    except (ValueError, TypeError, OSError) as err:
-        print(f"wmaudit: error: {err}", file=sys.stderr)
-        return 2
-    return 0
+# --- the parser ----------------------------------------------------------------------------------
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults shown after every option's help; epilogs kept as written."""
+
+
+def _parser(commands: Any, name: str, help: str) -> argparse.ArgumentParser:
+    parser: argparse.ArgumentParser = commands.add_parser(name, help=help, description=help, epilog=EXIT_CODES,
+                                                          formatter_class=_Formatter)
+    return parser
+
+
+def _json_flag(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--json", action="store_true", help=f"print {what} as JSON on stdout instead of text")
 
 
 def _add_pipeline_commands(commands: Any) -> None:
-    demo = commands.add_parser("demo", help="run audit/pusht-demo.toml end to end, then verify its own release")
-    demo.add_argument("--out", type=Path, default=Path("wmaudit-demo"), help="run directory (default: ./wmaudit-demo)")
+    demo = _parser(commands, "demo", "run audit/pusht-demo.toml end to end, then verify its own release")
+    demo.add_argument("--out", type=Path, default=Path("wmaudit-demo"), help="run directory (a rerun skips finished stages)")
     demo.add_argument("--device", help="torch device for encoder and predictors (default: cuda if available, else cpu)")
+    _json_flag(demo, "where the outputs are and the verify summary")
 
-    run = commands.add_parser("run", help="run a declared protocol: develop, seal, audit, infer, report, release")
-    run.add_argument("protocol", type=Path, help="protocol file (audit/*.toml)")
-    run.add_argument("--out", type=Path, required=True, help="run directory (created; a rerun skips finished stages)")
-    run.add_argument("--until", choices=STAGES, default="release", help="stop after this stage")
-    run.add_argument("--encoder-weights", type=Path, help="local weights file (required for dinov2-vits14)")
-    run.add_argument("--development-from", type=Path, help="run directory whose frozen development a confirmation reuses")
-    run.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
-    run.add_argument("--workers", type=int, default=1, help="bank generation worker processes")
-
-    develop = commands.add_parser("develop", help="only the develop stage: banks, features, models, routers, latency, thresholds")
-    develop.add_argument("protocol", type=Path)
-    develop.add_argument("--out", type=Path, required=True)
-    develop.add_argument("--encoder-weights", type=Path)
-    develop.add_argument("--device")
-    develop.add_argument("--workers", type=int, default=1)
+    for name, help in (("run", "run a declared protocol: develop, seal, audit, infer, report, release"),
+                       ("develop", "only the develop stage: banks, features, models, routers, latency, thresholds")):
+        run = _parser(commands, name, help)
+        run.add_argument("protocol", type=Path, help="protocol file (audit/*.toml)")
+        run.add_argument("--out", type=Path, required=True, help="run directory (created; a rerun skips finished stages)")
+        if name == "run":
+            run.add_argument("--until", choices=STAGES, default="release", help="stop after this stage")
+        run.add_argument("--encoder-weights", type=Path, help="local encoder weights file (required for dinov2-vits14)")
+        run.add_argument("--development-from", type=Path,
+                         help="finished run directory whose frozen development a confirmation protocol reuses")
+        run.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
+        run.add_argument("--workers", type=int, default=1, help="bank generation worker processes")
+        _json_flag(run, "where the outputs are and the verify summary")
 
 
 def _add_statistics_commands(commands: Any) -> None:
-    selfcheck = commands.add_parser("selfcheck", help="check the statistics core against NumPy on a seeded synthetic audit")
-    selfcheck.add_argument("--seed", type=int, default=2026)
-    selfcheck.add_argument("--states", type=int, default=400)
-    selfcheck.add_argument("--reps", type=int, default=20_000)
-    selfcheck.add_argument("--draws", type=int, default=2_000)
+    selfcheck = _parser(commands, "selfcheck", "check the statistics core against NumPy on a seeded synthetic audit")
+    selfcheck.add_argument("--seed", type=int, default=2026, help="seed of the synthetic audit and of every statistic")
+    selfcheck.add_argument("--states", type=int, default=400, help="physical states of the synthetic audit")
+    selfcheck.add_argument("--reps", type=int, default=20_000, help="bootstrap replicates")
+    selfcheck.add_argument("--draws", type=int, default=2_000, help="matched-count benchmark draws")
     selfcheck.add_argument("--out", type=Path, help="also write the summary as JSON here")
-    selfcheck.add_argument("--release", type=Path, help="keep the synthetic wmaudit-release/1 directory here (must not exist)")
+    selfcheck.add_argument("--release", type=Path, help="keep the synthetic release directory here (must not exist)")
 
-    boot = commands.add_parser("bootstrap", help="bootstrap released effect arrays (.npy, or .npz with one array per bank)")
-    boot.add_argument("path", type=Path)
-    boot.add_argument("--scheme", choices=list(SHORT_NAMES), default="clustered")
-    boot.add_argument("--reps", type=int, default=20_000)
-    boot.add_argument("--seed", type=int, required=True)
-    boot.add_argument("--alpha", type=float, default=0.05)
-    boot.add_argument("--family-size", type=int, default=1)
+    boot = _parser(commands, "bootstrap", "bootstrap released effect arrays (.npy, or .npz with one array per bank)")
+    boot.add_argument("path", type=Path, help=".npy (one bank) or .npz (one array per bank, in stored order)")
+    boot.add_argument("--scheme", choices=list(SHORT_NAMES), default="clustered", help="resampling scheme")
+    boot.add_argument("--reps", type=int, default=20_000, help="bootstrap replicates")
+    boot.add_argument("--seed", type=int, required=True, help="seed (NumPy SeedSequence entropy, 0 <= seed < 2**128)")
+    boot.add_argument("--alpha", type=float, default=0.05, help="one-sided level of the upper bound")
+    boot.add_argument("--family-size", type=int, default=1, help="Bonferroni family size of the upper bound")
     boot.add_argument("--out", type=Path, help="write the result as JSON here instead of stdout")
 
-    check = commands.add_parser("verify", help="re-audit a wmaudit-release/1 directory from its arrays alone")
+    check = _parser(commands, "verify", "re-audit a release from its arrays, seal and protocol alone")
     check.add_argument("manifest", type=Path, help="the release's manifest.json (or its directory)")
-    check.add_argument("--json", action="store_true", help="print the report as JSON")
+    check.add_argument("--engine", choices=["core", "reference"], default="core",
+                       help="recompute with the Rust core, or with the plain NumPy scripts and no compiled core")
+    _json_flag(check, "every check")
 
 
 def _add_simulation_commands(commands: Any) -> None:
-    bank = commands.add_parser("bank", help="generate a candidate-complete exact-reset bank (Parquet shards)")
+    bank = _parser(commands, "bank", "generate a candidate-complete exact-reset bank (Parquet shards)")
     bank.add_argument("environment", choices=["kinematic", "pybullet", "pusht"], help="environment")
     bank.add_argument("--backend", choices=["rapier", "pymunk"], default="rapier", help="PushT backend")
     bank.add_argument("--regime", default="in-distribution", help="PyBullet regime (one bank per regime)")
     bank.add_argument("--states", type=int, required=True, help="states per shard")
-    bank.add_argument("--shards", type=int, required=True)
-    bank.add_argument("--seed", type=int, required=True)
-    bank.add_argument("--candidates", type=int, default=5)
+    bank.add_argument("--shards", type=int, required=True, help="shards to generate (0 .. shards-1)")
+    bank.add_argument("--seed", type=int, required=True, help="bank seed (every state's seed derives from it)")
+    bank.add_argument("--candidates", type=int, default=5, help="candidate action sequences per state")
     bank.add_argument("--horizon", type=int, help="control steps (default: 30, or the PyBullet regime's)")
-    bank.add_argument("--workers", type=int, default=1)
+    bank.add_argument("--workers", type=int, default=1, help="worker processes (or Ray tasks at a time)")
     bank.add_argument("--executor", choices=["local", "ray"], default="local", help="local process pool or Ray (extra 'ray')")
-    bank.add_argument("--out", type=Path, required=True)
+    bank.add_argument("--out", type=Path, required=True, help="bank directory (a rerun skips complete shards)")
+    _json_flag(bank, "the shards written")
 
-    sim = commands.add_parser("sim", help="simulator checks")
-    sim_commands = sim.add_subparsers(dest="sim_command", required=True)
-    fidelity = sim_commands.add_parser("fidelity", help="rapier replica against pymunk on random PushT queries")
-    fidelity.add_argument("--queries", type=int, default=500)
-    fidelity.add_argument("--seed", type=int, default=0)
+    sim = _parser(commands, "sim", "simulator checks")
+    sim_commands = sim.add_subparsers(dest="sim_command", required=True, metavar="check")
+    fidelity = _parser(sim_commands, "fidelity", "rapier replica against pymunk on random PushT queries")
+    fidelity.add_argument("--queries", type=int, default=500, help="random PushT queries to compare")
+    fidelity.add_argument("--seed", type=int, default=0, help="seed of the queries")
+    _json_flag(fidelity, "the fidelity table")
 
-    proto = commands.add_parser("protocol", help="declared audit protocols (audit/*.toml)")
-    proto_commands = proto.add_subparsers(dest="protocol_command", required=True)
-    proto_check = proto_commands.add_parser("check", help="validate protocol files against the wmaudit-protocol/1 schema")
-    proto_check.add_argument("files", type=Path, nargs="+")
+    proto = _parser(commands, "protocol", "declared audit protocols (audit/*.toml)")
+    proto_commands = proto.add_subparsers(dest="protocol_command", required=True, metavar="action")
+    proto_check = _parser(proto_commands, "check", "validate protocol files against the wmaudit-protocol/1 schema")
+    proto_check.add_argument("files", type=Path, nargs="+", help="protocol files")
+    _json_flag(proto_check, "one record per file")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="wmaudit", description="Paired exact-reset audits of world-model cascades.")
+    parser = argparse.ArgumentParser(prog="wmaudit", description="Paired exact-reset audits of world-model cascades.",
+                                     epilog=EXIT_CODES, formatter_class=_Formatter)
     parser.add_argument("--version", action="version", version=f"wmaudit {__version__}")
-    commands = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more progress output (debug messages)")
+    parser.add_argument("-q", "--quiet", action="count", default=0, help="only warnings and errors on stderr")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of a failure instead of one line")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="command")
     _add_pipeline_commands(commands)
     _add_statistics_commands(commands)
     _add_simulation_commands(commands)
     return parser
 
 
-COMMANDS = {
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "demo": run_protocol, "run": run_protocol, "develop": run_protocol, "selfcheck": run_selfcheck,
     "bootstrap": run_bootstrap_command, "verify": run_verify, "bank": run_bank, "sim": run_fidelity,
     "protocol": run_protocol_check,
@@ -314,8 +366,29 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> int:
+    from wmaudit.errors import WmauditError
+    from wmaudit.pipeline.log import configure
+
     args = build_parser().parse_args(argv)
-    return COMMANDS[args.command](args)
+    configure(args.verbose - args.quiet)
+    try:
+        return COMMANDS[args.command](args)
+    except CommandError as err:
+        if args.debug:
+            raise
+        print(f"wmaudit: error: {err}", file=sys.stderr)
+        return err.status
+    except (WmauditError, ValueError, TypeError, OSError) as err:
+        if args.debug:
+            raise
+        print(f"wmaudit: error: {' '.join(str(err).split()) or type(err).__name__}", file=sys.stderr)
+        return 2
+    except Exception as err:  # a bug: still one line, with the way to the traceback
+        if args.debug:
+            raise
+        print(f"wmaudit: internal error: {type(err).__name__}: {' '.join(str(err).split())} "
+              "(run again with --debug for the traceback)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

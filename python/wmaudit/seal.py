@@ -154,5 +154,5 @@ def claim_outputs(seal: Seal, out_dir: str | os.PathLike[str]) -> Path:
             raise SealError(f"{out_dir}: audit outputs belong to another seal ({owner[:12]}…, this one is {seal.digest[:12]}…)")
         return out_dir
     out_dir.mkdir(parents=True)
-    marker.write_text(json.dumps({"seal": str(seal.path), "seal_sha256": seal.digest}) + "\n")
+    write_text_atomically(marker, json.dumps({"seal": str(seal.path), "seal_sha256": seal.digest}) + "\n")
     return out_dir

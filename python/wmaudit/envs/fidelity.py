@@ -27,6 +27,15 @@ class Fidelity:
     angle_error: NDArray[np.float64]  # per rollout, degrees
     agreement: NDArray[np.float64]  # per task: fraction of queries with the same best candidate
 
+    def to_dict(self) -> dict[str, object]:
+        q = [0.5, 0.9, 0.99]
+        pos, ang = np.quantile(self.position_error, q), np.quantile(self.angle_error, q)
+        return {"queries": self.queries, "rollouts": int(self.position_error.size),
+                "position_error_px": {"median": float(pos[0]), "p90": float(pos[1]), "p99": float(pos[2])},
+                "angle_error_deg": {"median": float(ang[0]), "p90": float(ang[1]), "p99": float(ang[2])},
+                "agreement": {task: float(a) for task, a in zip(FAMILY.tasks, self.agreement)},
+                "agreement_mean": float(self.agreement.mean())}
+
     def table(self) -> str:
         q = [0.5, 0.9, 0.99]
         pos, ang = np.quantile(self.position_error, q), np.quantile(self.angle_error, q)

@@ -34,8 +34,9 @@ the seed fixes initialisation and the shuffling order through local generators (
 torch and NumPy RNG states are left as they were), data loading is plain tensor indexing in
 this process, and dropout is zero — the same seed, data, device and thread count give
 bit-identical weights. Checkpoints (:func:`save_checkpoint` / :func:`load_checkpoint`) are
-``torch.save`` archives of plain values and tensors, read back with ``weights_only=True``,
-written atomically and identified by the SHA-256 of their bytes. :class:`FrozenPredictor` is
+safetensors files — the weights as tensors, the spec, seed and training history as JSON in the
+metadata — so reading one executes nothing; they are written atomically and identified by the
+SHA-256 of their bytes (torch-pickle checkpoints of older runs are refused). :class:`FrozenPredictor` is
 a loaded checkpoint in eval mode with gradients off, for batch prediction and for one-query
 latency measurement.
 """
@@ -43,7 +44,6 @@ latency measurement.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import math
 import os
@@ -57,7 +57,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from wmaudit._files import sha256_file, write_bytes_atomically
+from wmaudit._files import write_bytes_atomically
 
 __all__ = [
     "ARCHITECTURES",
@@ -83,7 +83,7 @@ Architecture = Literal["residual-mlp", "residual-transformer"]
 ARCHITECTURES: tuple[str, ...] = ("residual-mlp", "residual-transformer")
 #: Dimensions of the latent per Transformer token (a 64-D latent is 8 tokens of 8).
 LATENT_TOKEN_DIM = 8
-CHECKPOINT_FORMAT = "wmaudit-predictor-checkpoint/1"
+CHECKPOINT_FORMAT = "wmaudit-predictor-checkpoint/2"
 MAX_SEED = 2**128
 
 # (environment, capacity) -> (architecture, width, layers, heads)
@@ -374,10 +374,15 @@ def train_predictor(
     batch_size: int = 256,
     lr: float = 1e-3,
     weight_decay: float = 1e-4,
+    patience: int = 0,
     device: str | None = None,
     progress: Callable[[int, float, float], None] | None = None,
 ) -> Checkpoint:
     """Train ``spec`` with AdamW on the MSE of ``z'`` and keep the epoch of lowest validation MSE.
+
+    ``epochs`` is the budget; with ``patience > 0`` training stops early once the validation MSE
+    has not improved for ``patience`` epochs (so the selected epoch is a true minimum of the
+    run, not the budget's last epoch).
 
     Each epoch visits the training rows once in a seeded random order, in minibatches of
     ``batch_size`` (the last one may be smaller). ``train_mse[e]`` is the epoch's mean
@@ -389,6 +394,8 @@ def train_predictor(
     init_seed, shuffle_seed = _seeds(seed)
     _positive_int("epochs", epochs)
     _positive_int("batch_size", batch_size)
+    if isinstance(patience, bool) or not isinstance(patience, int) or patience < 0:
+        raise ValueError(f"patience: must be a non-negative integer, got {patience!r}")
     if not (math.isfinite(lr) and lr > 0):
         raise ValueError(f"lr: must be a positive finite number, got {lr!r}")
     if not (math.isfinite(weight_decay) and weight_decay >= 0):
@@ -432,9 +439,12 @@ def train_predictor(
             best = {k: v.detach().to("cpu", copy=True) for k, v in module.state_dict().items()}
         if progress is not None:
             progress(epoch, train_history[-1], validation_history[-1])
+        if patience and epoch - best_epoch >= patience:
+            break
 
     assert best is not None
     training = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "weight_decay": weight_decay,
+                "patience": patience, "epochs_run": len(validation_history),
                 "optimizer": "AdamW", "loss": "mse", "device": str(dev), "train_rows": n,
                 "validation_rows": len(validation), "torch": str(torch.__version__),
                 "threads": torch.get_num_threads()}
@@ -442,7 +452,7 @@ def train_predictor(
 
 
 def _plain(name: str, value: Mapping[str, Any]) -> dict[str, Any]:
-    """A JSON round trip: only plain values travel in a checkpoint (``weights_only`` loading)."""
+    """A JSON round trip: only plain values travel in a checkpoint's metadata."""
     try:
         return cast(dict[str, Any], json.loads(json.dumps(dict(value), allow_nan=False)))
     except (TypeError, ValueError) as err:
@@ -450,9 +460,12 @@ def _plain(name: str, value: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def save_checkpoint(checkpoint: Checkpoint, path: str | os.PathLike[str]) -> str:
-    """Write ``checkpoint`` atomically (staging file beside ``path``, then rename) and return
-    the SHA-256 hex of the bytes written. The same checkpoint always gives the same bytes."""
-    payload = {
+    """Write ``checkpoint`` atomically as a safetensors file — the weights as tensors, everything
+    else as JSON in its metadata — and return the SHA-256 hex of the bytes written. The same
+    checkpoint always gives the same bytes; reading it back executes nothing."""
+    from safetensors.torch import save
+
+    record = {
         "format": CHECKPOINT_FORMAT,
         "spec": checkpoint.spec.to_dict(),
         "seed": int(checkpoint.seed),
@@ -460,37 +473,47 @@ def save_checkpoint(checkpoint: Checkpoint, path: str | os.PathLike[str]) -> str
         "train_mse": [float(x) for x in checkpoint.train_mse],
         "validation_mse": [float(x) for x in checkpoint.validation_mse],
         "training": _plain("training", checkpoint.training),
-        "state_dict": {k: v.detach().to("cpu").contiguous() for k, v in checkpoint.state_dict.items()},
     }
-    # Serialise in memory: torch.save names the archive's records after the file, so saving to
-    # the staging file directly would make the bytes depend on its random name.
-    buffer = io.BytesIO()
-    torch.save(payload, buffer)
-    data = buffer.getvalue()
+    tensors = {k: v.detach().to("cpu").contiguous() for k, v in checkpoint.state_dict.items()}
+    data = save(tensors, metadata={"wmaudit": json.dumps(record, sort_keys=True)})
     write_bytes_atomically(path, data)
     return hashlib.sha256(data).hexdigest()
 
 
+def _read_safetensors(path: Path, data: bytes) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """The JSON record in a safetensors file's metadata, and its tensors."""
+    from safetensors.torch import load
+
+    if len(data) < 8:
+        raise ValueError("too short")
+    size = int.from_bytes(data[:8], "little")
+    if size > len(data) - 8 or size > 1 << 24:
+        raise ValueError("header size out of range")
+    header = json.loads(data[8:8 + size])
+    record = json.loads(header.get("__metadata__", {}).get("wmaudit", "null"))
+    return record, load(data)
+
+
 def load_checkpoint(path: str | os.PathLike[str], expected_sha256: str | None = None) -> Checkpoint:
     """Read a checkpoint written by :func:`save_checkpoint`; refuse (``ValueError`` naming the
-    file) a hash other than ``expected_sha256`` or anything that is not such a checkpoint."""
+    file) a hash other than ``expected_sha256``, a torch-pickle checkpoint of an older wmaudit,
+    or anything that is not such a checkpoint."""
     path = Path(path)
+    if path.suffix in (".pt", ".pth"):
+        raise ValueError(f"{path}: a torch-pickle checkpoint from an older wmaudit; predictor checkpoints are "
+                         "safetensors files now and pickles are never opened — develop the run again")
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read checkpoint ({err.strerror or err})") from None
     if expected_sha256 is not None:
-        try:
-            actual = sha256_file(path)
-        except OSError as err:
-            raise ValueError(f"{path}: cannot read checkpoint ({err.strerror or err})") from None
+        actual = hashlib.sha256(data).hexdigest()
         if actual != expected_sha256.strip().lower():
             raise ValueError(f"{path}: sha256 {actual} does not match the expected {expected_sha256}")
     try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
-    except OSError as err:
-        raise ValueError(f"{path}: cannot read checkpoint ({err.strerror or err})") from None
-    except Exception as err:  # unpickling refusals, corrupt archives
-        lines = [line.strip() for line in str(err).splitlines() if line.strip()] or [type(err).__name__]
-        first = next((line for line in lines if line.startswith("WeightsUnpickler error:")), lines[0])
-        first = first.split(" Please use `torch.serialization", 1)[0]  # no advice to allowlist
-        raise ValueError(f"{path}: not a wmaudit predictor checkpoint ({first})") from None
+        raw, state = _read_safetensors(path, data)
+    except Exception as err:  # corrupt headers, truncated files
+        raise ValueError(f"{path}: not a wmaudit predictor checkpoint ({type(err).__name__}: {err})") from None
     if not isinstance(raw, dict) or raw.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not a wmaudit predictor checkpoint (format is not {CHECKPOINT_FORMAT!r})")
     try:
@@ -498,7 +521,6 @@ def load_checkpoint(path: str | os.PathLike[str], expected_sha256: str | None = 
         seed, selected = raw["seed"], raw["selected_epoch"]
         train_mse = tuple(float(x) for x in raw["train_mse"])
         validation_mse = tuple(float(x) for x in raw["validation_mse"])
-        state = dict(raw["state_dict"])
         training = dict(raw.get("training", {}))
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: malformed predictor checkpoint ({err})") from None
@@ -510,7 +532,7 @@ def load_checkpoint(path: str | os.PathLike[str], expected_sha256: str | None = 
         missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
         raise ValueError(f"{path}: state dict does not match its spec (missing {missing}, unexpected {extra})")
     for key, tensor in state.items():
-        if not isinstance(tensor, torch.Tensor) or tensor.shape != expected[key].shape or tensor.dtype != torch.float32:
+        if tensor.shape != expected[key].shape or tensor.dtype != torch.float32:
             raise ValueError(f"{path}: state dict entry {key!r} does not match its spec")
     return Checkpoint(spec, seed, selected, train_mse, validation_mse, state, training)
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -19,7 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from wmaudit._files import sha256_file, write_text_atomically
+from wmaudit._files import sha256_file, write_atomically, write_text_atomically
 from wmaudit.adapters import Adapter
 from wmaudit.banks import BankConfig, generate_bank, read_shard
 from wmaudit.pipeline.log import Log
@@ -128,11 +127,11 @@ def shard_features(adapter: Adapter, env: Any, encoder: Encoder, table: Any, sha
     candidates = _matrix(table["outcomes"]).reshape(base.shape[0], -1, len(adapter.family.outcome_fields))
     images = _images(adapter, env, base, candidates)
     features = encoder.encode(images).reshape(base.shape[0], 1 + candidates.shape[1], -1).astype(np.float32)
-    cache.mkdir(parents=True, exist_ok=True)
-    staging = cache / f".{name}.npy.staging-{os.getpid()}"
-    with staging.open("wb") as handle:
-        np.save(handle, features)
-    os.replace(staging, array_path)
+    def save(staging: Path) -> None:
+        with staging.open("wb") as handle:
+            np.save(handle, features)
+
+    write_atomically(array_path, save)
     write_text_atomically(meta_path, json.dumps({"key": key, "sha256": sha256_file(array_path)}, indent=2) + "\n")
     log(f"features {cache.name}/{name}: {images.shape[0]} observations encoded with {encoder.name}")
     return features

@@ -1,8 +1,17 @@
-"""Compact releases (``wmaudit-release/1``) and their third-party re-audit."""
+"""Compact releases (``wmaudit-release/2``; ``/1`` is still verified) and their third-party re-audit."""
 
 from wmaudit.release.manifest import FORMAT, ManifestError, load_manifest
 from wmaudit.release.verify import Check, VerifyReport, verify
-from wmaudit.release.write import ComparisonSpec, FixedPolicy, GateSpec, ThresholdPolicy, write_release
+from wmaudit.release.write import (
+    ComparisonSpec,
+    FixedPolicy,
+    GateSpec,
+    MatchedCountSpec,
+    PricedPolicy,
+    SensitivitySpec,
+    ThresholdPolicy,
+    write_release,
+)
 
 __all__ = [
     "FORMAT",
@@ -11,6 +20,9 @@ __all__ = [
     "FixedPolicy",
     "GateSpec",
     "ManifestError",
+    "MatchedCountSpec",
+    "PricedPolicy",
+    "SensitivitySpec",
     "ThresholdPolicy",
     "VerifyReport",
     "load_manifest",

@@ -7,14 +7,16 @@ gates in :mod:`wmaudit.gates`) and the Rust core; inference uses the same functi
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from wmaudit.gates import GateStatistics
+from wmaudit.gates import NEEDS, GateStatistics
 from wmaudit.release.manifest import KEY_COLUMNS, ManifestError
-from wmaudit.stats.bootstrap import BootstrapResult
+from wmaudit.release.engines import CORE, Engine
+from wmaudit.stats.bootstrap import CLUSTERED
 
 
 def expected_keys(banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int) -> pl.DataFrame:
@@ -74,6 +76,46 @@ def bank_points(banks: list[NDArray[np.float64]]) -> list[float]:
     return [float(b.mean(axis=2).mean(axis=1).mean()) for b in banks]
 
 
-def gate_statistics(result: BootstrapResult, banks: list[NDArray[np.float64]]) -> GateStatistics:
-    """What a gate reads of a comparison: its point, upper bound and checkpoint-pair points."""
-    return GateStatistics(result.point, result.upper, checkpoint_points(banks))
+def bank_intervals(banks: list[NDArray[np.float64]], *, reps: int, seed: int, interval: tuple[float, float],
+                   engine: Engine = CORE) -> list[dict[str, float]]:
+    """Per bank: its point and unadjusted percentile interval, states resampled within the bank."""
+    out = []
+    for point, bank in zip(bank_points(banks), banks):
+        one = engine.bootstrap(CLUSTERED, [bank], reps=reps, seed=seed, interval=interval)
+        out.append({"point": point, "low": one.low, "high": one.high})
+    return out
+
+
+def profile_intervals(scheme: str, banks: list[NDArray[np.float64]], profiles: Sequence[str], *, reps: int, seed: int,
+                      interval: tuple[float, float], engine: Engine = CORE) -> list[dict[str, Any]]:
+    """Per task profile (in first-seen order): the point over its tasks and its unadjusted
+    percentile interval under ``scheme``."""
+    names = np.asarray(profiles)
+    out = []
+    for profile in dict.fromkeys(names.tolist()):
+        tasks = names == profile
+        one = engine.bootstrap(scheme, [b[:, :, tasks] for b in banks], reps=reps, seed=seed, interval=interval)
+        out.append({"profile": profile, "point": float(np.mean([b[:, :, tasks].mean() for b in banks])),
+                    "low": one.low, "high": one.high})
+    return out
+
+
+def gate_statistics(kind: str, result: Any, banks: list[NDArray[np.float64]], *, scheme: str, reps: int, seed: int,
+                    interval: tuple[float, float], profiles: Sequence[str] | None = None,
+                    engine: Engine = CORE) -> GateStatistics:
+    """What gate ``kind`` reads of a comparison (its ``point`` and ``upper``, and computing only
+    the rows the kind needs, with the comparison's own replicates, seed and interval)."""
+    needs, settings = NEEDS.get(kind), {"reps": reps, "seed": seed, "interval": interval, "engine": engine}
+    if needs == "checkpoint":
+        return GateStatistics(result.point, result.upper, checkpoint_points(banks))
+    if needs == "bank":
+        rows = bank_intervals(banks, **settings)  # type: ignore[arg-type]
+        return GateStatistics(result.point, result.upper, bank_points=[r["point"] for r in rows],
+                              bank_lows=[r["low"] for r in rows])
+    if needs == "profile":
+        if profiles is None:
+            raise ValueError(f"gate kind {kind}: needs the task profiles (design.profiles)")
+        rows = profile_intervals(scheme, banks, profiles, **settings)  # type: ignore[arg-type]
+        return GateStatistics(result.point, result.upper, profile_points=[r["point"] for r in rows],
+                              profile_lows=[r["low"] for r in rows])
+    return GateStatistics(result.point, result.upper)

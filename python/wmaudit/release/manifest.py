@@ -1,8 +1,11 @@
-"""The release manifest (``wmaudit-release/1``): its schema, and validation of an untrusted one.
+"""The release manifest (``wmaudit-release/2``, and the older ``/1``): its schema, and validation
+of an untrusted one.
 
 A manifest is data, never code: it is parsed as JSON with size and nesting limits, every field
-is type-checked, and every path must stay inside the release directory. Anything else is a
-:class:`ManifestError` naming the field.
+is type-checked, every path must stay inside the release directory, and the work it may ask of
+``verify`` is bounded before any is done. Anything else is a :class:`ManifestError` naming the
+field. ``docs/release-format.md`` documents the format and ``release/schema.json`` is its JSON
+Schema.
 """
 
 from __future__ import annotations
@@ -11,21 +14,25 @@ import json
 import math
 import re
 from collections.abc import Collection
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 from wmaudit.errors import WmauditError
 from wmaudit.gates import GATE_KINDS
-from wmaudit.stats.bootstrap import SCHEMES
+from wmaudit.routing.policies import RULES
+from wmaudit.stats.bootstrap import CROSSED, SCHEMES
 
-FORMAT = "wmaudit-release/1"
+FORMAT = "wmaudit-release/2"
+FORMATS = ("wmaudit-release/1", FORMAT)
 MAX_MANIFEST_BYTES = 16 * 2**20
 MAX_FILES = 64
 MAX_FILE_BYTES = 8 * 2**30
 MAX_ENTRIES = 10_000
-# reps × states a comparison may ask verify to draw (about a minute of work on two cores).
-MAX_RESAMPLED_INDICES = 5 * 10**10
+#: Resampled indices (plus matched-count draws × rows) ``verify`` may spend on one release, over
+#: all its comparisons, robustness rows, break-even prices, sensitivity points and benchmark:
+#: about 20 s (state-clustered) to 90 s (crossed) on this project's 2-core machine.
+MAX_RESAMPLED_INDICES = 2 * 10**10
 KEY_COLUMNS = ("bank", "checkpoint", "state", "task")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,127}$")
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
@@ -77,6 +84,10 @@ def _float(where: str, value: Any) -> float:
     return float(value)
 
 
+def _optional_float(where: str, value: Any) -> float | None:
+    return None if value is None else _float(where, value)
+
+
 def _list(where: str, value: Any, limit: int = MAX_ENTRIES) -> list[Any]:
     if not isinstance(value, list):
         raise _fail(where, f"must be a list, got {type(value).__name__}")
@@ -108,8 +119,11 @@ class FileEntry:
 
 @dataclass(frozen=True)
 class Policy:
-    """A fixed policy (``cost`` column given) or a threshold router, whose cost is
-    ``where(score > float32(threshold), escalated, default)``."""
+    """A released policy. ``rule`` None: a ``/1``-style policy — a given ``cost`` column, or a
+    threshold router whose cost is ``where(score > float32(threshold), escalated, default)``.
+    Otherwise the policy is priced from the release's own columns (regrets of both capacities,
+    its two paths' latencies, its mask or rate) and ``regret``, ``latency`` and ``cost`` are its
+    released columns at the primary price."""
 
     name: str
     cost: str
@@ -120,6 +134,18 @@ class Policy:
     default: str | None = None
     mask_sha256: str | None = None
     escalations: int | None = None
+    rule: str | None = None
+    regret: str | None = None
+    latency: str | None = None
+    default_ms: str | None = None
+    escalated_ms: str | None = None
+    rate_of: str | None = None
+    #: Per-checkpoint thresholds at other declared prices (the re-selected sensitivity).
+    thresholds_by_price: dict[float, tuple[str, ...]] = field(default_factory=dict)
+
+    @property
+    def thresholded(self) -> bool:
+        return self.threshold is not None
 
 
 @dataclass(frozen=True)
@@ -135,6 +161,9 @@ class Comparison:
     family_size: int
     rng: str
     recorded: dict[str, float]
+    #: Recorded robustness rows: ``per_checkpoint``, ``per_bank``, ``per_profile``.
+    rows: dict[str, tuple[dict[str, Any], ...]] = field(default_factory=dict)
+    break_even: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -147,8 +176,29 @@ class Gate:
 
 
 @dataclass(frozen=True)
+class Sensitivity:
+    price: float
+    thresholds: str  # "frozen" (primary-price thresholds) or "reselected"
+    costs: dict[str, float]
+    differences: dict[str, dict[str, float]]
+
+
+@dataclass(frozen=True)
+class MatchedCount:
+    candidate: str
+    policy: str
+    draws: int
+    seed: int
+    counts: tuple[int, ...]
+    candidate_cost: float
+    random_mean: float
+    p_bench: float
+
+
+@dataclass(frozen=True)
 class Manifest:
     root: Path
+    format: str
     files: tuple[FileEntry, ...]
     rows: str
     checkpoints: int
@@ -159,6 +209,19 @@ class Manifest:
     gates: tuple[Gate, ...]
     study: dict[str, str]
     created_by: dict[str, str]
+    #: Each task's weight profile, when the release records them (per-profile gates need them).
+    profiles: tuple[str, ...] | None = None
+    checkpoint_seeds: tuple[int, ...] | None = None
+    price: float | None = None
+    regrets: dict[str, str] | None = None
+    sensitivity: tuple[Sensitivity, ...] = ()
+    matched_count: MatchedCount | None = None
+    seal: str | None = None
+    protocol: str | None = None
+
+    @property
+    def states(self) -> int:
+        return sum(n for _, n in self.banks)
 
 
 def load_manifest(path: Path) -> Manifest:
@@ -186,31 +249,58 @@ def _reject_constant(name: str) -> None:
     raise ValueError(f"{name} is not allowed in a manifest")
 
 
+_V2_KEYS = {"price", "regrets", "sensitivity", "matched_count", "seal", "protocol"}
+
+
 def _validate(root: Path, raw: Any) -> Manifest:
-    top = _object(
-        "manifest", raw, {"format", "files", "rows", "design", "policies", "comparisons", "gates"}, {"study", "created_by"}
-    )
-    if top["format"] != FORMAT:
-        raise _fail("format", f"expected {FORMAT!r}, got {str(top['format'])[:40]!r}")
-    files = []
-    for k, entry in enumerate(_list("files", top["files"], MAX_FILES)):
-        entry = _object(f"files[{k}]", entry, {"path", "bytes", "sha256"})
-        safe_path(root, f"files[{k}].path", entry["path"])
-        files.append(
-            FileEntry(
-                entry["path"],
-                _int(f"files[{k}].bytes", entry["bytes"], 0, MAX_FILE_BYTES),
-                _str(f"files[{k}].sha256", entry["sha256"], _SHA256),
-            )
-        )
+    top = _object("manifest", raw, {"format", "files", "rows", "design", "policies", "comparisons", "gates"},
+                  {"study", "created_by"} | _V2_KEYS)
+    fmt = top["format"]
+    if fmt not in FORMATS:
+        raise _fail("format", f"expected one of {', '.join(FORMATS)}, got {str(fmt)[:40]!r}")
+    if fmt != FORMAT and _V2_KEYS & top.keys():
+        raise _fail(sorted(_V2_KEYS & top.keys())[0], f"is not part of {fmt}")
+    files = _files(root, top["files"])
     listed = [f.path for f in files]
-    if len(set(listed)) != len(listed):
-        raise _fail("files", "lists a path twice")
     rows = _str("rows", top["rows"])
     if rows not in listed:
         raise _fail("rows", f"{rows[:80]!r} is not one of the listed files")
+    design = _design(top["design"])
+    policies = [_policy(k, p) for k, p in enumerate(_list("policies", top["policies"]))]
+    names = [p.name for p in policies]
+    if len(set(names)) != len(names):
+        raise _fail("policies", "names a policy twice")
+    _check_policy_links(policies, design["checkpoints"])
+    comparisons = [_comparison(k, c, set(names)) for k, c in enumerate(_list("comparisons", top["comparisons"]))]
+    compared = [c.name for c in comparisons]
+    if len(set(compared)) != len(compared):
+        raise _fail("comparisons", "names a comparison twice")
+    gates = [_gate(k, g, set(compared)) for k, g in enumerate(_list("gates", top["gates"]))]
+    extra = _version_2(top, root, listed, set(names), set(compared), policies)
+    if any(p.rule is not None for p in policies) and extra["price"] is None:
+        raise _fail("price", "missing: policies priced from their columns need the primary price")
+    manifest = Manifest(root=root.resolve(), format=fmt, files=tuple(files), rows=rows, policies=tuple(policies),
+                        comparisons=tuple(comparisons), gates=tuple(gates), study=_study(top.get("study", {})),
+                        created_by=_created_by(top.get("created_by", {})), **design, **extra)
+    _check_budget(manifest)
+    return manifest
 
-    design = _object("design", top["design"], {"checkpoints", "tasks", "banks"})
+
+def _files(root: Path, raw: Any) -> list[FileEntry]:
+    files = []
+    for k, entry in enumerate(_list("files", raw, MAX_FILES)):
+        entry = _object(f"files[{k}]", entry, {"path", "bytes", "sha256"})
+        safe_path(root, f"files[{k}].path", entry["path"])
+        files.append(FileEntry(entry["path"], _int(f"files[{k}].bytes", entry["bytes"], 0, MAX_FILE_BYTES),
+                               _str(f"files[{k}].sha256", entry["sha256"], _SHA256)))
+    listed = [f.path for f in files]
+    if len(set(listed)) != len(listed):
+        raise _fail("files", "lists a path twice")
+    return files
+
+
+def _design(raw: Any) -> dict[str, Any]:
+    design = _object("design", raw, {"checkpoints", "tasks", "banks"}, {"profiles", "checkpoint_seeds"})
     banks = []
     for k, bank in enumerate(_list("design.banks", design["banks"], 1024)):
         bank = _object(f"design.banks[{k}]", bank, {"name", "states"})
@@ -219,44 +309,21 @@ def _validate(root: Path, raw: Any) -> Manifest:
         raise _fail("design.banks", "needs at least one bank")
     if len({b[0] for b in banks}) != len(banks):
         raise _fail("design.banks", "names a bank twice")
-
-    policies = [_policy(k, p) for k, p in enumerate(_list("policies", top["policies"]))]
-    names = [p.name for p in policies]
-    if len(set(names)) != len(names):
-        raise _fail("policies", "names a policy twice")
-    comparisons = [_comparison(k, c, set(names)) for k, c in enumerate(_list("comparisons", top["comparisons"]))]
-    compared = [c.name for c in comparisons]
-    if len(set(compared)) != len(compared):
-        raise _fail("comparisons", "names a comparison twice")
-    gates = [_gate(k, g, set(compared)) for k, g in enumerate(_list("gates", top["gates"]))]
     checkpoints = _int("design.checkpoints", design["checkpoints"], 1, 1024)
-    for k, p in enumerate(policies):
-        if isinstance(p.threshold, tuple) and len(p.threshold) != checkpoints:
-            raise _fail(f"policies[{k}].threshold", f"lists {len(p.threshold)} thresholds for {checkpoints} checkpoints")
-    states = sum(b[1] for b in banks)
-    for k, c in enumerate(comparisons):
-        if c.reps * states > MAX_RESAMPLED_INDICES:
-            raise _fail(f"comparisons[{k}].reps", f"{c.reps} replicates of {states} states exceed the verification budget of {MAX_RESAMPLED_INDICES:.0e} draws")
-
-    study_raw = top.get("study", {})
-    if not isinstance(study_raw, dict) or len(study_raw) > 256:
-        raise _fail("study", "must be an object of at most 256 string entries")
-    study = {_str("study key", key, _NAME): _str(f"study.{key}", value) for key, value in study_raw.items()}
-    created_raw = _object("created_by", top.get("created_by", {}), set(), {"package", "version"})
-    created_by = {k: _str(f"created_by.{k}", v, longest=256) for k, v in created_raw.items()}
-    return Manifest(
-        root=root.resolve(),
-        files=tuple(files),
-        rows=rows,
-        checkpoints=checkpoints,
-        tasks=_int("design.tasks", design["tasks"], 1, 100_000),
-        banks=tuple(banks),
-        policies=tuple(policies),
-        comparisons=tuple(comparisons),
-        gates=tuple(gates),
-        study=study,
-        created_by=created_by,
-    )
+    tasks = _int("design.tasks", design["tasks"], 1, 100_000)
+    profiles = None
+    if "profiles" in design:
+        entries = _list("design.profiles", design["profiles"], 100_000)
+        if len(entries) != tasks:
+            raise _fail("design.profiles", f"lists {len(entries)} profiles for {tasks} tasks")
+        profiles = tuple(_str(f"design.profiles[{k}]", v, _NAME) for k, v in enumerate(entries))
+    seeds = None
+    if "checkpoint_seeds" in design:
+        entries = _list("design.checkpoint_seeds", design["checkpoint_seeds"], 1024)
+        if len(entries) != checkpoints:
+            raise _fail("design.checkpoint_seeds", f"lists {len(entries)} seeds for {checkpoints} checkpoints")
+        seeds = tuple(_int(f"design.checkpoint_seeds[{k}]", v, 0, 2**63) for k, v in enumerate(entries))
+    return {"banks": tuple(banks), "checkpoints": checkpoints, "tasks": tasks, "profiles": profiles, "checkpoint_seeds": seeds}
 
 
 def _column(where: str, value: Any) -> str:
@@ -275,13 +342,19 @@ def _threshold(where: str, value: Any) -> str | tuple[str, ...]:
     return _str(where, value, longest=64)
 
 
+_ROUTED = {"score", "threshold", "escalated", "default", "mask_sha256", "escalations"}
+_PRICED = {"rule", "regret", "latency", "default_ms", "escalated_ms"}
+_PRICED_ROUTER = {"score", "threshold", "mask_sha256", "escalations"}
+
+
 def _policy(k: int, raw: Any) -> Policy:
     where = f"policies[{k}]"
-    routed_keys = {"score", "threshold", "escalated", "default", "mask_sha256", "escalations"}
-    p = _object(where, raw, {"name", "cost"}, routed_keys)
-    present = routed_keys & p.keys()
-    if present and present != routed_keys:
-        raise _fail(where, f"a threshold policy needs all of {sorted(routed_keys)}; missing {sorted(routed_keys - present)[0]!r}")
+    if isinstance(raw, dict) and "rule" in raw:
+        return _priced_policy(where, raw)
+    p = _object(where, raw, {"name", "cost"}, _ROUTED)
+    present = _ROUTED & p.keys()
+    if present and present != _ROUTED:
+        raise _fail(where, f"a threshold policy needs all of {sorted(_ROUTED)}; missing {sorted(_ROUTED - present)[0]!r}")
     if not present:
         return Policy(_str(f"{where}.name", p["name"], _NAME), _column(f"{where}.cost", p["cost"]))
     return Policy(
@@ -296,9 +369,92 @@ def _policy(k: int, raw: Any) -> Policy:
     )
 
 
+def _priced_policy(where: str, raw: dict[str, Any]) -> Policy:
+    rule = raw.get("rule")
+    if rule not in RULES:
+        raise _fail(f"{where}.rule", f"must be one of {', '.join(RULES)}, got {str(rule)[:40]!r}")
+    required = {"name", "cost"} | _PRICED | (_PRICED_ROUTER if rule == "threshold" else set())
+    required |= {"rate_of"} if rule == "matched" else set()
+    optional = {"thresholds_by_price"} if rule == "threshold" else set()
+    p = _object(where, raw, required, optional)
+    by_price: dict[float, tuple[str, ...]] = {}
+    raw_by_price = p.get("thresholds_by_price", {})
+    if not isinstance(raw_by_price, dict):
+        raise _fail(f"{where}.thresholds_by_price", f"must be an object, got {type(raw_by_price).__name__}")
+    for key, value in raw_by_price.items():
+        try:
+            price = float(_str(f"{where}.thresholds_by_price key", key, longest=32))
+        except ValueError:
+            raise _fail(f"{where}.thresholds_by_price", f"key {key[:32]!r} is not a price") from None
+        if not (math.isfinite(price) and price >= 0):
+            raise _fail(f"{where}.thresholds_by_price", f"key {key[:32]!r} is not a price")
+        texts = _threshold(f"{where}.thresholds_by_price[{key!r}]", value)
+        by_price[price] = texts if isinstance(texts, tuple) else (texts,)
+    if len(by_price) > 64:
+        raise _fail(f"{where}.thresholds_by_price", "lists more than 64 prices")
+    router = rule == "threshold"
+    return Policy(
+        name=_str(f"{where}.name", p["name"], _NAME), cost=_column(f"{where}.cost", p["cost"]), rule=rule,
+        regret=_column(f"{where}.regret", p["regret"]), latency=_column(f"{where}.latency", p["latency"]),
+        default_ms=_column(f"{where}.default_ms", p["default_ms"]), escalated_ms=_column(f"{where}.escalated_ms", p["escalated_ms"]),
+        score=_column(f"{where}.score", p["score"]) if router else None,
+        threshold=_threshold(f"{where}.threshold", p["threshold"]) if router else None,
+        mask_sha256=_str(f"{where}.mask_sha256", p["mask_sha256"], _SHA256) if router else None,
+        escalations=_int(f"{where}.escalations", p["escalations"], 0, 2**63) if router else None,
+        rate_of=_str(f"{where}.rate_of", p["rate_of"], _NAME) if rule == "matched" else None,
+        thresholds_by_price=by_price,
+    )
+
+
+def _check_policy_links(policies: list[Policy], checkpoints: int) -> None:
+    by_name = {p.name: p for p in policies}
+    for k, p in enumerate(policies):
+        for where, value in ((f"policies[{k}].threshold", p.threshold),
+                             *((f"policies[{k}].thresholds_by_price", v) for v in p.thresholds_by_price.values())):
+            if isinstance(value, tuple) and len(value) != checkpoints:
+                raise _fail(where, f"lists {len(value)} thresholds for {checkpoints} checkpoints")
+        if p.rule == "matched":
+            target = by_name.get(p.rate_of or "")
+            if target is None or target.rule != "threshold":
+                raise _fail(f"policies[{k}].rate_of", f"{str(p.rate_of)[:80]!r} is not a released threshold policy")
+
+
+def _recorded_rows(where: str, raw: Any) -> dict[str, tuple[dict[str, Any], ...]]:
+    rows = _object(where, raw, set(), {"per_checkpoint", "per_bank", "per_profile"})
+    out = {}
+    for key, label in (("per_checkpoint", "checkpoint"), ("per_bank", "bank"), ("per_profile", "profile")):
+        if key not in rows:
+            continue
+        entries = []
+        for j, row in enumerate(_list(f"{where}.{key}", rows[key], 100_000)):
+            row = _object(f"{where}.{key}[{j}]", row, {label, "point", "low", "high"})
+            value = _int(f"{where}.{key}[{j}].{label}", row[label], 0, 1023) if label == "checkpoint" \
+                else _str(f"{where}.{key}[{j}].{label}", row[label], _NAME)
+            entries.append({label: value, **{s: _float(f"{where}.{key}[{j}].{s}", row[s]) for s in ("point", "low", "high")}})
+        out[key] = tuple(entries)
+    return out
+
+
+_BREAK_EVEN = {"regret_difference", "latency_difference_ms", "status", "price", "root", "low", "high",
+               "replicates_slower", "replicates_crossing", "reps", "seed", "scheme"}
+
+
+def _break_even(where: str, raw: Any) -> dict[str, Any] | None:
+    if raw is None:
+        return None
+    b = _object(where, raw, _BREAK_EVEN)
+    out: dict[str, Any] = {key: _float(f"{where}.{key}", b[key]) for key in ("regret_difference", "latency_difference_ms")}
+    out |= {key: _optional_float(f"{where}.{key}", b[key]) for key in ("price", "root", "low", "high")}
+    out |= {key: _int(f"{where}.{key}", b[key], 0, 10_000_000) for key in ("replicates_slower", "replicates_crossing", "reps")}
+    out |= {"status": _str(f"{where}.status", b["status"], longest=128), "seed": _int(f"{where}.seed", b["seed"]),
+            "scheme": _str(f"{where}.scheme", b["scheme"], longest=64)}
+    return out
+
+
 def _comparison(k: int, raw: Any, policies: set[str]) -> Comparison:
     where = f"comparisons[{k}]"
-    c = _object(where, raw, {"name", "candidate", "reference", "scheme", "seed", "reps", "interval", "alpha", "family_size", "rng", "recorded"})
+    c = _object(where, raw, {"name", "candidate", "reference", "scheme", "seed", "reps", "interval", "alpha", "family_size", "rng",
+                             "recorded"}, {"rows", "break_even"})
     for role in ("candidate", "reference"):
         if _str(f"{where}.{role}", c[role]) not in policies:
             raise _fail(f"{where}.{role}", f"{c[role][:80]!r} is not a listed policy")
@@ -320,6 +476,8 @@ def _comparison(k: int, raw: Any, policies: set[str]) -> Comparison:
         family_size=_int(f"{where}.family_size", c["family_size"], 1, 100_000),
         rng=_str(f"{where}.rng", c["rng"], _NAME),
         recorded={key: _float(f"{where}.recorded.{key}", recorded[key]) for key in ("point", "low", "high", "upper")},
+        rows=_recorded_rows(f"{where}.rows", c.get("rows", {})),
+        break_even=_break_even(f"{where}.break_even", c.get("break_even")),
     )
 
 
@@ -333,3 +491,99 @@ def _gate(k: int, raw: Any, comparisons: set[str]) -> Gate:
     if g["verdict"] not in ("pass", "fail"):
         raise _fail(f"{where}.verdict", f"must be 'pass' or 'fail', got {str(g['verdict'])[:40]!r}")
     return Gate(_str(f"{where}.name", g["name"], _NAME), g["comparison"], g["kind"], _float(f"{where}.bound", g["bound"]), g["verdict"])
+
+
+def _version_2(top: dict[str, Any], root: Path, listed: list[str], policies: set[str], comparisons: set[str],
+               released: list[Policy]) -> dict[str, Any]:
+    out: dict[str, Any] = {"price": None, "regrets": None, "sensitivity": (), "matched_count": None, "seal": None, "protocol": None}
+    if "price" in top:
+        out["price"] = _float("price", top["price"])
+        if out["price"] < 0:
+            raise _fail("price", "must be >= 0")
+    if "regrets" in top:
+        regrets = _object("regrets", top["regrets"], {"medium", "full"})
+        out["regrets"] = {k: _column(f"regrets.{k}", regrets[k]) for k in ("medium", "full")}
+    elif any(p.rule is not None for p in released):
+        raise _fail("regrets", "missing: policies priced from their columns need both capacities' regret columns")
+    for key in ("seal", "protocol"):
+        if key in top:
+            out[key] = _str(key, top[key])
+            safe_path(root, key, out[key])
+            if out[key] not in listed:
+                raise _fail(key, f"{out[key][:80]!r} is not one of the listed files")
+    points = []
+    for k, raw in enumerate(_list("sensitivity", top.get("sensitivity", []), 256)):
+        where = f"sensitivity[{k}]"
+        pt = _object(where, raw, {"price", "thresholds", "costs", "differences"})
+        if pt["thresholds"] not in ("frozen", "reselected"):
+            raise _fail(f"{where}.thresholds", "must be 'frozen' or 'reselected'")
+        costs = {_policy_name(f"{where}.costs", n, policies): _float(f"{where}.costs[{n!r}]", v)
+                 for n, v in _object(f"{where}.costs", pt["costs"], set(), policies).items()}
+        differences = {}
+        for name, d in _object(f"{where}.differences", pt["differences"], set(), comparisons).items():
+            d = _object(f"{where}.differences[{name!r}]", d, {"point", "low", "high"})
+            differences[name] = {s: _float(f"{where}.differences[{name!r}].{s}", d[s]) for s in ("point", "low", "high")}
+        price = _float(f"{where}.price", pt["price"])
+        if price < 0:
+            raise _fail(f"{where}.price", "must be >= 0")
+        points.append(Sensitivity(price, pt["thresholds"], costs, differences))
+    out["sensitivity"] = tuple(points)
+    if top.get("matched_count") is not None:
+        out["matched_count"] = _matched_count(top["matched_count"], policies)
+    return out
+
+
+def _policy_name(where: str, name: str, policies: set[str]) -> str:
+    if name not in policies:
+        raise _fail(where, f"{name[:80]!r} is not a listed policy")
+    return name
+
+
+def _matched_count(raw: Any, policies: set[str]) -> MatchedCount:
+    m = _object("matched_count", raw, {"candidate", "policy", "draws", "seed", "counts", "candidate_cost", "random_mean", "p_bench"})
+    return MatchedCount(
+        candidate=_policy_name("matched_count.candidate", _str("matched_count.candidate", m["candidate"]), policies),
+        policy=_policy_name("matched_count.policy", _str("matched_count.policy", m["policy"]), policies),
+        draws=_int("matched_count.draws", m["draws"], 1, 10_000_000), seed=_int("matched_count.seed", m["seed"]),
+        counts=tuple(_int(f"matched_count.counts[{k}]", v, 0, 2**40) for k, v in enumerate(_list("matched_count.counts", m["counts"], 1024))),
+        candidate_cost=_float("matched_count.candidate_cost", m["candidate_cost"]),
+        random_mean=_float("matched_count.random_mean", m["random_mean"]),
+        p_bench=_float("matched_count.p_bench", m["p_bench"]),
+    )
+
+
+def _study(raw: Any) -> dict[str, str]:
+    if not isinstance(raw, dict) or len(raw) > 256:
+        raise _fail("study", "must be an object of at most 256 string entries")
+    return {_str("study key", key, _NAME): _str(f"study.{key}", value) for key, value in raw.items()}
+
+
+def _created_by(raw: Any) -> dict[str, str]:
+    created = _object("created_by", raw, set(), {"package", "version"})
+    return {k: _str(f"created_by.{k}", v, longest=256) for k, v in created.items()}
+
+
+def resampled_indices(m: Manifest) -> int:
+    """The work ``verify`` will do for ``m``, in resampled indices (plus matched-count draws ×
+    rows), computed from the manifest alone before anything is read or allocated."""
+    per_rep = {s: sum(n for _, n in m.banks) for s in SCHEMES}
+    per_rep[CROSSED] += m.checkpoints
+    total = 0
+    profiles = len(set(m.profiles)) if m.profiles else 0
+    for c in m.comparisons:
+        runs = 1 + len(c.rows.get("per_checkpoint", ())) + len(c.rows.get("per_bank", ())) + len(c.rows.get("per_profile", ()))
+        runs += 2 if c.break_even is not None else 0
+        runs += sum(1 for pt in m.sensitivity if c.name in pt.differences)
+        runs += profiles if any(g.comparison == c.name and g.kind.endswith("profile_interval_above") for g in m.gates) else 0
+        runs += len(m.banks) if any(g.comparison == c.name and "bank" in g.kind for g in m.gates) else 0
+        total += c.reps * per_rep.get(c.scheme, per_rep[CROSSED]) * runs
+    if m.matched_count is not None:
+        total += m.matched_count.draws * m.checkpoints * m.states * m.tasks
+    return total
+
+
+def _check_budget(m: Manifest) -> None:
+    work = resampled_indices(m)
+    if work > MAX_RESAMPLED_INDICES:
+        raise _fail("comparisons", f"the release asks verify for {work:.3g} resampled indices, more than the "
+                                   f"verification budget of {MAX_RESAMPLED_INDICES:.0e} per release")

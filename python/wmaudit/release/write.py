@@ -1,7 +1,10 @@
-"""Write a ``wmaudit-release/1`` directory: one Parquet rows table and ``manifest.json``.
+"""Write a ``wmaudit-release/2`` directory: one Parquet rows table, ``manifest.json``, the
+study's ``seal.json`` and ``protocol.toml`` when given, and ``SHA256SUMS``.
 
-The directory is assembled in a staging directory beside the target and renamed into place,
-so a reader never sees a half-written release.
+Every number the manifest records is computed here through the same functions ``verify``
+recomputes it with (:mod:`wmaudit.release.recompute`). The directory is assembled in a staging
+directory beside the target and renamed into place, so a reader never sees a half-written
+release.
 """
 
 from __future__ import annotations
@@ -9,33 +12,32 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-
 from typing import Any
 
 import numpy as np
 import polars as pl
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from wmaudit._core import __version__
-from wmaudit._files import sha256_file
-from wmaudit.gates import passes
+from wmaudit._files import sha256_file, staged_directory
 from wmaudit.release import compute
+from wmaudit.release.engines import CoreEngine
 from wmaudit.release.manifest import FORMAT, KEY_COLUMNS, ManifestError, load_manifest
-from wmaudit.routing.policies import routed_cost
-from wmaudit.stats import mask_digest, serialize_threshold
-from wmaudit.stats.bootstrap import BootstrapResult, bootstrap
-from wmaudit.stats.thresholds import replay_per_checkpoint
+from wmaudit.release.recompute import Released
+from wmaudit.stats import serialize_threshold
 
 ROWS_FILE = "arrays/rows.parquet"
+SEAL_FILE = "seal.json"
+PROTOCOL_FILE = "protocol.toml"
+SUMS_FILE = "SHA256SUMS"
 
 
 @dataclass(frozen=True)
 class FixedPolicy:
-    """A policy whose per-row cost is given (Fixed Medium, Fixed Full, clairvoyant, ...)."""
+    """A policy whose per-row cost is given (``wmaudit-release/1`` style; nothing to re-price)."""
 
     name: str
     cost: str
@@ -44,7 +46,7 @@ class FixedPolicy:
 @dataclass(frozen=True)
 class ThresholdPolicy:
     """A router that escalates a row when ``score > float32(threshold)``; its cost is the
-    ``escalated`` column there and the ``default`` column elsewhere."""
+    ``escalated`` column there and the ``default`` column elsewhere (``/1`` style)."""
 
     name: str
     score: str
@@ -59,6 +61,26 @@ class ThresholdPolicy:
 
 
 @dataclass(frozen=True)
+class PricedPolicy:
+    """A policy priced from the release's own columns (the decision ledger,
+    :func:`wmaudit.routing.policies.price_rows`): both capacities' regrets (``regrets`` of
+    :func:`write_release`), the latencies of its default and escalated paths (``default_ms``,
+    ``escalated_ms`` columns), and its ``rule``: ``medium``, ``full``, ``threshold`` (``score``
+    and per-checkpoint ``threshold`` strings, ``thresholds_by_price`` for the re-selected
+    sensitivity), ``matched`` (the expectation at ``rate_of``'s per-checkpoint escalation rate)
+    or ``cheaper``. Its regret, latency and cost columns are written by the release."""
+
+    name: str
+    rule: str
+    default_ms: str
+    escalated_ms: str
+    score: str | None = None
+    threshold: str | Sequence[str] | None = None
+    thresholds_by_price: Mapping[float, Sequence[str]] = field(default_factory=dict)
+    rate_of: str | None = None
+
+
+@dataclass(frozen=True)
 class ComparisonSpec:
     name: str
     candidate: str
@@ -69,6 +91,10 @@ class ComparisonSpec:
     interval: tuple[float, float] = (0.025, 0.975)
     alpha: float = 0.05
     family_size: int = 1
+    #: Also record per-checkpoint, per-bank and (with profiles) per-profile points and intervals.
+    rows: bool = False
+    #: Also record the frozen-threshold break-even price (both policies priced from columns).
+    break_even: bool = False
 
 
 @dataclass(frozen=True)
@@ -79,6 +105,25 @@ class GateSpec:
     bound: float = 0.0
 
 
+@dataclass(frozen=True)
+class SensitivitySpec:
+    """A declared price to record every comparison's difference at: with the primary-price
+    thresholds (``frozen``) or the policies' ``thresholds_by_price`` (``reselected``)."""
+
+    price: float
+    thresholds: str = "frozen"
+
+
+@dataclass(frozen=True)
+class MatchedCountSpec:
+    """The matched-count random-routing benchmark of ``candidate`` with ``policy``'s paths."""
+
+    candidate: str
+    policy: str
+    draws: int
+    seed: int
+
+
 def write_release(
     out_dir: str | os.PathLike[str],
     *,
@@ -86,34 +131,55 @@ def write_release(
     checkpoints: int,
     tasks: int,
     columns: Mapping[str, ArrayLike],
-    policies: Sequence[FixedPolicy | ThresholdPolicy],
+    policies: Sequence[FixedPolicy | ThresholdPolicy | PricedPolicy],
     comparisons: Sequence[ComparisonSpec],
     gates: Sequence[GateSpec] = (),
     study: Mapping[str, str] | None = None,
+    profiles: Sequence[str] | None = None,
+    price: float | None = None,
+    regrets: tuple[str, str] = ("regret_medium", "regret_full"),
+    sensitivity: Sequence[SensitivitySpec] = (),
+    matched_count: MatchedCountSpec | None = None,
+    checkpoint_seeds: Sequence[int] | None = None,
+    seal: str | os.PathLike[str] | None = None,
+    protocol: str | os.PathLike[str] | None = None,
 ) -> Path:
     """Compute every recorded statistic from ``columns`` (one value per row, rows in the
-    canonical order bank, checkpoint, state, task) and write the release; returns the
-    manifest path. ``out_dir`` must not exist yet."""
+    canonical order bank, checkpoint, state, task) and write the release; returns the manifest
+    path. ``price`` is the primary compute price (needed by :class:`PricedPolicy`); ``profiles``
+    names each task's weight profile; ``seal`` and ``protocol`` are copied in so that ``verify``
+    can check the release against its preregistration. ``out_dir`` must not exist yet."""
     out = Path(out_dir)
     if out.exists():
         raise FileExistsError(f"{out}: already exists; a release is written once")
+    if profiles is not None and len(profiles) != tasks:
+        raise ValueError(f"profiles: {len(profiles)} names for {tasks} tasks")
     rows = _rows_table(compute.expected_keys(banks, checkpoints, tasks), columns)
-    rows, recorded_policies, costs = _record_policies(rows, policies, checkpoints)
-    recorded_comparisons, results = _record_comparisons(comparisons, costs, banks, checkpoints, tasks)
-    recorded_gates = _record_gates(gates, results)
-    design = {"checkpoints": checkpoints, "tasks": tasks, "banks": [{"name": n, "states": s} for n, s in banks]}
-    manifest = {
+    entries = [_policy_entry(p, checkpoints) for p in policies]
+    priced = any(isinstance(p, PricedPolicy) for p in policies)
+    if priced and price is None:
+        raise ValueError("price: policies priced from columns need the primary price")
+    manifest: dict[str, Any] = {
         "format": FORMAT,
         "created_by": {"package": "wmaudit", "version": __version__},
         "study": dict(study or {}),
         "files": [],
         "rows": ROWS_FILE,
-        "design": design,
-        "policies": recorded_policies,
-        "comparisons": recorded_comparisons,
-        "gates": recorded_gates,
+        "design": _design(banks, checkpoints, tasks, profiles, checkpoint_seeds),
+        "policies": entries,
+        "comparisons": [_comparison_entry(c) for c in comparisons],
+        "gates": [{"name": g.name, "comparison": g.comparison, "kind": g.kind, "bound": g.bound, "verdict": "pass"}
+                  for g in gates],
     }
-    return _write_directory(out, rows, manifest)
+    if priced:
+        manifest |= {"price": price, "regrets": {"medium": regrets[0], "full": regrets[1]}}
+    manifest["sensitivity"] = [{"price": s.price, "thresholds": s.thresholds, "costs": {}, "differences": {}} for s in sensitivity]
+    if matched_count is not None:
+        manifest["matched_count"] = {"candidate": matched_count.candidate, "policy": matched_count.policy,
+                                     "draws": matched_count.draws, "seed": matched_count.seed, "counts": [],
+                                     "candidate_cost": 0.0, "random_mean": 0.0, "p_bench": 1.0}
+    extras = {c.name: (c.rows, c.break_even) for c in comparisons}
+    return _write_directory(out, rows, manifest, extras, seal, protocol)
 
 
 def _rows_table(keys: pl.DataFrame, columns: Mapping[str, ArrayLike]) -> pl.DataFrame:
@@ -128,87 +194,105 @@ def _rows_table(keys: pl.DataFrame, columns: Mapping[str, ArrayLike]) -> pl.Data
     return rows
 
 
-def _record_policies(
-    rows: pl.DataFrame, policies: Sequence[FixedPolicy | ThresholdPolicy], checkpoints: int
-) -> tuple[pl.DataFrame, list[dict[str, Any]], dict[str, NDArray[np.float64]]]:
-    """Every policy's cost column (routers: replayed from their scores and thresholds), and its
-    manifest entry."""
-    recorded, costs = [], {}
-    for policy in policies:
-        if isinstance(policy, ThresholdPolicy):
-            threshold: str | list[str]
-            if isinstance(policy.threshold, str):
-                threshold = policy.threshold
-            else:
-                threshold = [t if isinstance(t, str) else serialize_threshold(t) for t in policy.threshold]
-                if len(threshold) != checkpoints:
-                    raise ValueError(f"policy {policy.name}: {len(threshold)} thresholds for {checkpoints} checkpoints")
-            mask = replay_per_checkpoint(compute.value_column(rows, policy.score, np.float32), threshold,
-                                         rows["checkpoint"].to_numpy())
-            cost = routed_cost(mask, compute.value_column(rows, policy.escalated, np.float64),
-                               compute.value_column(rows, policy.default, np.float64))
-            rows = rows.with_columns(pl.Series(policy.cost, cost))
-            recorded.append({"name": policy.name, "cost": policy.cost, "score": policy.score, "threshold": threshold,
-                             "escalated": policy.escalated, "default": policy.default,
-                             "mask_sha256": mask_digest(mask), "escalations": int(mask.sum())})
-        else:
-            cost = compute.value_column(rows, policy.cost, np.float64)
-            recorded.append({"name": policy.name, "cost": policy.cost})
-        costs[policy.name] = cost
-    return rows, recorded, costs
+def _design(banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int, profiles: Sequence[str] | None,
+            seeds: Sequence[int] | None) -> dict[str, Any]:
+    design: dict[str, Any] = {"checkpoints": checkpoints, "tasks": tasks, "banks": [{"name": n, "states": s} for n, s in banks]}
+    if profiles is not None:
+        design["profiles"] = list(profiles)
+    if seeds is not None:
+        design["checkpoint_seeds"] = [int(s) for s in seeds]
+    return design
 
 
-def _record_comparisons(
-    comparisons: Sequence[ComparisonSpec], costs: Mapping[str, NDArray[np.float64]], banks: Sequence[tuple[str, int]],
-    checkpoints: int, tasks: int,
-) -> tuple[list[dict[str, Any]], dict[str, tuple[BootstrapResult, list[NDArray[np.float64]]]]]:
-    recorded, results = [], {}
-    for spec in comparisons:
-        if spec.candidate not in costs or spec.reference not in costs:
-            raise ValueError(f"comparison {spec.name}: candidate and reference must be listed policies")
-        diff = compute.difference_banks(costs[spec.candidate], costs[spec.reference], banks, checkpoints, tasks)
-        result = bootstrap(spec.scheme, diff, reps=spec.reps, seed=spec.seed, interval=spec.interval, alpha=spec.alpha,
-                           family_size=spec.family_size)
-        results[spec.name] = (result, diff)
-        recorded.append(
-            {"name": spec.name, "candidate": spec.candidate, "reference": spec.reference, "scheme": result.scheme,
-             "seed": spec.seed, "reps": spec.reps, "interval": list(spec.interval), "alpha": spec.alpha,
-             "family_size": spec.family_size, "rng": result.rng,
-             "recorded": {"point": result.point, "low": result.low, "high": result.high, "upper": result.upper}}
-        )
-    return recorded, results
+def _thresholds(name: str, value: str | Sequence[str], checkpoints: int) -> str | list[str]:
+    if isinstance(value, str):
+        return value
+    texts = [t if isinstance(t, str) else serialize_threshold(t) for t in value]
+    if len(texts) != checkpoints:
+        raise ValueError(f"policy {name}: {len(texts)} thresholds for {checkpoints} checkpoints")
+    return texts
 
 
-def _record_gates(
-    gates: Sequence[GateSpec], results: Mapping[str, tuple[BootstrapResult, list[NDArray[np.float64]]]]
-) -> list[dict[str, Any]]:
-    recorded = []
-    for gate in gates:
-        if gate.comparison not in results:
-            raise ValueError(f"gate {gate.name}: {gate.comparison!r} is not a listed comparison")
-        ok = passes(gate.kind, gate.bound, compute.gate_statistics(*results[gate.comparison]))
-        recorded.append({"name": gate.name, "comparison": gate.comparison, "kind": gate.kind,
-                         "bound": gate.bound, "verdict": "pass" if ok else "fail"})
-    return recorded
+def _policy_entry(p: FixedPolicy | ThresholdPolicy | PricedPolicy, checkpoints: int) -> dict[str, Any]:
+    """The manifest entry, with placeholders for what the recomputation fills in."""
+    if isinstance(p, FixedPolicy):
+        return {"name": p.name, "cost": p.cost}
+    if isinstance(p, ThresholdPolicy):
+        return {"name": p.name, "cost": p.cost, "score": p.score, "threshold": _thresholds(p.name, p.threshold, checkpoints),
+                "escalated": p.escalated, "default": p.default, "mask_sha256": "0" * 64, "escalations": 0}
+    entry: dict[str, Any] = {"name": p.name, "rule": p.rule, "regret": f"{p.name}.regret", "latency": f"{p.name}.latency",
+                             "cost": f"{p.name}.cost", "default_ms": p.default_ms, "escalated_ms": p.escalated_ms}
+    if p.rule == "threshold":
+        if p.score is None or p.threshold is None:
+            raise ValueError(f"policy {p.name}: a threshold policy needs its score column and thresholds")
+        entry |= {"score": p.score, "threshold": _thresholds(p.name, p.threshold, checkpoints), "mask_sha256": "0" * 64,
+                  "escalations": 0}
+        if p.thresholds_by_price:
+            entry["thresholds_by_price"] = {repr(float(k)): _thresholds(p.name, v, checkpoints)
+                                            for k, v in sorted(p.thresholds_by_price.items())}
+    if p.rule == "matched":
+        entry["rate_of"] = p.rate_of
+    return entry
 
 
-def _write_directory(out: Path, rows: pl.DataFrame, manifest: dict[str, Any]) -> Path:
-    """Write the rows table and the manifest into a staging directory beside ``out``, check the
-    manifest against the schema, and rename the directory into place."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
-    try:
+def _comparison_entry(c: ComparisonSpec) -> dict[str, Any]:
+    entry: dict[str, Any] = {"name": c.name, "candidate": c.candidate, "reference": c.reference, "scheme": c.scheme,
+                             "seed": c.seed, "reps": c.reps, "interval": list(c.interval), "alpha": c.alpha,
+                             "family_size": c.family_size, "rng": "numpy-pcg64",
+                             "recorded": {"point": 0.0, "low": 0.0, "high": 0.0, "upper": 0.0}}
+    return entry
+
+
+def _write_directory(out: Path, rows: pl.DataFrame, draft: dict[str, Any], extras: dict[str, tuple[bool, bool]],
+                     seal: Any, protocol: Any) -> Path:
+    """Assemble the release in a staging directory: copy the preregistration in, let the
+    recomputation add the priced columns and fill in every recorded number, write the rows,
+    check the manifest against the schema, write ``SHA256SUMS`` and rename the directory into
+    place."""
+    with staged_directory(out) as staging:
+        listed = [ROWS_FILE]
+        for key, source, name in (("seal", seal, SEAL_FILE), ("protocol", protocol, PROTOCOL_FILE)):
+            if source is not None:
+                shutil.copyfile(source, staging / name)
+                draft[key] = name
+                listed.append(name)
+        draft["files"] = [{"path": p, "bytes": 0, "sha256": "0" * 64} for p in listed]
+        if not draft["sensitivity"]:
+            draft.pop("sensitivity")
+        (staging / "manifest.json").write_text(json.dumps(draft, indent=2) + "\n")
+        try:
+            manifest = load_manifest(staging / "manifest.json")
+        except ManifestError as err:
+            raise ValueError(f"release: {err}") from None
+        released = Released(manifest, rows, CoreEngine())
+        rows = rows.with_columns(*(pl.Series(name, values) for name, values in released.priced_columns().items()))
+        released = Released(manifest, rows, CoreEngine())
+        recorded = released.record(extras)
         (staging / "arrays").mkdir()
         rows.write_parquet(staging / ROWS_FILE)
-        manifest["files"] = [{"path": ROWS_FILE, "bytes": (staging / ROWS_FILE).stat().st_size,
-                              "sha256": sha256_file(staging / ROWS_FILE)}]
-        (staging / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+        draft["files"] = [{"path": p, "bytes": (staging / p).stat().st_size, "sha256": sha256_file(staging / p)} for p in listed]
+        (staging / "manifest.json").write_text(json.dumps(_fill(draft, recorded), indent=2) + "\n")
         load_manifest(staging / "manifest.json")  # what we write must pass our own schema
-        os.replace(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+        sums = [f"{sha256_file(staging / p)}  {p}" for p in [*listed, "manifest.json"]]
+        (staging / SUMS_FILE).write_text("\n".join(sums) + "\n")
     return out / "manifest.json"
 
 
-__all__ = ["ComparisonSpec", "FixedPolicy", "GateSpec", "ManifestError", "ThresholdPolicy", "write_release"]
+def _fill(draft: dict[str, Any], recorded: Mapping[str, Any]) -> dict[str, Any]:
+    """The draft manifest with every recomputed number written in."""
+    out = json.loads(json.dumps(draft))
+    for entry in out["policies"]:
+        entry.update(recorded["policies"].get(entry["name"], {}))
+    for entry in out["comparisons"]:
+        entry.update(recorded["comparisons"][entry["name"]])
+    for entry in out["gates"]:
+        entry["verdict"] = recorded["gates"][entry["name"]]
+    for entry, values in zip(out.get("sensitivity", []), recorded["sensitivity"]):
+        entry.update(values)
+    if out.get("matched_count") is not None:
+        out["matched_count"].update(recorded["matched_count"])
+    return out
+
+
+__all__ = ["ComparisonSpec", "FixedPolicy", "GateSpec", "ManifestError", "MatchedCountSpec", "PricedPolicy",
+           "SensitivitySpec", "ThresholdPolicy", "write_release"]

@@ -1,0 +1,150 @@
+"""The two engines ``wmaudit verify`` can recompute a release with.
+
+``core`` (the default) is the Rust core through :mod:`wmaudit.stats`: fast, multi-threaded,
+and specified bit for bit against the NumPy scripts. ``reference`` is those plain NumPy scripts
+(:mod:`wmaudit.stats.reference`) and :mod:`hashlib`, and never calls the compiled core: a third
+party who trusts NumPy but not our Rust gets the same numbers from code short enough to read.
+Both engines share everything that is not numerics — the manifest reader, the gate rules
+(:mod:`wmaudit.gates`), how columns are combined — and must agree bit for bit (tested).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Summary:
+    """A bootstrap's point, percentile interval and one-sided upper bound."""
+
+    point: float
+    low: float
+    high: float
+    upper: float
+    scheme: str
+
+
+class Engine(Protocol):
+    name: str
+
+    def bootstrap(self, scheme: str, banks: Sequence[F64], *, reps: int, seed: int, interval: tuple[float, float],
+                  alpha: float = 0.05, family_size: int = 1) -> Summary: ...
+
+    def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]: ...
+
+    def digest(self, mask: NDArray[np.bool_]) -> str: ...
+
+    def matched_count(self, medium: Sequence[F64], full: Sequence[F64], counts: Sequence[int], candidate_cost: float,
+                      draws: int, seed: int) -> tuple[float, float]: ...
+
+    def break_even(self, scheme: str, regret: Sequence[F64], latency: Sequence[F64], *, reps: int, seed: int,
+                   interval: tuple[float, float]) -> dict[str, Any]: ...
+
+
+class CoreEngine:
+    name = "core"
+
+    def bootstrap(self, scheme: str, banks: Sequence[F64], *, reps: int, seed: int, interval: tuple[float, float],
+                  alpha: float = 0.05, family_size: int = 1) -> Summary:
+        from wmaudit.stats.bootstrap import bootstrap
+
+        r = bootstrap(scheme, banks, reps=reps, seed=seed, interval=interval, alpha=alpha, family_size=family_size)
+        return Summary(r.point, r.low, r.high, r.upper, r.scheme)
+
+    def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]:
+        from wmaudit.stats.thresholds import replay_thresholds
+
+        return replay_thresholds(scores, threshold)
+
+    def digest(self, mask: NDArray[np.bool_]) -> str:
+        from wmaudit.stats.thresholds import mask_digest
+
+        return mask_digest(mask)
+
+    def matched_count(self, medium: Sequence[F64], full: Sequence[F64], counts: Sequence[int], candidate_cost: float,
+                      draws: int, seed: int) -> tuple[float, float]:
+        from wmaudit.stats.benchmark import matched_count_benchmark
+
+        bench = matched_count_benchmark(list(medium), list(full), list(counts), candidate_cost, draws=draws, seed=seed)
+        return float(np.mean(bench.draw_costs)), float(bench.tail_fraction)
+
+    def break_even(self, scheme: str, regret: Sequence[F64], latency: Sequence[F64], *, reps: int, seed: int,
+                   interval: tuple[float, float]) -> dict[str, Any]:
+        from wmaudit.stats.break_even import break_even
+
+        return break_even(scheme, regret, latency, reps=reps, seed=seed, interval=interval).to_dict()
+
+
+class ReferenceEngine:
+    """Plain NumPy (:mod:`wmaudit.stats.reference`); nothing here calls the compiled core."""
+
+    name = "reference"
+
+    def bootstrap(self, scheme: str, banks: Sequence[F64], *, reps: int, seed: int, interval: tuple[float, float],
+                  alpha: float = 0.05, family_size: int = 1) -> Summary:
+        from wmaudit.stats import reference as ref
+
+        # The core reads every array as its C-contiguous float64 copy; NumPy's reductions follow
+        # the memory layout, so the reference is run on the same copy.
+        banks = [np.ascontiguousarray(b, dtype=np.float64) for b in banks]
+        if scheme == "state-clustered":
+            if len(banks) != 1:
+                raise ValueError(f"scheme: state-clustered takes one bank, got {len(banks)}")
+            point, replicates = ref.state_effects(banks[0]).mean(), ref.clustered_replicates(banks[0], reps, seed, chunk=500)
+        elif scheme == "bank-stratified":
+            point, replicates = ref.stratified_point(banks), ref.stratified_replicates(banks, reps, seed)
+        elif scheme == "crossed-seed-state":
+            point, replicates = ref.crossed_point(banks), ref.crossed_replicates(banks, reps, seed)
+        else:
+            raise ValueError(f"scheme: unknown scheme {scheme!r}")
+        s = ref.summarize(point, replicates, interval, alpha, family_size)
+        return Summary(s["point"], s["low"], s["high"], s["upper"], scheme)
+
+    def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]:
+        from wmaudit.stats import reference as ref
+
+        if scores.dtype != np.float32:
+            raise TypeError(f"scores: must be float32, got {scores.dtype}")
+        return ref.replay_thresholds(scores, threshold)
+
+    def digest(self, mask: NDArray[np.bool_]) -> str:
+        return hashlib.sha256(np.ascontiguousarray(mask).astype(np.uint8).tobytes()).hexdigest()
+
+    def matched_count(self, medium: Sequence[F64], full: Sequence[F64], counts: Sequence[int], candidate_cost: float,
+                      draws: int, seed: int) -> tuple[float, float]:
+        from wmaudit.stats import reference as ref
+
+        costs = ref.matched_count_draws(medium, full, counts, draws, seed)
+        summary = ref.matched_count_summary(costs, candidate_cost)
+        return float(summary["expected_cost"]), float(summary["tail_fraction"])
+
+    def break_even(self, scheme: str, regret: Sequence[F64], latency: Sequence[F64], *, reps: int, seed: int,
+                   interval: tuple[float, float]) -> dict[str, Any]:
+        from wmaudit.stats import reference as ref
+        from wmaudit.stats.break_even import BreakEven, status
+
+        raw: dict[str, Any] = ref.break_even(scheme, regret, latency, reps, seed, interval)
+        dr = self.bootstrap(scheme, regret, reps=reps, seed=seed, interval=interval).point
+        dl = self.bootstrap(scheme, latency, reps=reps, seed=seed, interval=interval).point
+        verdict = status(dr, dl)
+        low, high = raw["interval"] if raw["interval"] is not None else (None, None)
+        return BreakEven(dr, dl, verdict, -dr / dl if verdict == "crossing" else None, -dr / dl if dl > 0 else None,
+                         low, high, int(raw["defined"]), int(raw["crossing"]), reps, seed, scheme).to_dict()
+
+
+CORE = CoreEngine()
+ENGINES: dict[str, Engine] = {"core": CORE, "reference": ReferenceEngine()}
+
+
+def engine(name: str) -> Engine:
+    if name not in ENGINES:
+        raise ValueError(f"engine: {name!r} is not one of {', '.join(ENGINES)}")
+    return ENGINES[name]
