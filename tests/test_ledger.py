@@ -143,3 +143,36 @@ def test_bad_ledger_files_name_the_file(tmp_path):
     path.write_text('{"format": "wmaudit-latency-ledger/1", "components": {"task": {"name": "task"}}}')
     with pytest.raises(ValueError, match=r"ledger.json: components: malformed"):
         Ledger.load(path)
+
+
+def test_interleaved_rounds_rotate_through_every_component():
+    from wmaudit.latency import measure_interleaved
+
+    order = []
+    calls = {name: (lambda q, name=name: order.append(name)) for name in ("a", "b", "c")}
+    ticks = iter(range(0, 10**9, 1000))
+    out = measure_interleaved(calls, queries=2, warmups=1, rounds=3, repeats=2, clock=lambda: next(ticks))
+    assert order[:3] == ["a", "b", "c"]  # warm-ups first
+    assert order[3:] == ["a", "a", "b", "b", "c", "c", "b", "b", "c", "c", "a", "a", "c", "c", "a", "a", "b", "b"]
+    assert all(c.rounds == 3 and c.round_spread == 0.0 and c.median_ms == 0.001 for c in out.values())
+
+
+def test_round_spread_is_max_minus_min_over_the_median():
+    from wmaudit.latency import measure
+
+    durations = iter([1000, 1000, 3000, 3000, 2000, 2000])  # round medians 1, 3, 2 µs
+
+    class Clock:
+        now = 0
+
+        def __call__(self) -> int:
+            return self.now
+
+    clock = Clock()
+
+    def call(q: int) -> None:
+        clock.now += next(durations)
+
+    component = measure("x", call, queries=1, warmups=0, rounds=3, repeats=2, clock=clock)
+    assert component.round_medians_ms == (0.001, 0.003, 0.002)
+    assert component.round_spread == pytest.approx((0.003 - 0.001) / 0.002)

@@ -56,6 +56,47 @@ def test_the_release_verifies_from_its_arrays_alone(pusht_run: Path, capsys: pyt
     assert main(["verify", str(pusht_run / "release" / "manifest.json")]) == 0
 
 
+def _forge(release: Path, change) -> None:  # type: ignore[no-untyped-def]
+    import hashlib
+
+    manifest = release / "manifest.json"
+    data = json.loads(manifest.read_text())
+    change(data, release)
+    for entry in data["files"]:  # a forger records the new hashes too
+        entry.update(bytes=(release / entry["path"]).stat().st_size,
+                     sha256=hashlib.sha256((release / entry["path"]).read_bytes()).hexdigest())
+    manifest.write_text(json.dumps(data))
+    (release / "SHA256SUMS").unlink()
+
+
+def test_the_release_proves_its_preregistration(pusht_run: Path, tmp_path: Path) -> None:
+    report = wmaudit.verify(pusht_run / "release")
+    names = [c.name for c in report.checks]
+    assert report.ok and "seal sha256 (study.seal_sha256)" in names
+    assert any(n.startswith("threshold prediction-router checkpoint 1 price 0.05 is sealed") for n in names)
+    manifest = json.loads((pusht_run / "release" / "manifest.json").read_text())
+    assert {f["path"] for f in manifest["files"]} == {"arrays/rows.parquet", "seal.json", "protocol.toml"}
+
+    def failed_after(change) -> list[str]:  # type: ignore[no-untyped-def]
+        release = tmp_path / f"r{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(pusht_run / "release", release)
+        _forge(release, change)
+        return [c.name for c in wmaudit.verify(release).checks if not c.ok]
+
+    def threshold(d, release):  # type: ignore[no-untyped-def]
+        router = next(p for p in d["policies"] if p["name"] == "prediction-router")
+        router["thresholds_by_price"]["0.05"][0] = "0.125"
+    assert "threshold prediction-router checkpoint 0 price 0.05 is sealed" in failed_after(threshold)
+    assert "gates are the declared ones (name, comparison, kind, bound)" in failed_after(
+        lambda d, release: d["gates"][0].update(bound=1.0))
+    assert any(n.startswith("comparison prediction-vs-fixed-full is the declared one") for n in failed_after(
+        lambda d, release: next(c for c in d["comparisons"] if c["name"] == "prediction-vs-fixed-full").update(reps=300)))
+
+    def seal(d, release):  # type: ignore[no-untyped-def]
+        (release / "seal.json").write_text((release / "seal.json").read_text().replace('"reps": 200', '"reps": 201'))
+    assert "seal sha256 (study.seal_sha256)" in failed_after(seal)
+
+
 def test_policy_table_has_every_reference_and_costs_add_up(pusht_run: Path) -> None:
     results = json.loads((pusht_run / "infer" / "results.json").read_text())
     policies = {p["name"]: p for p in results["policies"]}
@@ -66,6 +107,60 @@ def test_policy_table_has_every_reference_and_costs_add_up(pusht_run: Path) -> N
     # The clairvoyant bound is a lower bound on every policy's cost.
     assert all(policies["clairvoyant"]["cost"] <= p["cost"] + 1e-12 for p in policies.values())
     assert len(results["comparisons"]) == 6 and results["matched_count"]["draws"] == 50
+
+
+def test_break_even_price_is_the_root_of_the_frozen_threshold_line(pusht_run: Path) -> None:
+    results = json.loads((pusht_run / "infer" / "results.json").read_text())
+    frozen = {pt["price"]: pt for pt in results["frozen_price_sensitivity"]}
+    assert all(not pt["thresholds_reselected"] for pt in frozen.values())
+    for c in results["comparisons"]:
+        b = c["break_even"]
+        if not c["primary"]:
+            assert b is None
+            continue
+        # With the primary thresholds frozen, D(λ) = ΔR + λ ΔL at every declared price.
+        for price, pt in frozen.items():
+            expected = b["regret_difference"] + price * b["latency_difference_ms"]
+            assert pt["differences"][c["name"]]["point"] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        assert frozen[results["primary_price"]]["differences"][c["name"]]["point"] == pytest.approx(c["point"], abs=1e-12)
+        if b["price"] is not None:
+            assert b["status"] == "crossing" and b["price"] == pytest.approx(-b["regret_difference"] / b["latency_difference_ms"])
+        assert b["reps"] == 200 and 0 <= b["replicates_crossing"] <= b["replicates_slower"] <= 200
+
+
+def test_p90_sensitivity_prices_the_sealed_p90_latencies(pusht_run: Path) -> None:
+    results = json.loads((pusht_run / "infer" / "results.json").read_text())
+    p90 = results["p90_sensitivity"]
+    assert p90["price"] == results["primary_price"] and not p90["thresholds_reselected"]
+    medians = {p["name"]: p for p in results["policies"]}
+    for name in ("fixed-medium", "fixed-full"):
+        assert p90["costs"][name] >= medians[name]["cost"]  # a p90 is never below the median of its rounds
+    for seed, entry in p90["latency"].items():
+        assert entry["medium"] >= results["latency"][seed]["medium"]
+
+
+def test_capacity_reversals_per_state_and_model_quality(pusht_run: Path) -> None:
+    results = json.loads((pusht_run / "infer" / "results.json").read_text())
+    state = results["capacity"]["state_level"]
+    assert state["states"] == results["design"]["states"]
+    assert state["full_better_rate"] + state["medium_better_rate"] + state["tie_rate"] == pytest.approx(1.0)
+    q = results["model_quality"]
+    assert q["random_candidate_regret"] > 0 and [r["checkpoint"] for r in q["per_checkpoint"]] == [0, 1]
+    policies = {p["name"]: p for p in results["policies"]}
+    medium_regret = np.mean([r["medium"]["regret"] for r in q["per_checkpoint"]])
+    assert medium_regret == pytest.approx(policies["fixed-medium"]["regret"])
+    for row in q["per_checkpoint"]:
+        assert row["clairvoyant_regret"] <= min(row["medium"]["regret"], row["full"]["regret"])
+        for capacity in ("medium", "full"):
+            assert 0 <= row[capacity]["oracle_agreement"] <= 1
+            assert {"block_dx", "block_dy", "orientation"} <= set(row[capacity]["r2"])
+    check = results["latency_check"]
+    assert check["threshold"] == 0.1 and check["measurement"]["torch_threads"] == 1
+    assert set(check["round_spread"]) >= {"task", "margin", "medium/0", "full/1"}
+    report = (pusht_run / "report" / "report.md").read_text()
+    for heading in ("## Break-even compute price", "## Model quality", "p90 latency sensitivity",
+                    "thresholds fixed at the primary price", "Per unique physical state"):
+        assert heading in report
 
 
 def test_models_report_parameter_and_mac_counts(pusht_run: Path) -> None:
@@ -117,11 +212,11 @@ def test_changed_threshold_string_after_the_seal_is_caught(pusht_run: Path, tmp_
 
 def test_changed_router_after_the_seal_is_caught(pusht_run: Path, tmp_path: Path) -> None:
     run_dir = _copy(pusht_run, tmp_path)
-    router = run_dir / "develop" / "routers" / "prediction-router-0.pkl"
+    router = run_dir / "develop" / "routers" / "prediction-router-0.json"
     data = bytearray(router.read_bytes())
     data[-10] ^= 1
     router.write_bytes(bytes(data))
-    with pytest.raises(SealError, match="prediction-router-0.pkl"):
+    with pytest.raises(SealError, match="prediction-router-0.json"):
         run(TINY, run_dir, quiet=True)
 
 
@@ -134,6 +229,24 @@ def test_one_changed_array_byte_fails_verify(pusht_run: Path, tmp_path: Path, ca
     table.write_bytes(bytes(data))
     assert main(["verify", str(release / "manifest.json")]) == 1
     assert "FAIL" in capsys.readouterr().out
+
+
+def test_a_stage_is_checked_against_the_seal_after_it_moves_into_place(pusht_run: Path, tmp_path: Path) -> None:
+    from wmaudit.pipeline.log import Log
+    from wmaudit.pipeline.run import Run, prepare
+
+    run_dir = _copy(pusht_run, tmp_path)
+    r = Run(prepare(run_dir / "protocol.toml", run_dir), run_dir, Log(quiet=True))
+    record = run_dir / "stages" / "report.json"
+    before = record.read_text()
+
+    def build(staging: Path) -> None:
+        (staging / "report.md").write_text("x")
+        (run_dir / "develop" / "pca.json").write_text("{}")  # a sealed artifact changes while the stage runs
+
+    with pytest.raises(SealError, match="pca.json"):
+        r.stage("report", {"changed": True}, build)
+    assert record.read_text() == before  # not recorded as done: a rerun redoes it
 
 
 def test_audit_outputs_from_before_the_seal_are_refused(pusht_run: Path, tmp_path: Path) -> None:
@@ -199,7 +312,20 @@ def test_pybullet_end_to_end(tmp_path: Path) -> None:
     results = json.loads((out / "infer" / "results.json").read_text())
     assert [b["name"] for b in results["design"]["banks"]] == ["in-distribution", "more-obstacles"]
     assert results["comparisons"][0]["scheme"] == "bank-stratified"
-    assert wmaudit.verify(out / "release" / "manifest.json").ok
+    # V104E's decision rule: the global gate, seed replication and bank robustness, jointly.
+    gates = {g["name"]: g for g in results["gates"]}
+    assert results["decision"]["requires"] == ["all-four-upper-bounds-negative", "seed-replication",
+                                               "six-bank-points-negative", "no-bank-interval-above-zero"]
+    assert results["decision"]["verdict"] == ("pass" if all(g["verdict"] == "pass" for g in gates.values()) else "fail")
+    by_name = {c["name"]: c for c in results["comparisons"]}
+    banks = by_name["prediction-vs-fixed-medium"]["per_bank"]
+    assert [b["bank"] for b in banks] == ["in-distribution", "more-obstacles"] and all(b["low"] <= b["high"] for b in banks)
+    expected = all(b["point"] < 0 for n in ("prediction-vs-fixed-medium", "prediction-vs-matched-random")
+                   for b in by_name[n]["per_bank"])
+    assert (gates["six-bank-points-negative"]["verdict"] == "pass") == expected
+    report = wmaudit.verify(out / "release" / "manifest.json")
+    assert report.ok
+    assert any(c.name.startswith("gate no-bank-interval-above-zero") for c in report.checks)
 
 
 def test_confirmation_reuses_the_frozen_development(pusht_run: Path, tmp_path: Path) -> None:
@@ -222,7 +348,9 @@ def test_demo_runs_the_packaged_protocol_and_verifies_its_release(tmp_path: Path
     assert main(["demo", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "report:" in printed and "checks pass" in printed
-    assert wmaudit.verify(out / "release" / "manifest.json").ok
+    core = wmaudit.verify(out / "release" / "manifest.json")
+    reference = wmaudit.verify(out / "release" / "manifest.json", engine="reference")
+    assert core.ok and [(c.name, c.recomputed) for c in core.checks] == [(c.name, c.recomputed) for c in reference.checks]
     packaged = Path(wmaudit.__file__).parent / "protocols" / "pusht-demo.toml"
     assert (out / "protocol.toml").read_bytes() == packaged.read_bytes()
 

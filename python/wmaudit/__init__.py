@@ -2,7 +2,7 @@
 
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from wmaudit._core import RNG_IDENTITY
 from wmaudit._core import __version__ as __version__
@@ -10,11 +10,14 @@ from wmaudit.errors import WmauditError
 from wmaudit.release import VerifyReport, verify
 from wmaudit.stats import (
     BootstrapResult,
+    ConfidenceInterval,
     Divergence,
     MatchedCountResult,
     ThresholdSelection,
+    bootstrap,
     bootstrap_clustered,
     bootstrap_crossed,
+    bootstrap_frame,
     bootstrap_stratified,
     mask_digest,
     matched_count_benchmark,
@@ -23,6 +26,9 @@ from wmaudit.stats import (
     select_threshold,
     serialize_threshold,
 )
+
+if TYPE_CHECKING:
+    from wmaudit.frames import RunFrames
 
 
 def run(protocol: str | os.PathLike[str], out: str | os.PathLike[str], **options: Any) -> Path:
@@ -33,6 +39,15 @@ def run(protocol: str | os.PathLike[str], out: str | os.PathLike[str], **options
 
     return run_stages(protocol, out, **options)
 
+
+def load_results(run_dir: str | os.PathLike[str]) -> "RunFrames":
+    """The results of a finished ``wmaudit run`` directory as polars frames: policies per
+    checkpoint, comparisons, robustness rows, price sensitivity, model quality, and the audit rows
+    as a ``LazyFrame`` (see :func:`wmaudit.frames.load_results`)."""
+    from wmaudit.frames import load_results as load
+
+    return load(run_dir)
+
 __all__ = [
     "RNG_IDENTITY",
     "VerifyReport",
@@ -40,11 +55,15 @@ __all__ = [
     "run",
     "verify",
     "BootstrapResult",
+    "ConfidenceInterval",
     "Divergence",
     "MatchedCountResult",
+    "bootstrap",
     "bootstrap_clustered",
     "bootstrap_crossed",
+    "bootstrap_frame",
     "bootstrap_stratified",
+    "load_results",
     "mask_digest",
     "matched_count_benchmark",
     "replay_divergence",

@@ -2,43 +2,77 @@
 
 Inference records verdicts with :func:`verdict`, the release writer and ``wmaudit verify`` with
 :func:`passes`, and the report re-derives them from the recorded statistics with the same
-functions, so the three can only agree. Every bound is strict: a statistic equal to the bound
-fails.
+functions, so the three can only agree. Point and upper-bound bounds are strict (a statistic
+equal to the bound fails); an "interval above" gate fails only when a whole interval lies
+strictly above the bound (its low end above it).
+
+A protocol marks each gate required (part of its decision rule) or not (a separately reported
+criterion); the decision passes when every required gate passes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 #: Gate kind → the criterion it states, as the report words it.
 KINDS: dict[str, str] = {
     "upper_below": "one-sided upper bound below",
     "point_below": "point estimate below",
     "every_checkpoint_point_below": "every checkpoint-pair point below",
+    "every_bank_point_below": "every bank point below",
+    "no_bank_interval_above": "no bank's unadjusted 95% interval entirely above",
+    "every_profile_point_below": "every task-profile point below",
+    "no_profile_interval_above": "no task-profile unadjusted 95% interval entirely above",
 }
 GATE_KINDS: tuple[str, ...] = tuple(KINDS)
+#: What each kind reads beyond the aggregate point and upper bound.
+NEEDS = {"every_checkpoint_point_below": "checkpoint", "every_bank_point_below": "bank", "no_bank_interval_above": "bank",
+         "every_profile_point_below": "profile", "no_profile_interval_above": "profile"}
 
 
 @dataclass(frozen=True)
 class GateStatistics:
-    """What a gate reads of one comparison: its point, its one-sided upper bound and the point
-    of every fixed checkpoint pair."""
+    """What a gate reads of one comparison: its point and one-sided upper bound, the point of
+    every fixed checkpoint pair, and the point and interval low end of every bank and task
+    profile."""
 
     point: float
     upper: float
     checkpoint_points: Sequence[float] = ()
+    bank_points: Sequence[float] = ()
+    bank_lows: Sequence[float] = ()
+    profile_points: Sequence[float] = ()
+    profile_lows: Sequence[float] = ()
 
 
-def passes(kind: str, bound: float, statistics: GateStatistics) -> bool:
+def recorded_statistics(comparison: Mapping[str, Any]) -> GateStatistics:
+    """What a gate reads of a comparison as ``wmaudit-results/1`` records it."""
+    c = comparison
+
+    def column(key: str, field: str) -> list[float]:
+        return [float(row[field]) for row in c.get(key, ()) if row.get(field) is not None]
+
+    return GateStatistics(float(c["point"]), float(c["upper"]), column("per_checkpoint", "point"),
+                          column("per_bank", "point"), column("per_bank", "low"),
+                          column("per_profile", "point"), column("per_profile", "low"))
+
+
+def passes(kind: str, bound: float, s: GateStatistics) -> bool:
     """Whether one comparison meets the gate ``kind`` at ``bound``."""
-    if kind == "point_below":
-        return statistics.point < bound
-    if kind == "upper_below":
-        return statistics.upper < bound
-    if kind == "every_checkpoint_point_below":
-        return all(p < bound for p in statistics.checkpoint_points)
-    raise ValueError(f"kind: {kind!r} is not one of {', '.join(GATE_KINDS)}")
+    rule = {
+        "point_below": lambda: s.point < bound,
+        "upper_below": lambda: s.upper < bound,
+        "every_checkpoint_point_below": lambda: all(p < bound for p in s.checkpoint_points),
+        "every_bank_point_below": lambda: all(p < bound for p in s.bank_points),
+        "no_bank_interval_above": lambda: all(low <= bound for low in s.bank_lows),
+        "every_profile_point_below": lambda: all(p < bound for p in s.profile_points),
+        "no_profile_interval_above": lambda: all(low <= bound for low in s.profile_lows),
+    }.get(kind)
+    if rule is None:
+        raise ValueError(f"kind: {kind!r} is not one of {', '.join(GATE_KINDS)}")
+    return rule()
 
 
 def verdict(kind: str, bound: float, statistics: Iterable[GateStatistics]) -> str:
@@ -46,4 +80,4 @@ def verdict(kind: str, bound: float, statistics: Iterable[GateStatistics]) -> st
     return "pass" if all(passes(kind, bound, s) for s in statistics) else "fail"
 
 
-__all__ = ["GATE_KINDS", "KINDS", "GateStatistics", "passes", "verdict"]
+__all__ = ["GATE_KINDS", "KINDS", "NEEDS", "GateStatistics", "passes", "recorded_statistics", "verdict"]

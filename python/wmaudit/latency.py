@@ -5,6 +5,12 @@ The protocol's measurement: ``warmups`` untimed calls, then ``rounds`` rounds of
 timed calls cycling over ``queries`` sampled decision units; a component's latency is the
 median of the round medians, and its p90 (a sealed sensitivity) the median of the round 90th
 percentiles. Components that run on the CPU are measured single-threaded by the caller.
+
+:func:`measure_interleaved` times several components round-robin — round 1 of every component,
+then round 2 of every component, the starting component rotating — so that drift of the
+machine over the minutes a ledger takes hits every component alike instead of whichever was
+measured last. Each component records its round spread (``(max − min) / median`` of its round
+medians).
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from wmaudit._files import write_text_atomically
 
@@ -36,6 +43,57 @@ class Component:
     rounds: int
     repeats: int
     queries: int
+    #: ``(max − min) / median`` of the round medians: how much the rounds disagreed.
+    round_spread: float = 0.0
+
+
+def _check(queries: int, warmups: int, rounds: int, repeats: int) -> None:
+    for label, value in (("queries", queries), ("rounds", rounds), ("repeats", repeats)):
+        if value < 1:
+            raise ValueError(f"{label}: must be at least 1, got {value}")
+    if warmups < 0:
+        raise ValueError(f"warmups: must be >= 0, got {warmups}")
+
+
+def _round(call: Callable[[int], Any], start: int, repeats: int, queries: int, clock: Callable[[], int]) -> NDArray[np.float64]:
+    samples = np.empty(repeats)
+    for r in range(repeats):
+        begin = clock()
+        call((start + r) % queries)
+        samples[r] = (clock() - begin) / 1e6
+    return samples
+
+
+def _component(name: str, rounds: list[NDArray[np.float64]], warmups: int, repeats: int, queries: int) -> Component:
+    medians = [float(np.median(samples)) for samples in rounds]
+    p90s = [float(np.quantile(samples, 0.9)) for samples in rounds]
+    median = float(np.median(medians))
+    spread = (max(medians) - min(medians)) / median if median > 0 else 0.0
+    return Component(name, median, float(np.median(p90s)), tuple(medians), warmups, len(rounds), repeats, queries, spread)
+
+
+def measure_interleaved(
+    calls: Mapping[str, Callable[[int], Any]],
+    *,
+    queries: int,
+    warmups: int = 200,
+    rounds: int = 7,
+    repeats: int = 1000,
+    clock: Callable[[], int] = time.perf_counter_ns,
+) -> dict[str, Component]:
+    """Time every ``call(query_index)`` of ``calls`` with the protocol's measurement, their
+    rounds interleaved round-robin (the first component of round ``k`` is component ``k``
+    modulo their number). Warm-ups run for every component before the first timed round."""
+    _check(queries, warmups, rounds, repeats)
+    names = list(calls)
+    for name in names:
+        for k in range(warmups):
+            calls[name](k % queries)
+    samples: dict[str, list[NDArray[np.float64]]] = {name: [] for name in names}
+    for k in range(rounds):
+        for name in names[k % len(names):] + names[:k % len(names)]:
+            samples[name].append(_round(calls[name], k * repeats, repeats, queries, clock))
+    return {name: _component(name, samples[name], warmups, repeats, queries) for name in names}
 
 
 def measure(
@@ -49,25 +107,8 @@ def measure(
     clock: Callable[[], int] = time.perf_counter_ns,
 ) -> Component:
     """Time ``call(query_index)`` for ``query_index`` cycling over ``range(queries)``."""
-    for label, value in (("queries", queries), ("rounds", rounds), ("repeats", repeats)):
-        if value < 1:
-            raise ValueError(f"{label}: must be at least 1, got {value}")
-    if warmups < 0:
-        raise ValueError(f"warmups: must be >= 0, got {warmups}")
-    for k in range(warmups):
-        call(k % queries)
-    medians, p90s = [], []
-    k = 0
-    for _ in range(rounds):
-        samples = np.empty(repeats)
-        for r in range(repeats):
-            start = clock()
-            call(k % queries)
-            samples[r] = (clock() - start) / 1e6
-            k += 1
-        medians.append(float(np.median(samples)))
-        p90s.append(float(np.quantile(samples, 0.9)))
-    return Component(name, float(np.median(medians)), float(np.median(p90s)), tuple(medians), warmups, rounds, repeats, queries)
+    return measure_interleaved({name: call}, queries=queries, warmups=warmups, rounds=rounds, repeats=repeats,
+                               clock=clock)[name]
 
 
 def hardware() -> dict[str, Any]:

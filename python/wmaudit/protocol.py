@@ -8,6 +8,7 @@ is a :class:`ProtocolError` naming the file and the key.
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from dataclasses import dataclass
@@ -57,6 +58,9 @@ class Gate:
     kind: str
     comparisons: tuple[str, ...]
     bound: float
+    #: Part of the protocol's decision rule (every required gate, jointly); otherwise a
+    #: separately reported criterion.
+    required: bool = True
 
 
 @dataclass(frozen=True)
@@ -181,6 +185,7 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     rules = ENVIRONMENTS[environment["environment"]]
     tasks = top["tasks"].object()
     family = tasks["family"].string((rules["tasks"],))
+    _check_units(tasks, family)
     tasks.done()
     encoder = _encoder(top["encoder"].object())
     models = _models(top["models"].object())
@@ -193,6 +198,20 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     top.done()
     return Protocol(path=path, task_family=family, comparisons=comparisons, gates=gates, latency=latency, **head,
                     **environment, **shards, **encoder, **models, **router, **prices, **inference)
+
+
+def _check_units(tasks: Node, family: str) -> None:
+    """A protocol may state the family's loss scales; what it states must be the family's."""
+    if family == "pusht-39":
+        from wmaudit.tasks.pusht39 import FAMILY
+    else:
+        from wmaudit.tasks.pybullet81 import FAMILY
+    for key in ("position_scale", "angle_scale"):
+        declared = tasks.get(key, getattr(FAMILY, key)).finite(0.0)
+        if not math.isclose(declared, getattr(FAMILY, key), rel_tol=1e-12):
+            unit = FAMILY.position_unit if key == "position_scale" else "rad"
+            raise ProtocolError(f"tasks.{key}: {declared!r}, but the {family} family measures losses with "
+                                f"{getattr(FAMILY, key)!r} {unit}")
 
 
 def _head(head: Node) -> dict[str, Any]:
@@ -285,6 +304,7 @@ def _models(models: Node) -> dict[str, Any]:
         "checkpoint_seeds": models["checkpoint_seeds"].integers(0, 2**63),
         "training": {
             "epochs": models.get("epochs", 50).integer(1, 100_000),
+            "patience": models.get("patience", 0).integer(0, 100_000),
             "batch_size": models.get("batch_size", 256).integer(1, 1 << 20),
             "learning_rate": models.get("learning_rate", 1e-3).finite(1e-9, 10.0),
             "weight_decay": models.get("weight_decay", 1e-4).finite(0.0, 10.0),
@@ -366,7 +386,8 @@ def _gates(entries: Node, names: list[str]) -> tuple[Gate, ...]:
     gates = []
     for g in entries.items():
         g.object()
-        gate = Gate(g["name"].string(), g["kind"].string(GATE_KINDS), g["comparisons"].strings(), g["bound"].finite())
+        gate = Gate(g["name"].string(), g["kind"].string(GATE_KINDS), g["comparisons"].strings(), g["bound"].finite(),
+                    g.get("required", True).boolean())
         g.done()
         for name in gate.comparisons:
             if name not in names:

@@ -62,11 +62,33 @@ def check_results(results: Any) -> None:
             raise entry.fail("keys must be checkpoint seeds (decimal strings, as JSON writes them)")
         for key in LATENCY_FIELDS:
             entry.object()[key].finite()
+    check = r.get("latency_check", None)
+    if check.value is not None:
+        check.object()["threshold"].finite(0.0)
+        for flag in check["flags"].items():
+            flag.object()["component"].string()
+            flag["ratio"].finite(1.0)
+            for _, v in flag["medians_ms"].members():
+                v.finite(0.0)
+        for _, v in check["round_spread"].members():
+            v.finite(0.0)
     _check_policies(r)
     comparisons = _check_comparisons(r["comparisons"])
     _check_gates(r["gates"], comparisons)
+    decision = r.get("decision", None)
+    if decision.value is not None:
+        decision.object()["verdict"].string(VERDICTS)
+        decision["requires"].strings()
     _check_price_sensitivity(r["price_sensitivity"])
+    _check_price_sensitivity(r.get("frozen_price_sensitivity", []))
+    p90 = r.get("p90_sensitivity", None)
+    if p90.value is not None:
+        _check_price_sensitivity(Node([p90.value], p90.where, error=ResultsError))
+        for _, entry in p90["latency"].members():
+            for key in LATENCY_FIELDS:
+                entry.object()[key].finite()
     _check_descriptives(r)
+    _check_model_quality(r.get("model_quality", None))
     for row in r["serialization_audit"].items():
         row.object()
         row["policy"].string()
@@ -159,9 +181,40 @@ def _check_comparisons(entries: Node) -> list[str]:
             for row in c[key].items():
                 row.object()[sub].string()
                 row["point"].finite()
+                if "low" in row:
+                    _check_interval(row, ("low", "high"))
+        _check_break_even(c.get("break_even", None))
         for x in c["state_effects"].items():
             x.finite()
     return _unique(comparisons)
+
+
+def _check_break_even(node: Node) -> None:
+    if node.value is None:
+        return
+    node.object()
+    node["regret_difference"].finite()
+    node["latency_difference_ms"].finite()
+    node["status"].string()
+    for key in ("price", "root", "low", "high"):
+        node[key].number(null=True)
+    for key in ("replicates_slower", "replicates_crossing", "reps"):
+        node[key].integer(0)
+
+
+def _check_model_quality(node: Node) -> None:
+    if node.value is None:
+        return
+    node.object()["random_candidate_regret"].finite(0.0)
+    for row in node["per_checkpoint"].items():
+        row.object()["checkpoint"].integer()
+        row["clairvoyant_regret"].finite(0.0)
+        for capacity in CAPACITIES:
+            model = row[capacity].object()
+            model["regret"].finite(0.0)
+            model["oracle_agreement"].finite(0.0, 1.0)
+            for _, r2 in model["r2"].members():
+                r2.number(high=1.0, null=True)  # null where a field does not vary
 
 
 def _check_gates(entries: Node, comparisons: list[str]) -> None:
@@ -175,6 +228,7 @@ def _check_gates(entries: Node, comparisons: list[str]) -> None:
         g["bound"].finite()
         g["verdict"].string(VERDICTS)
         g["detail"].string()
+        g.get("required", True).boolean()
 
 
 def _check_price_sensitivity(entries: Node) -> None:
@@ -203,6 +257,11 @@ def _check_descriptives(r: Node) -> None:
             row.object()["checkpoint"].integer()
             for key in ("full_better_rate", "medium_better_rate"):
                 row[key].number(0.0, 1.0, tol=RATE_TOL)
+        state = cap.get("state_level", None)
+        if state.value is not None:
+            state.object()["states"].integer(1)
+            for key in ("full_better_rate", "medium_better_rate", "tie_rate"):
+                state[key].number(0.0, 1.0, tol=RATE_TOL)
     cv = r["clairvoyant"]
     if cv.value is not None:
         _check_interval(cv, ("cost", "gap"))

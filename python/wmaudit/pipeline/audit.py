@@ -28,6 +28,7 @@ from wmaudit.pipeline.data import BankArrays
 from wmaudit.pipeline.evaluate import ModelView, latents, model_view, true_losses
 from wmaudit.pipeline.interface_rows import margin_scores, router_rows
 from wmaudit.pipeline.log import Log
+from wmaudit.pipeline.quality import checkpoint_record, random_candidate_regret
 from wmaudit.protocol import Protocol
 from wmaudit.routing import interfaces, routers
 from wmaudit.routing.policies import MARGIN_ROUTER
@@ -66,8 +67,10 @@ def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: 
     realized = [true_losses(adapter, b) for b in banks]
     masks: list[dict[str, Any]] = []
     per_seed: dict[int, dict[str, NDArray[Any]]] = {}
+    quality: list[dict[str, Any]] = []
     for seed in protocol.checkpoint_seeds:
-        per_seed[seed] = _score_checkpoint(protocol, adapter, frozen, seed, lat, banks, realized)
+        per_seed[seed], checkpoint_quality = _score_checkpoint(protocol, adapter, frozen, seed, lat, banks, realized)
+        quality.append(checkpoint_quality)
         for entry in seal_record["thresholds"]:
             policy = entry["policy"]
             if entry["checkpoint"] != seed or f"score.{policy}" not in per_seed[seed]:
@@ -81,7 +84,9 @@ def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: 
     table.write_parquet(out / "rows.parquet")
     record = {"format": "wmaudit-audit/1", "protocol": protocol.id, "rows": table.height,
               "banks": [{"name": b.name, "regime": b.regime, "states": b.states, "shards_sha256": list(b.shard_sha256)} for b in banks],
-              "masks": masks}
+              "masks": masks,
+              "model_quality": {"fields": list(adapter.consequence_fields),
+                                "random_candidate_regret": random_candidate_regret(realized), "per_checkpoint": quality}}
     write_text_atomically(out / "audit.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
     return record
 
@@ -100,20 +105,21 @@ class Frozen:
              realized: list[NDArray[np.float64]]) -> list[ModelView]:
         from wmaudit.models.predictors import FrozenPredictor
 
-        name = f"models/{capacity}-{seed}.pt"
+        name = f"models/{capacity}-{seed}.safetensors"
         predictor = FrozenPredictor.load(self.develop_dir / name, self.hashes[f"develop/{name}"], self.device)
         calibration = f"calibrators/{capacity}-{seed}.json"
         calibrator = Ridge.from_dict(_load_json(self.develop_dir / calibration, self.hashes[f"develop/{calibration}"]))
         return [model_view(adapter, predictor, calibrator, one, b, r) for one, b, r in zip(lat, banks, realized)]
 
     def router(self, policy: str, seed: int) -> Any:
-        name = f"routers/{policy}-{seed}.pkl"
+        name = f"routers/{policy}-{seed}.json"
         return routers.load_router(self.develop_dir / name, self.hashes[f"develop/{name}"])
 
 
 def _score_checkpoint(protocol: Protocol, adapter: Adapter, frozen: Frozen, seed: int, lat: list[Any], banks: list[BankArrays],
-                      realized: list[NDArray[np.float64]]) -> dict[str, NDArray[Any]]:
-    """Both regrets and every router's float32 score for one checkpoint pair, bank after bank."""
+                      realized: list[NDArray[np.float64]]) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
+    """Both regrets and every router's float32 score for one checkpoint pair, bank after bank,
+    and how well its two models inform decisions."""
     medium = frozen.view(adapter, "medium", seed, lat, banks, realized)
     full = frozen.view(adapter, "full", seed, lat, banks, realized)
     out = {"regret_medium": np.concatenate([m.regret.ravel() for m in medium]),
@@ -124,7 +130,7 @@ def _score_checkpoint(protocol: Protocol, adapter: Adapter, frozen: Frozen, seed
                                                  for one, m in zip(lat, medium)])
     if MARGIN_ROUTER in protocol.policies_used:
         out[f"score.{MARGIN_ROUTER}"] = np.concatenate([margin_scores(m) for m in medium])
-    return out
+    return out, checkpoint_record(adapter, seed, {"medium": medium, "full": full}, banks, realized)
 
 
 def _rows_table(protocol: Protocol, adapter: Adapter, banks: list[BankArrays],

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from wmaudit.protocol import Protocol
 from wmaudit.release import compute
-from wmaudit.routing.policies import THRESHOLD_POLICIES, paths, policy_cost
+from wmaudit.routing.policies import POLICIES, paths, price_rows
 from wmaudit.stats import replay_per_checkpoint
 
 F64 = NDArray[np.float64]
@@ -62,7 +62,8 @@ class AuditRows:
 
 
 class PricedPolicies:
-    """Every policy's per-row cost and latency at one price."""
+    """Every policy's per-row escalation, regret, latency and cost at one price
+    (:func:`wmaudit.routing.policies.price_rows`)."""
 
     def __init__(self, audit: AuditRows, price: float, thresholds: Mapping[tuple[str, int, float], str],
                  components: Mapping[str, Mapping[str, float]], policies: Sequence[str], candidate: str):
@@ -72,34 +73,23 @@ class PricedPolicies:
         self.mask: dict[str, NDArray[np.bool_]] = {}
         self.regret: dict[str, F64] = {}
         self.rate: dict[str, float | None] = {}
-        self.default: dict[str, F64] = {}
-        self.escalated: dict[str, F64] = {}
+        self.default_ms: dict[str, F64] = {}
+        self.escalated_ms: dict[str, F64] = {}
         for policy in [candidate] + [p for p in policies if p != candidate]:  # matched random needs the candidate's mask
-            default, escalated, default_ms, escalated_ms = audit.path_columns(policy, price, components)
-            self.default[policy], self.escalated[policy] = default, escalated
-            if policy == "matched-random":
-                self._matched_random(audit, candidate, default, escalated, default_ms, escalated_ms)
-                continue
-            if policy in THRESHOLD_POLICIES:
+            _, _, default_ms, escalated_ms = audit.path_columns(policy, price, components)
+            self.default_ms[policy], self.escalated_ms[policy] = default_ms, escalated_ms
+            rule = POLICIES[policy].rule
+            mask, rate = None, None
+            if rule == "threshold":
                 per_checkpoint = [thresholds[(policy, seed, price)] for seed in audit.seeds]
                 mask = replay_per_checkpoint(audit.score(policy), per_checkpoint, audit.checkpoint)
-            elif policy == "clairvoyant":
-                mask = escalated < default
-            else:
-                mask = np.full(audit.lm.shape, policy == "fixed-full")
-            self.mask[policy] = mask
-            self.cost[policy] = policy_cost(policy, default, escalated, mask=mask)
-            self.latency[policy] = np.where(mask, escalated_ms, default_ms)
-            self.regret[policy] = np.where(mask, audit.lf, audit.lm)
-            self.rate[policy] = float(mask.mean()) if policy in THRESHOLD_POLICIES else None
-
-    def _matched_random(self, audit: AuditRows, candidate: str, default: F64, escalated: F64, default_ms: F64,
-                        escalated_ms: F64) -> None:
-        """Expected cost, latency and regret of random input routing at the candidate's realized
-        escalation rate within each checkpoint pair."""
-        cand = self.mask[candidate]
-        rate = audit.per_checkpoint(dict(zip(audit.seeds, audit.checkpoint_means(cand))))
-        self.cost["matched-random"] = policy_cost("matched-random", default, escalated, rate=rate)
-        self.latency["matched-random"] = policy_cost("matched-random", default_ms, escalated_ms, rate=rate)
-        self.regret["matched-random"] = policy_cost("matched-random", audit.lm, audit.lf, rate=rate)
-        self.rate["matched-random"] = float(cand.mean())
+            elif rule == "matched":
+                # random input routing at the candidate's realized escalation rate within each checkpoint pair
+                rate = audit.per_checkpoint(dict(zip(audit.seeds, audit.checkpoint_means(self.mask[candidate]))))
+            priced = price_rows(rule, audit.lm, audit.lf, default_ms, escalated_ms, price, mask=mask, rate=rate)
+            if priced.mask is not None:
+                self.mask[policy] = priced.mask
+            self.regret[policy], self.latency[policy], self.cost[policy] = priced.regret, priced.latency, priced.cost
+            self.rate[policy] = float(priced.mask.mean()) if rule == "threshold" and priced.mask is not None else None
+            if rule == "matched":
+                self.rate[policy] = float(self.mask[candidate].mean())

@@ -112,6 +112,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     ledger.save(out / "latency.json")
     d.artifacts["latency.json"] = sha256_file(out / "latency.json")
     components = {str(seed): _components(ledger, seed) for seed in protocol.checkpoint_seeds}
+    components_p90 = {str(seed): _components(ledger, seed, "p90_ms") for seed in protocol.checkpoint_seeds}
     thresholds, validation_summary = _choose_thresholds(d, components)
     d.save_json("thresholds.json", thresholds)
     record = {
@@ -123,6 +124,9 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
         "models": d.models,
         "routers": protocol.score_routers,
         "latency": components,
+        "latency_p90": components_p90,
+        "latency_spread": {name: c.round_spread for name, c in sorted(ledger.components.items())},
+        "latency_measurement": ledger.machine.get("measurement"),
         "validation": validation_summary,
         "artifacts": d.artifacts,
         "torch": torch.__version__,
@@ -152,8 +156,10 @@ def _fit_capacity(d: Development, capacity: str) -> None:
     realized = [true_losses(adapter, b) for b in d.banks]
     spec = predictor_spec(protocol, adapter, capacity)
     params = parameter_count(build(spec))
-    d.models.append({"capacity": capacity, "architecture": spec.architecture, "spec": spec.to_dict(), "parameters": params,
-                     "macs_per_candidate": macs_per_candidate(spec), "checkpoints": list(protocol.checkpoint_seeds)})
+    record: dict[str, Any] = {"capacity": capacity, "architecture": spec.architecture, "spec": spec.to_dict(),
+                              "parameters": params, "macs_per_candidate": macs_per_candidate(spec),
+                              "checkpoints": list(protocol.checkpoint_seeds), "training": []}
+    d.models.append(record)
     (d.out / "models").mkdir(parents=True, exist_ok=True)
     (d.out / "calibrators").mkdir(parents=True, exist_ok=True)
     for seed in protocol.checkpoint_seeds:
@@ -163,8 +169,9 @@ def _fit_capacity(d: Development, capacity: str) -> None:
             next(bar, None)
 
         ckpt = train_predictor(spec, train_rows, val_rows, seed=seed, epochs=setup["epochs"], batch_size=setup["batch_size"],
-                               lr=setup["learning_rate"], weight_decay=setup["weight_decay"], device=d.device, progress=tick)
-        name = f"models/{capacity}-{seed}.pt"
+                               lr=setup["learning_rate"], weight_decay=setup["weight_decay"], patience=setup["patience"],
+                               device=d.device, progress=tick)
+        name = f"models/{capacity}-{seed}.safetensors"
         d.artifacts[name] = save_checkpoint(ckpt, d.out / name)
         frozen = FrozenPredictor(ckpt, d.device)
         x = _concat([calibrator_inputs(predicted_latents(frozen, one.take(s.calibration)), one.z[s.calibration]) for one in d.lat])
@@ -174,8 +181,11 @@ def _fit_capacity(d: Development, capacity: str) -> None:
         d.save_json(f"calibrators/{capacity}-{seed}.json", calibrator.to_dict())
         d.predictors[(capacity, seed)], d.calibrators[(capacity, seed)] = frozen, calibrator
         d.views[(capacity, seed)] = [model_view(adapter, frozen, calibrator, one, b, r) for one, b, r in zip(d.lat, d.banks, realized)]
-        d.log(f"develop: {capacity} seed {seed}: epoch {ckpt.selected_epoch} selected (validation MSE "
-              f"{ckpt.selected_validation_mse:.4g}), {params:,} parameters")
+        record["training"].append({"checkpoint": seed, "selected_epoch": ckpt.selected_epoch,
+                                   "epochs_run": len(ckpt.validation_mse), "epochs": setup["epochs"],
+                                   "validation_mse": ckpt.selected_validation_mse})
+        d.log(f"develop: {capacity} seed {seed}: epoch {ckpt.selected_epoch} of {len(ckpt.validation_mse)} selected "
+              f"(validation MSE {ckpt.selected_validation_mse:.4g}), {params:,} parameters")
 
 
 def _fit_routers(d: Development) -> None:
@@ -194,7 +204,7 @@ def _fit_routers(d: Development) -> None:
             x = _concat([router_rows(policy, d.adapter, one, m, d.projection, training) for one, m in zip(d.lat, medium)])
             model = routers.fit_router(x, target, hidden=d.protocol.router_hidden, seed=seed, max_iter=d.protocol.router_max_iter,
                                        early_stopping=d.protocol.router_early_stopping)
-            name = f"routers/{policy}-{seed}.pkl"
+            name = f"routers/{policy}-{seed}.json"
             d.artifacts[name] = routers.save_router(model, d.out / name)
             d.routers[(policy, seed)] = model
             d.log(f"develop: router {policy} seed {seed} fit on {x.shape[0]:,} training rows × {x.shape[1]} features")
@@ -232,12 +242,13 @@ def _choose_thresholds(d: Development, components: Mapping[str, Mapping[str, flo
     return thresholds, summary
 
 
-def _components(ledger: Any, seed: int) -> dict[str, float]:
+def _components(ledger: Any, seed: int, statistic: str = "median_ms") -> dict[str, float]:
+    """One checkpoint pair's component latencies (ms): the median of round medians, or ``p90_ms``."""
     c = ledger.components
-    out = {"medium": c[f"medium/{seed}"].median_ms, "full": c[f"full/{seed}"].median_ms, "task": c["task"].median_ms,
-           "margin": c["margin"].median_ms}
+    out = {name: getattr(c[key], statistic) for name, key in
+           (("medium", f"medium/{seed}"), ("full", f"full/{seed}"), ("task", "task"), ("margin", "margin"))}
     for interface in SCORE_ROUTERS.values():
         key = f"router:{interface}/{seed}"
         if key in c:
-            out[f"router:{interface}"] = c[key].median_ms
+            out[f"router:{interface}"] = getattr(c[key], statistic)
     return out

@@ -25,7 +25,7 @@ from wmaudit.protocol import Comparison, Protocol
 from wmaudit.release import compute
 from wmaudit.results import FORMAT
 from wmaudit.routing.policies import KINDS, LABELS, THRESHOLD_POLICIES, component_totals, policy_cost
-from wmaudit.stats import bootstrap, matched_count_benchmark, replay_divergence
+from wmaudit.stats import bootstrap, break_even, matched_count_benchmark, replay_divergence
 from wmaudit.stats.bootstrap import CROSSED, BootstrapResult
 
 F64 = NDArray[np.float64]
@@ -54,8 +54,12 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
     priced = {price: PricedPolicies(audit, price, by_key, components, policies, protocol.router_candidate)
               for price in protocol.price_grid}
     primary = priced[protocol.primary_price]
+    frozen = _frozen_thresholds(protocol, by_key)
+    frozen_priced = {price: PricedPolicies(audit, price, frozen, components, policies, protocol.router_candidate)
+                     for price in protocol.price_grid}
     profiles = rows["profile"].to_numpy()[: audit.tasks]
     comparisons = [_comparison(protocol, audit, primary, c, profiles, log) for c in protocol.comparisons]
+    recorded_gates = _gates(protocol, comparisons)
     return {
         "format": FORMAT,
         "created_by": {"package": "wmaudit", "version": __version__, "rng": RNG_IDENTITY},
@@ -67,17 +71,22 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
         "primary_price": protocol.primary_price,
         "price_grid": list(protocol.price_grid),
         "latency": {seed: component_totals(components[seed]) for seed in components},
+        "latency_check": latency_check(develop_record),
         "policies": _policy_rows(protocol, audit, primary, policies),
         "candidate": protocol.router_candidate,
         "comparisons": comparisons,
-        "gates": _gates(protocol, comparisons),
+        "gates": recorded_gates,
+        "decision": _decision(recorded_gates),
         "price_sensitivity": _price_sensitivity(protocol, audit, priced, policies),
+        "frozen_price_sensitivity": _price_sensitivity(protocol, audit, frozen_priced, policies, reselected=False),
+        "p90_sensitivity": _p90_sensitivity(protocol, audit, by_key, develop_record, policies),
         "matched_count": _matched_count(protocol, audit, primary, components),
-        "capacity": _capacity(protocol, audit),
+        "capacity": _capacity(protocol, audit, primary, components),
+        "model_quality": audit_record.get("model_quality"),
         "clairvoyant": _clairvoyant(audit, primary, components, protocol.router_candidate),
         "serialization_audit": _serialization_audit(protocol, audit, thresholds),
-        "models": [{k: m[k] for k in ("capacity", "architecture", "parameters", "macs_per_candidate", "checkpoints")}
-                   for m in develop_record["models"]],
+        "models": [{k: m[k] for k in ("capacity", "architecture", "parameters", "macs_per_candidate", "checkpoints", "training")
+                    if k in m} for m in develop_record["models"]],
     }
 
 
@@ -92,9 +101,10 @@ def _comparison(protocol: Protocol, audit: AuditRows, primary: PricedPolicies, c
     for r, seed in enumerate(protocol.checkpoint_seeds):
         one = _bootstrap(protocol, [b[r:r + 1] for b in diff], 1)
         per_checkpoint.append({"checkpoint": seed, "point": points[r], "low": one.low, "high": one.high})
-    per_bank = [{"bank": name, "point": point} for (name, _), point in zip(audit.banks, compute.bank_points(diff))]
-    per_profile = [{"profile": prof, "point": float(np.mean([b[:, :, profiles == prof].mean() for b in diff]))}
-                   for prof in dict.fromkeys(profiles.tolist())]
+    reps, seed, interval = protocol.reps, protocol.bootstrap_seed, protocol.interval
+    per_bank = [{"bank": name, **row}
+                for (name, _), row in zip(audit.banks, compute.bank_intervals(diff, reps=reps, seed=seed, interval=interval))]
+    per_profile = compute.profile_intervals(protocol.scheme, diff, profiles.tolist(), reps=reps, seed=seed, interval=interval)
     state_effects = np.concatenate([b.mean(axis=(0, 2)) for b in diff])
     log(f"infer: {c.name}: {result.point:+.6f} [{result.low:+.6f}, {result.high:+.6f}], upper {result.upper:+.6f}")
     return {
@@ -102,6 +112,7 @@ def _comparison(protocol: Protocol, audit: AuditRows, primary: PricedPolicies, c
         "reps": protocol.reps, "seed": protocol.bootstrap_seed, "family_size": family, "upper_quantile": 1 - protocol.alpha / family,
         **_interval(result), "crossed": crossed, "per_checkpoint": per_checkpoint, "per_bank": per_bank,
         "per_profile": per_profile, "state_effects": [float(v) for v in state_effects],
+        "break_even": _break_even(protocol, audit, primary, c) if c.primary else None,
     }
 
 
@@ -110,19 +121,47 @@ def _gate_detail(kind: str, by_name: Mapping[str, Mapping[str, Any]], names: Seq
         return ", ".join(f"{n} upper {by_name[n]['upper']:+.6f}" for n in names)
     if kind == "point_below":
         return ", ".join(f"{n} point {by_name[n]['point']:+.6f}" for n in names)
-    return ", ".join(f"{n} checkpoint {pc['checkpoint']} point {pc['point']:+.6f}" for n in names for pc in by_name[n]["per_checkpoint"])
+    unit, key = {"checkpoint": ("checkpoint", "per_checkpoint"), "bank": ("bank", "per_bank"),
+                 "profile": ("profile", "per_profile")}[gates.NEEDS[kind]]
+    field = "low" if kind.startswith("no_") else "point"
+    return ", ".join(f"{n} {unit} {row[unit]} {field} {row[field]:+.6f}" for n in names for row in by_name[n][key])
 
 
 def _gates(protocol: Protocol, comparisons: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     by_name = {c["name"]: c for c in comparisons}
     out = []
     for g in protocol.gates:
-        statistics = [gates.GateStatistics(by_name[n]["point"], by_name[n]["upper"], [pc["point"] for pc in by_name[n]["per_checkpoint"]])
-                      for n in g.comparisons]
+        statistics = [gates.recorded_statistics(by_name[n]) for n in g.comparisons]
         out.append({"name": g.name, "kind": g.kind, "comparisons": list(g.comparisons), "bound": g.bound,
-                    "verdict": gates.verdict(g.kind, g.bound, statistics),
+                    "required": g.required, "verdict": gates.verdict(g.kind, g.bound, statistics),
                     "detail": f"{_gate_detail(g.kind, by_name, g.comparisons)} (bound {g.bound:g})"})
     return out
+
+
+DRIFT_FLAG = 0.10
+
+
+def latency_check(develop_record: Mapping[str, Any]) -> dict[str, Any]:
+    """Components of the same architecture (one per checkpoint pair) whose medians differ by
+    more than :data:`DRIFT_FLAG`, each component's round spread, and how it was measured."""
+    per_seed = develop_record["latency"]
+    flags = []
+    for component in sorted({k for seed in per_seed for k in per_seed[seed]} - {"task", "margin"}):
+        medians = {seed: float(per_seed[seed][component]) for seed in per_seed if component in per_seed[seed]}
+        low, high = min(medians.values()), max(medians.values())
+        if len(medians) > 1 and low > 0 and high / low - 1 > DRIFT_FLAG:
+            flags.append({"component": component, "medians_ms": medians, "ratio": high / low})
+    return {"threshold": DRIFT_FLAG, "flags": flags, "round_spread": dict(develop_record.get("latency_spread") or {}),
+            "measurement": develop_record.get("latency_measurement")}
+
+
+def _decision(recorded: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
+    """The protocol's decision rule: every required gate, jointly."""
+    required = [g for g in recorded if g["required"]]
+    if not required:
+        return None
+    return {"requires": [g["name"] for g in required],
+            "verdict": "pass" if all(g["verdict"] == "pass" for g in required) else "fail"}
 
 
 def _policy_rows(protocol: Protocol, audit: AuditRows, p: PricedPolicies, policies: Sequence[str]) -> list[dict[str, Any]]:
@@ -143,15 +182,42 @@ def _policy_rows(protocol: Protocol, audit: AuditRows, p: PricedPolicies, polici
     return out
 
 
+def _frozen_thresholds(protocol: Protocol, by_key: Mapping[tuple[str, int, float], str]) -> dict[tuple[str, int, float], str]:
+    """Every price mapped to the primary price's thresholds (the V107 fixed-threshold sensitivity)."""
+    primary = protocol.primary_price
+    return {(policy, seed, price): text for (policy, seed, at), text in by_key.items() if at == primary
+            for price in protocol.price_grid}
+
+
+def _break_even(protocol: Protocol, audit: AuditRows, primary: PricedPolicies, c: Comparison) -> dict[str, Any]:
+    """``λ*`` with the thresholds frozen at the primary price: ``D(λ) = ΔRegret + λ·ΔLatency``."""
+    regret = audit.diff_banks(primary.regret[c.candidate], primary.regret[c.reference])
+    latency = audit.diff_banks(primary.latency[c.candidate], primary.latency[c.reference])
+    return break_even(protocol.scheme, regret, latency, reps=protocol.reps, seed=protocol.bootstrap_seed,
+                      interval=protocol.interval).to_dict()
+
+
+def _p90_sensitivity(protocol: Protocol, audit: AuditRows, by_key: Mapping[tuple[str, int, float], str],
+                     develop_record: Mapping[str, Any], policies: Sequence[str]) -> dict[str, Any] | None:
+    """Costs and differences at the primary price and thresholds with every component at its
+    p90 latency instead of its median (the protocol's sealed sensitivity)."""
+    p90 = develop_record.get("latency_p90")
+    if not p90:
+        return None
+    p = PricedPolicies(audit, protocol.primary_price, by_key, p90, policies, protocol.router_candidate)
+    point = _price_sensitivity(protocol, audit, {protocol.primary_price: p}, policies, reselected=False)[0]
+    return {**point, "latency": {seed: component_totals(p90[seed]) for seed in p90}}
+
+
 def _price_sensitivity(protocol: Protocol, audit: AuditRows, priced: Mapping[float, PricedPolicies],
-                       policies: Sequence[str]) -> list[dict[str, Any]]:
+                       policies: Sequence[str], reselected: bool = True) -> list[dict[str, Any]]:
     sensitivity = []
     for price, p in priced.items():
         diffs = {}
         for c in protocol.comparisons:
             result = _bootstrap(protocol, audit.diff_banks(p.cost[c.candidate], p.cost[c.reference]), 1)
             diffs[c.name] = {"point": result.point, "low": result.low, "high": result.high}
-        sensitivity.append({"price": price, "thresholds_reselected": True,
+        sensitivity.append({"price": price, "thresholds_reselected": reselected,
                             "costs": {n: float(p.cost[n].mean()) for n in policies}, "differences": diffs})
     return sensitivity
 
@@ -183,14 +249,21 @@ def _serialization_audit(protocol: Protocol, audit: AuditRows, thresholds: Seque
     return out
 
 
-def _capacity(protocol: Protocol, audit: AuditRows) -> dict[str, Any]:
+def _capacity(protocol: Protocol, audit: AuditRows, primary: PricedPolicies,
+              components: Mapping[str, Mapping[str, float]]) -> dict[str, Any]:
+    """Capacity reversals over (checkpoint, state, task) rows on regret, and per unique state
+    (tasks and checkpoint pairs averaged) on decision cost at the primary price."""
     full_better, medium_better = audit.lf < audit.lm, audit.lm < audit.lf
+    medium_cost, full_cost, _, _ = audit.path_columns("fixed-medium", primary.price, components)
+    effects = np.concatenate([b.mean(axis=2).mean(axis=0) for b in audit.diff_banks(full_cost, medium_cost)])
     return {
         "full_better_rate": float(full_better.mean()), "medium_better_rate": float(medium_better.mean()),
         "tie_rate": float(1 - full_better.mean() - medium_better.mean()),
         "per_checkpoint": [{"checkpoint": seed, "full_better_rate": f, "medium_better_rate": m}
                            for seed, f, m in zip(audit.seeds, audit.checkpoint_means(full_better),
                                                  audit.checkpoint_means(medium_better))],
+        "state_level": {"states": int(effects.size), "full_better_rate": float(np.mean(effects < 0)),
+                        "medium_better_rate": float(np.mean(effects > 0)), "tie_rate": float(np.mean(effects == 0))},
     }
 
 

@@ -32,7 +32,7 @@ from typing import Any
 import polars as pl
 
 from wmaudit._core import RNG_IDENTITY
-from wmaudit._files import sha256_file, write_text_atomically
+from wmaudit._files import sha256_file, staged_directory, write_bytes_atomically, write_text_atomically
 from wmaudit.adapters import adapter as make_adapter
 from wmaudit.banks import state_seed
 from wmaudit.pipeline import STAGES, data
@@ -86,27 +86,18 @@ class Run:
         return record.get("inputs") == inputs and target.is_dir() and _tree_hashes(target) == record.get("outputs")
 
     def stage(self, stage: str, inputs: dict[str, Any], build: Callable[[Path], None]) -> Path:
-        """Build ``DIR/<stage>`` in a staging directory and rename it into place, or skip it."""
+        """Build ``DIR/<stage>`` in a staging directory and rename it into place, or skip it.
+        After a stage under a seal is moved into place, the seal is checked again (the
+        protocol's postcheck): nothing it covers may have changed while the stage ran."""
         target = self.dir / stage
         if self.up_to_date(stage, inputs):
             self.log(f"{stage}: up to date, skipped")
             return target
-        staging = self.dir / f".{stage}.staging-{os.getpid()}"
-        shutil.rmtree(staging, ignore_errors=True)
-        staging.mkdir(parents=True)
-        try:
+        with staged_directory(target) as staging:
             build(staging)
             outputs = _tree_hashes(staging)
-            if target.exists():
-                old = self.dir / f".{stage}.replaced-{os.getpid()}"
-                os.replace(target, old)
-                os.replace(staging, target)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(staging, target)
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
+        if (self.dir / "seal.json").exists():
+            self.check_seal()  # before the record: a stage that fails its postcheck is never "up to date"
         write_text_atomically(self._record_path(stage), json.dumps({"stage": stage, "inputs": inputs, "outputs": outputs},
                                                                    indent=2, sort_keys=True) + "\n")
         self.log(f"{stage}: done ({len(outputs)} files)")
@@ -283,7 +274,7 @@ class Run:
                             json.loads((audit_dir / "audit.json").read_text()),
                             json.loads((self.dir / "develop" / "develop.json").read_text()), self.thresholds(),
                             sha256_file(self.dir / "protocol.toml"), self.log)
-            (staging / "results.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+            write_text_atomically(staging / "results.json", json.dumps(results, indent=2, sort_keys=True) + "\n")
 
         self.stage("infer", inputs, build)
 
@@ -321,9 +312,7 @@ def prepare(protocol_path: Path, out: Path) -> Protocol:
         if copy.read_bytes() != text:
             raise RunError(f"{copy}: this run directory belongs to a different protocol text; use a new --out")
     else:
-        staging = out / ".protocol.toml.staging"
-        staging.write_bytes(text)
-        os.replace(staging, copy)
+        write_bytes_atomically(copy, text)
     return load_protocol(copy)
 
 

@@ -10,13 +10,12 @@ replaced only after the new one is complete, and is left untouched when anything
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from wmaudit._files import staged_directory
 from wmaudit.errors import WmauditError
 from wmaudit.report.figures import FIGURES, render_figures
 from wmaudit.report.markdown import render_markdown
@@ -65,10 +64,7 @@ def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) ->
     if out.exists() or out.is_symlink():
         if not _is_replaceable(out):
             raise ReportError(f"{out}: exists and is not a report directory (no {REPORT_FILE}); refusing to replace it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".staging", dir=out.parent))
-    try:
-        os.chmod(staging, 0o755)  # mkdtemp makes it private; a report is meant to be read
+    with staged_directory(out) as staging:
         text = render_markdown(results, FIGURES)
         bad = find_forbidden(text)
         if bad:
@@ -76,27 +72,7 @@ def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) ->
                               f"claim guardrails rule out; check the labels and descriptions in the results")
         written = render_figures(results, staging / FIGURE_DIR)
         (staging / REPORT_FILE).write_text(text, encoding="utf-8")
-        _move_into_place(staging, out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return ReportPaths(markdown=out / REPORT_FILE, figures=[out / FIGURE_DIR / p.name for p in written])
-
-
-def _move_into_place(staging: Path, out: Path) -> None:
-    """Rename ``staging`` to ``out``. An existing ``out`` is first renamed aside, then removed
-    once the new directory is in place; if the second rename fails it is renamed back."""
-    if not out.exists():
-        os.replace(staging, out)
-        return
-    aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=out.parent))
-    os.replace(out, aside)  # onto an empty directory: allowed by rename(2)
-    try:
-        os.replace(staging, out)
-    except BaseException:
-        os.replace(aside, out)
-        raise
-    shutil.rmtree(aside, ignore_errors=True)
 
 
 __all__ = [

@@ -62,9 +62,12 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
      "Mean decision regret against mean latency per decision unit. Dotted lines are iso-cost lines "
      "(regret + λ × latency constant) at the frozen primary price through each policy; the red dashed line is the "
      "realized-loss clairvoyant lower bound, which uses unavailable audit outcomes and zero router overhead."),
-    ("price_sensitivity", "Compute-price sensitivity points",
-     "Candidate − reference differences with 95% intervals at each separately declared price (discrete points, "
-     "not joined); the shaded column is the frozen primary price."),
+    ("price_sensitivity", "Compute-price sensitivity and break-even prices",
+     "Candidate − reference differences with 95% intervals at each separately declared price with thresholds "
+     "re-selected there (discrete points, not joined); dashed lines hold every threshold at its primary-price value, "
+     "where the difference is exactly linear in λ, and a cross marks where that line reaches zero (the break-even "
+     "price λ*; the bar along the bottom of the panel is the 95% interval of the replicate roots). Comparisons with the clairvoyant bound have their "
+     "own panel; the grey column is the frozen primary price."),
 )
 
 
@@ -245,46 +248,83 @@ def regret_latency(results: Mapping[str, Any]) -> Figure:
     return fig
 
 
-def price_sensitivity(results: Mapping[str, Any]) -> Figure:
-    fig, _ = _new_figure(3.6 + 0.16 * len(results["comparisons"]))
-    ax = fig.add_subplot()
+def _is_bound(results: Mapping[str, Any], name: str) -> bool:
+    c = w.comparison(results, name)
+    ref = w.policy(results, c["reference"]) if c is not None else None
+    return ref is not None and ref["kind"] == "bound"
+
+
+def _sensitivity_panel(ax: Axes, results: Mapping[str, Any], names: list[str], offset0: int) -> None:
+    """Re-selected points with intervals, the frozen-threshold line and its break-even price."""
     points = list(results["price_sensitivity"])
-    if not points:
-        _empty(ax, "no price-sensitivity points recorded")
-        return fig
+    frozen = {float(pt["price"]): pt for pt in results.get("frozen_price_sensitivity") or []}
+    prices = sorted({float(pt["price"]) for pt in points} | set(frozen))
+    span = (max(prices) - min(prices)) if len(prices) > 1 else 1.0
+    dodge = span * 0.012
+    cmap = matplotlib.colormaps["tab10"]
+    lam = float(results["primary_price"])
+    ax.axvline(lam, color="#bbbbbb", linewidth=6, alpha=0.5, zorder=0)
+    for j, name in enumerate(names):
+        color = cmap((offset0 + j) % 10)
+        shift = (j - (len(names) - 1) / 2) * dodge
+        xs, ys, lo, hi = [], [], [], []
+        for pt in points:
+            d = pt["differences"].get(name)
+            if d is not None:
+                xs.append(float(pt["price"]) + shift)
+                ys.append(float(d["point"]))
+                lo.append(max(float(d["point"]) - float(d["low"]), 0.0))
+                hi.append(max(float(d["high"]) - float(d["point"]), 0.0))
+        ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", markersize=4, capsize=2.5, color=color, linestyle="none", label=name)
+        line = [(price, frozen[price]["differences"][name]["point"]) for price in sorted(frozen)
+                if name in frozen[price]["differences"]]
+        if line:
+            ax.plot([x for x, _ in line], [y for _, y in line], color=color, linewidth=1.0, linestyle="--")
+        c = w.comparison(results, name)
+        b = c.get("break_even") if c is not None else None
+        if b and b["price"] is not None:
+            ax.plot([float(b["price"])], [0.0], marker="x", markersize=8, markeredgewidth=2.0, color=color,
+                    linestyle="none", zorder=4)
+            if b["low"] is not None:  # the interval, in a strip along the bottom of the panel
+                strip = 0.03 + 0.035 * j
+                ax.hlines(strip, float(b["low"]), float(b["high"]), colors=color, linewidth=2.5, alpha=0.6,
+                          transform=ax.get_xaxis_transform(), zorder=3)
+                ax.plot([float(b["price"])], [strip], marker="x", markersize=5, color=color, linestyle="none",
+                        transform=ax.get_xaxis_transform(), zorder=4)
+    ax.axhline(0.0, color="black", linewidth=0.8)
+    ax.set_xlim(min(prices) - 3 * dodge * max(len(names), 1), max(prices) + 3 * dodge * max(len(names), 1))
+    ax.set_ylabel("candidate − reference\ndecision cost")
+    ax.grid(linewidth=0.3, alpha=0.6)
+
+
+def price_sensitivity(results: Mapping[str, Any]) -> Figure:
+    points = list(results["price_sensitivity"])
     names = [c["name"] for c in results["comparisons"] if any(c["name"] in pt["differences"] for pt in points)]
     names += sorted({n for pt in points for n in pt["differences"]} - set(names))
-    lam = float(results["primary_price"])
-    for i, pt in enumerate(points):
-        if float(pt["price"]) == lam:
-            ax.axvspan(i - 0.45, i + 0.45, color="#e8e8e8", zorder=0)
-    m = max(len(names), 1)
-    width = 0.7 / m
-    cmap = matplotlib.colormaps["tab10"]
-    for j, name in enumerate(names):
-        xs, ys, lo, hi = [], [], [], []
-        for i, pt in enumerate(points):
-            d = pt["differences"].get(name)
-            if d is None:
-                continue
-            xs.append(i - 0.35 + width * (j + 0.5))
-            ys.append(float(d["point"]))
-            lo.append(float(d["point"]) - float(d["low"]))
-            hi.append(float(d["high"]) - float(d["point"]))
-        c = w.comparison(results, name)
-        text = f"{w.comparison_label(results, c)} ({name})" if c is not None else name
-        ax.errorbar(xs, ys, yerr=[np.maximum(lo, 0.0), np.maximum(hi, 0.0)], fmt="o", markersize=4, capsize=2.5,
-                    color=cmap(j % 10), linestyle="none", label=text)
-    ax.axhline(0.0, color="black", linewidth=0.8, linestyle="--")
-    ticks = [f"{w.price(pt['price'])}{'' if pt['thresholds_reselected'] else '†'}" for pt in points]
-    ax.set_xticks(range(len(points)), ticks)
-    ax.set_xlim(-0.6, len(points) - 0.4)
-    fixed_note = "; † thresholds fixed at primary values" if any(not pt["thresholds_reselected"] for pt in points) else ""
-    ax.set_xlabel(f"declared compute price λ per ms (discrete points; shaded: frozen primary price){fixed_note}")
-    ax.set_ylabel("candidate − reference decision cost")
-    ax.set_title("Compute-price sensitivity at separately declared points")
-    fig.legend(loc="outside lower center", ncols=2, frameon=False)
-    ax.grid(axis="y", linewidth=0.3, alpha=0.6)
+    bounds = [n for n in names if _is_bound(results, n)]
+    main = [n for n in names if n not in bounds]
+    panels = [group for group in (main, bounds) if group]
+    fig, _ = _new_figure(1.9 + 2.4 * max(len(panels), 1) + 0.16 * len(names))
+    if not points or not panels:
+        _empty(fig.add_subplot(), "no price-sensitivity points recorded")
+        return fig
+    axes = [fig.add_subplot(len(panels), 1, k + 1) for k in range(len(panels))]
+    offset = 0
+    for ax, group in zip(axes, panels):
+        _sensitivity_panel(ax, results, group, offset)
+        offset += len(group)
+        ax.set_title("comparisons with the realized-loss clairvoyant bound" if group is bounds
+                     else "comparisons of deployable policies", fontsize=8)
+    axes[-1].set_xlabel(f"compute price λ per ms (grey: frozen primary price {w.price(results['primary_price'])})")
+    fig.suptitle("Compute-price sensitivity: declared points (thresholds re-selected) and the frozen-threshold lines",
+                 fontsize=9)
+    style = [Line2D([], [], color="black", marker="o", markersize=4, linestyle="none",
+                    label="thresholds re-selected at each declared price (95% interval)"),
+             Line2D([], [], color="black", linewidth=1.0, linestyle="--", label="thresholds fixed at the primary price"),
+             Line2D([], [], color="black", marker="x", markeredgewidth=2.0, linestyle="none",
+                    label="break-even price λ* of the fixed thresholds (bars at the bottom: 95% interval)")]
+    handles = [h for ax in axes for h in ax.get_legend_handles_labels()[0]]
+    fig.legend(handles=handles + style, loc="outside lower center", ncols=2, frameon=False, fontsize=6.5)
     return fig
 
 

@@ -150,11 +150,16 @@ def _comparisons_and_gates(r: Mapping[str, Any]) -> list[str]:
         gate_rows = []
         for g in r["gates"]:
             again = w.recompute_gate(r, g)
-            gate_rows.append([g["name"], "primary" if w.gate_is_primary(r, g) else "secondary",
+            role = "primary" if w.gate_is_primary(r, g) else "secondary"
+            gate_rows.append([g["name"], role if g.get("required", True) else f"{role}, not required",
                               f"{gates.KINDS[g['kind']]} {w.bound(g['bound'])}", ", ".join(g["comparisons"]),
                               g["verdict"].upper(), again or "–", g["detail"] or "–"])
         lines += _table(["Gate", "Role", "Criterion", "Comparisons", "Recorded verdict",
                          "Recomputed from recorded statistics", "Detail"], gate_rows, "lllllll")
+        decision = r.get("decision")
+        if decision:
+            lines += [f"Decision rule: every required gate jointly ({', '.join(decision['requires'])}): "
+                      f"**{decision['verdict'].upper()}**.", ""]
         lines += ["Verdicts are reported exactly as recorded. Secondary comparisons, robustness rows and "
                   "compute-price sensitivity points below are descriptive and do not change them.", ""]
     else:
@@ -183,6 +188,58 @@ def _crossed(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def _maybe_interval(row: Mapping[str, Any]) -> str:
+    return w.interval(row["low"], row["high"]) if row.get("low") is not None else "–"
+
+
+def _break_even(r: Mapping[str, Any]) -> list[str]:
+    lines = ["## Break-even compute price", "",
+             "With every threshold frozen at its primary-price value, a candidate-minus-reference difference is "
+             "linear in the price: D(λ) = ΔRegret + λ·ΔLatency. Where the candidate is slower and better at λ = 0, "
+             "its advantage is used up at λ* = −ΔRegret/ΔLatency. The interval is the 2.5%–97.5% range of the "
+             "replicate roots under the primary scheme (numerator and denominator from the same resampled states).",
+             ""]
+    rows = []
+    for c in w.primary_comparisons(r):
+        b = c.get("break_even")
+        if not b:
+            continue
+        price = f"{b['price']:.4g}" if b["price"] is not None else "–"
+        bounds = f"[{b['low']:.4g}, {b['high']:.4g}]" if b["low"] is not None else "–"
+        rows.append([c["name"], w.signed(b["regret_difference"]), f"{b['latency_difference_ms']:+.4f}", price, bounds,
+                     b["status"], f"{b['replicates_crossing']:,} / {b['reps']:,}"])
+    lines += (_table(["Comparison", "ΔRegret", "ΔLatency (ms)", "λ* (per ms)", "95% interval of λ*", "Status",
+                      "Replicates crossing"], rows, "lrrrrll") if rows else ["No break-even price is recorded.", ""])
+    return lines
+
+
+def _model_quality(r: Mapping[str, Any]) -> list[str]:
+    lines = ["## Model quality", ""]
+    q = r.get("model_quality")
+    if not q:
+        return lines + ["No model-quality record is recorded.", ""]
+    recorded = q["per_checkpoint"][0]["medium"]["r2"] if q["per_checkpoint"] else {}
+    fields = [f for f in [*q.get("fields", []), "orientation"] if f in recorded]
+    fields += sorted(set(recorded) - set(fields))
+    random = float(q["random_candidate_regret"])
+    lines += [f"On the audit states a uniformly random candidate has mean regret {w.num(random)} (the exact expectation "
+              "over the candidates); the oracle candidate has zero. R² is of the calibrated physical consequence the "
+              "decision uses, per field over (state, candidate) rows; agreement is the share of (state, task) rows on "
+              "which the model picks the oracle candidate.", ""]
+    rows = []
+    for row in q["per_checkpoint"]:
+        for capacity in ("medium", "full"):
+            m = row[capacity]
+            rows.append([row["checkpoint"], capacity.capitalize(), w.num(m["regret"]),
+                         f"{float(m['regret']) / random:.3f}" if random > 0 else "–", w.pct(m["oracle_agreement"]),
+                         *[f"{m['r2'][f]:.3f}" if m["r2"][f] is not None else "–" for f in fields]])
+        rows.append([row["checkpoint"], "clairvoyant (Medium or Full)", w.num(row["clairvoyant_regret"]),
+                     f"{float(row['clairvoyant_regret']) / random:.3f}" if random > 0 else "–", "–", *["–"] * len(fields)])
+    lines += _table(["Checkpoint", "Model", "Regret", "÷ random-candidate regret", "Oracle agreement",
+                     *[f"R² {f}" for f in fields]], rows, "ll" + "r" * (3 + len(fields)))
+    return lines
+
+
 def _robustness(r: Mapping[str, Any]) -> list[str]:
     lines = ["## Robustness rows", "", "### Per checkpoint pair", "",
              "Fixed-design diagnostics: each row is one frozen checkpoint pair, not a draw from a population of "
@@ -191,13 +248,12 @@ def _robustness(r: Mapping[str, Any]) -> list[str]:
              "yes" if row["point"] < 0 else "no"] for c in r["comparisons"] for row in c["per_checkpoint"]]
     lines += (_table(["Comparison", "Checkpoint", "Point", "95% interval", "Point negative"], rows, "lrrll")
               if rows else ["No per-checkpoint rows are recorded.", ""])
-    lines += ["### Per bank", ""]
-    rows = [[c["name"], row["bank"], w.signed(row["point"])] for c in r["comparisons"] for row in c["per_bank"]]
-    lines += _table(["Comparison", "Bank", "Point"], rows, "llr") if rows else ["No per-bank rows are recorded.", ""]
-    lines += ["### Per task profile", ""]
-    rows = [[c["name"], row["profile"], w.signed(row["point"])] for c in r["comparisons"] for row in c["per_profile"]]
-    lines += (_table(["Comparison", "Profile", "Point"], rows, "llr")
-              if rows else ["No per-profile rows are recorded.", ""])
+    for key, what in (("per_bank", "bank"), ("per_profile", "profile")):
+        lines += [f"### Per {'bank' if what == 'bank' else 'task profile'}", ""]
+        rows = [[c["name"], row[what], w.signed(row["point"]), _maybe_interval(row)] for c in r["comparisons"]
+                for row in c[key]]
+        lines += (_table(["Comparison", what.capitalize(), "Point", "95% interval (unadjusted)"], rows, "llrr")
+                  if rows else [f"No {key.replace('_', '-')} rows are recorded.", ""])
     lines += ["### Per-state heterogeneity", "",
               "State effects are task- and checkpoint-averaged candidate-minus-reference differences per physical "
               "state.", ""]
@@ -215,35 +271,52 @@ def _robustness(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _prices(r: Mapping[str, Any]) -> list[str]:
+def _sensitivity_tables(r: Mapping[str, Any], points: Sequence[Mapping[str, Any]], title: str) -> list[str]:
     lam = float(r["primary_price"])
-    lam_text = w.price(lam)
+    comp_names = [c["name"] for c in r["comparisons"] if any(c["name"] in pt["differences"] for pt in points)]
+    comp_names += sorted({n for pt in points for n in pt["differences"]} - set(comp_names))
+    rows = []
+    for pt in points:
+        row: list[Any] = [w.price(pt["price"]) + (" (primary)" if float(pt["price"]) == lam else ""),
+                          "re-selected" if pt["thresholds_reselected"] else "fixed at primary"]
+        for n in comp_names:
+            d = pt["differences"].get(n)
+            row.append(f"{w.signed(d['point'])} {w.interval(d['low'], d['high'])}" if d else "–")
+        rows.append(row)
+    lines = [f"### Candidate − reference differences, {title}", ""]
+    lines += _table(["λ (per ms)", "Thresholds", *comp_names], rows, "ll" + "r" * len(comp_names))
+    pol_names = [p["name"] for p in r["policies"] if any(p["name"] in pt["costs"] for pt in points)]
+    pol_names += sorted({n for pt in points for n in pt["costs"]} - set(pol_names))
+    if pol_names:
+        rows = [[w.price(pt["price"])] + [w.num(pt["costs"][n]) if n in pt["costs"] else "–" for n in pol_names]
+                for pt in points]
+        lines += [f"### Policy decision costs, {title}", ""]
+        lines += _table(["λ (per ms)", *[w.label(r, n) for n in pol_names]], rows, "r" * (1 + len(pol_names)))
+    return lines
+
+
+def _prices(r: Mapping[str, Any]) -> list[str]:
+    lam_text = w.price(float(r["primary_price"]))
     lines = ["## Compute-price sensitivity", "",
              f"A frozen primary compute price (λ = {lam_text} per ms) and separately declared sensitivity points; "
-             "nothing is claimed between or beyond the listed prices.", ""]
-    points = r["price_sensitivity"]
-    if points:
-        comp_names = [c["name"] for c in r["comparisons"] if any(c["name"] in pt["differences"] for pt in points)]
-        comp_names += sorted({n for pt in points for n in pt["differences"]} - set(comp_names))
-        rows = []
-        for pt in points:
-            row: list[Any] = [w.price(pt["price"]) + (" (primary)" if float(pt["price"]) == lam else ""),
-                              "re-selected" if pt["thresholds_reselected"] else "fixed at primary"]
-            for n in comp_names:
-                d = pt["differences"].get(n)
-                row.append(f"{w.signed(d['point'])} {w.interval(d['low'], d['high'])}" if d else "–")
-            rows.append(row)
-        lines += ["### Candidate − reference differences", ""]
-        lines += _table(["λ (per ms)", "Thresholds", *comp_names], rows, "ll" + "r" * len(comp_names))
-        pol_names = [p["name"] for p in r["policies"] if any(p["name"] in pt["costs"] for pt in points)]
-        pol_names += sorted({n for pt in points for n in pt["costs"]} - set(pol_names))
-        if pol_names:
-            rows = [[w.price(pt["price"])] + [w.num(pt["costs"][n]) if n in pt["costs"] else "–" for n in pol_names]
-                    for pt in points]
-            lines += ["### Policy decision costs", ""]
-            lines += _table(["λ (per ms)", *[w.label(r, n) for n in pol_names]], rows, "r" * (1 + len(pol_names)))
+             "nothing is claimed between or beyond the listed prices. With thresholds re-selected on validation at "
+             "each price, each point is a different frozen policy; with thresholds fixed at their primary-price "
+             "values (the protocol's V107 table) the policies are the primary ones, priced at another λ.", ""]
+    if r["price_sensitivity"]:
+        lines += _sensitivity_tables(r, r["price_sensitivity"], "thresholds re-selected per price")
     else:
         lines += ["No price-sensitivity points are recorded.", ""]
+    if r.get("frozen_price_sensitivity"):
+        lines += _sensitivity_tables(r, r["frozen_price_sensitivity"], "thresholds fixed at the primary price")
+    p90 = r.get("p90_sensitivity")
+    lines += ["### p90 latency sensitivity", ""]
+    if p90:
+        lines += [f"The protocol's sealed latency sensitivity: every component priced at its p90 (the median of the "
+                  f"round 90th percentiles) instead of its median, at λ = {lam_text} per ms with the primary "
+                  "thresholds.", ""]
+        lines += _sensitivity_tables(r, [p90], "p90 latencies")[2:]
+    else:
+        lines += ["No p90 latency sensitivity is recorded.", ""]
     return lines
 
 
@@ -278,6 +351,12 @@ def _capacity(r: Mapping[str, Any]) -> list[str]:
         lines += ["Shares of (checkpoint pair, state, task) rows on which each fixed capacity has the lower decision regret. "
                   "Realized reversals show state-level heterogeneity in this finite audit; they do not by themselves "
                   "establish value available to the routing interface.", ""]
+        state = cap.get("state_level")
+        if state:
+            lines += [f"Per unique physical state, after averaging the tasks and the checkpoint pairs within the state, "
+                      f"on decision cost at the primary price ({_thousands(int(state['states']))} states): Full is "
+                      f"cheaper on {w.pct(state['full_better_rate'])} of states and Medium on "
+                      f"{w.pct(state['medium_better_rate'])} (ties {w.pct(state['tie_rate'])}).", ""]
     else:
         lines += ["No capacity comparison is recorded.", ""]
     return lines
@@ -308,6 +387,23 @@ def _latency_ledger(r: Mapping[str, Any]) -> list[str]:
                          "s_G + d_F − c_F", f"λκ at λ = {lam_text}"], rows, "rrrrrrrr")
     else:
         lines += ["No latency ledger is recorded.", ""]
+    check = r.get("latency_check")
+    if check:
+        flagged = [f"{f['component']} ({', '.join(f'{v:.3f}' for v in f['medians_ms'].values())} ms, "
+                   f"max/min {f['ratio']:.2f})" for f in check["flags"]]
+        lines += [f"Same-architecture components differing by more than {100 * check['threshold']:.0f}% across "
+                  f"checkpoint pairs: {'; '.join(flagged) if flagged else 'none'}."]
+        spread = check.get("round_spread") or {}
+        if spread:
+            worst = max(spread, key=lambda k: spread[k])
+            lines += [f"Round spread ((max − min) / median of the round medians): largest {worst} "
+                      f"{100 * spread[worst]:.1f}%, median {100 * float(np.median(list(spread.values()))):.1f}% over "
+                      f"{len(spread)} components."]
+        how = check.get("measurement")
+        if how:
+            lines += [f"Measured with {how.get('torch_threads')} torch thread, {how.get('blas_threads')} BLAS thread, "
+                      f"CPU affinity {how.get('cpu_affinity')}, rounds {how.get('rounds')}."]
+        lines += [""]
     return lines
 
 
@@ -355,11 +451,17 @@ def _models(r: Mapping[str, Any]) -> list[str]:
         lines += _table(["Capacity", "Architecture", "Parameters", "MACs per candidate", "Checkpoints"], rows, "llrrl")
     else:
         lines += ["No model table is recorded.", ""]
+    trained = [(mo["capacity"], t) for mo in r["models"] for t in mo.get("training", [])]
+    if trained:
+        lines += ["Training (validation-selected epoch, epochs run within the budget):", ""]
+        lines += _table(["Capacity", "Checkpoint", "Selected epoch", "Epochs run", "Budget", "Validation MSE"],
+                        [[c.capitalize(), t["checkpoint"], t["selected_epoch"], t["epochs_run"], t["epochs"],
+                          f"{t['validation_mse']:.4g}"] for c, t in trained], "lrrrrr")
     return lines
 
 
-SECTIONS = (_header, _design, _operating_points, _comparisons_and_gates, _crossed, _robustness, _prices, _matched_count,
-            _capacity, _latency_ledger, _clairvoyant, _serialization_audit, _models)
+SECTIONS = (_header, _design, _operating_points, _comparisons_and_gates, _crossed, _robustness, _break_even, _prices,
+            _matched_count, _capacity, _model_quality, _latency_ledger, _clairvoyant, _serialization_audit, _models)
 
 
 def render_markdown(results: Mapping[str, Any], figures: Sequence[tuple[str, str, str]] = ()) -> str:

@@ -31,7 +31,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from wmaudit.gates import KINDS as GATE_CRITERIA
-from wmaudit.gates import GateStatistics
+from wmaudit.gates import NEEDS, recorded_statistics
 from wmaudit.gates import verdict as gate_verdict
 
 FORBIDDEN_PHRASES: tuple[str, ...] = (
@@ -197,16 +197,16 @@ def gate_is_primary(results: Mapping[str, Any], gate: Mapping[str, Any]) -> bool
 def recompute_gate(results: Mapping[str, Any], gate: Mapping[str, Any]) -> str | None:
     """The verdict the recorded statistics imply (:func:`wmaudit.gates.verdict`, as inference and
     the release verifier decide it), or ``None`` when they do not determine one (a listed
-    comparison is missing, or ``every_checkpoint_point_below`` has no checkpoint rows)."""
+    comparison is missing, or it has no rows of the kind the gate reads)."""
+    needs = {"checkpoint": "per_checkpoint", "bank": "per_bank", "profile": "per_profile"}.get(NEEDS.get(gate["kind"], ""))
     statistics = []
     for name in gate["comparisons"]:
         c = comparison(results, name)
         if c is None:
             return None
-        points = [float(row["point"]) for row in c["per_checkpoint"]]
-        if gate["kind"] == "every_checkpoint_point_below" and not points:
+        if needs is not None and (not c.get(needs) or any(row.get("low") is None for row in c[needs])):
             return None
-        statistics.append(GateStatistics(float(c["point"]), float(c["upper"]), points))
+        statistics.append(recorded_statistics(c))
     return gate_verdict(gate["kind"], float(gate["bound"]), statistics)
 
 
@@ -232,6 +232,8 @@ def gate_sentences(results: Mapping[str, Any]) -> list[str]:
     for g in gates:
         names = join([_comparison_text(results, str(n)) for n in g["comparisons"]])
         role = "Primary gate" if gate_is_primary(results, g) else "Gate"
+        if not g.get("required", True):
+            role = "Separately reported criterion"
         detail = str(g.get("detail") or "").strip().rstrip(".")
         sentence = (f"{role} {g['name']} ({GATE_CRITERIA[g['kind']]} {bound(g['bound'])} for {names}): "
                     f"recorded verdict {g['verdict']}")
@@ -241,12 +243,16 @@ def gate_sentences(results: Mapping[str, Any]) -> list[str]:
             out.append(f"Recomputing gate {g['name']} from the recorded statistics gives {again}, which differs "
                        f"from the recorded verdict {g['verdict']}; the recorded verdict is reported unchanged and "
                        f"the discrepancy should be investigated.")
+    decision = results.get("decision")
+    if decision:
+        out.append(f"The protocol's decision rule jointly requires {join([str(n) for n in decision['requires']])}: "
+                   f"recorded verdict {decision['verdict']}.")
     failed = failed_gates(results)
     if not failed:
         out.append(f"All {len(gates)} declared gates pass as recorded." if len(gates) > 1
                    else "The single declared gate passes as recorded.")
     else:
-        primary_failed = [g for g in failed if gate_is_primary(results, g)]
+        primary_failed = [g for g in failed if gate_is_primary(results, g) and g.get("required", True)]
         out.append(f"{len(failed)} of {len(gates)} declared gates fail as recorded: "
                    f"{join([str(g['name']) for g in failed])}.")
         if primary_failed:
@@ -514,16 +520,78 @@ def scope_sentence(results: Mapping[str, Any]) -> str:
             f"models, other environments or backends, other tasks or checkpoints, or closed-loop deployment.")
 
 
+def latency_check_sentences(results: Mapping[str, Any]) -> list[str]:
+    check = results.get("latency_check")
+    if not check or not check["flags"]:
+        return []
+    listed = "; ".join(f"{f['component']} {', '.join(ms(v) for v in f['medians_ms'].values())} ms"
+                       for f in check["flags"])
+    return [f"The latency ledger flags components of one architecture whose medians differ by more than "
+            f"{100 * float(check['threshold']):.0f}% across checkpoint pairs ({listed}); the priced costs carry that "
+            f"measurement difference."]
+
+
+def state_capacity_sentences(results: Mapping[str, Any]) -> list[str]:
+    state = (results.get("capacity") or {}).get("state_level")
+    if not state:
+        return []
+    return [f"Per unique physical state (tasks and checkpoint pairs averaged within the state, decision cost at the "
+            f"primary price), Full is cheaper on {pct(state['full_better_rate'])} of the {state['states']:,} states and "
+            f"Medium on {pct(state['medium_better_rate'])}; neither fixed capacity is a statewise oracle in this audit."
+            if state["full_better_rate"] > 0 and state["medium_better_rate"] > 0 else
+            f"Per unique physical state (tasks and checkpoint pairs averaged, decision cost at the primary price), Full "
+            f"is cheaper on {pct(state['full_better_rate'])} and Medium on {pct(state['medium_better_rate'])} of the "
+            f"{state['states']:,} states; this is an observation for these states only."]
+
+
+def break_even_sentences(results: Mapping[str, Any]) -> list[str]:
+    """λ* of each primary comparison with frozen thresholds; what a crossing means and what it
+    does not (it is a property of the frozen policies, not of re-selected thresholds)."""
+    out = []
+    for c in primary_comparisons(results):
+        b = c.get("break_even")
+        if not b:
+            continue
+        what = f"{comparison_label(results, c)} ({c['name']})"
+        if b["price"] is not None:
+            bounds = f" (95% interval of the replicate roots [{b['low']:.4g}, {b['high']:.4g}])" if b["low"] is not None else ""
+            out.append(f"With thresholds frozen at their primary-price values, {what} changes sign at the break-even "
+                       f"price λ* = {b['price']:.4g} per ms{bounds}: the candidate's regret advantage "
+                       f"{signed(b['regret_difference'])} is used up by its extra latency {b['latency_difference_ms']:+.4f} ms.")
+        else:
+            out.append(f"With thresholds frozen at their primary-price values, {what} has no break-even price: "
+                       f"{b['status'].removeprefix('no crossing: ')} (regret difference {signed(b['regret_difference'])}, "
+                       f"latency difference {b['latency_difference_ms']:+.4f} ms).")
+    return out
+
+
+def model_quality_sentences(results: Mapping[str, Any]) -> list[str]:
+    """How much the frozen models inform decisions: their regret against a uniformly random
+    candidate's, per checkpoint pair."""
+    q = results.get("model_quality")
+    if not q or not q["per_checkpoint"] or q["random_candidate_regret"] <= 0:
+        return []
+    random = float(q["random_candidate_regret"])
+    parts = "; ".join(f"{row['checkpoint']}: Medium {float(row['medium']['regret']) / random:.2f}, "
+                      f"Full {float(row['full']['regret']) / random:.2f}" for row in q["per_checkpoint"])
+    return [f"Model quality: as fractions of a uniformly random candidate's regret ({num(random)}), the frozen models' "
+            f"audit regrets are {parts} (per checkpoint pair); lower means the predictions inform decisions more."]
+
+
 def conclusions(results: Mapping[str, Any]) -> list[str]:
     """Every conclusion sentence of the report, in order: gates, primary and secondary
-    comparisons, priced objective against latency, κ, capacity reversals, clairvoyant gap,
-    matched-count benchmark, prices, scope."""
+    comparisons, priced objective against latency, κ, break-even prices, capacity reversals,
+    model quality, clairvoyant gap, matched-count benchmark, prices, scope."""
     return [
         *gate_sentences(results),
         *comparison_sentences(results),
         *latency_sentences(results),
         *kappa_sentences(results),
+        *latency_check_sentences(results),
+        *break_even_sentences(results),
         *capacity_sentences(results),
+        *state_capacity_sentences(results),
+        *model_quality_sentences(results),
         *clairvoyant_sentences(results),
         *matched_count_sentences(results),
         *price_sentences(results),
@@ -533,6 +601,10 @@ def conclusions(results: Mapping[str, Any]) -> list[str]:
 
 __all__ = [
     "FORBIDDEN_PHRASES",
+    "break_even_sentences",
+    "latency_check_sentences",
+    "model_quality_sentences",
+    "state_capacity_sentences",
     "capacity_sentences",
     "clairvoyant_sentences",
     "comparison_sentences",

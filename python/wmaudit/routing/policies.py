@@ -54,6 +54,16 @@ class Policy:
     #: Escalates where its float32 score exceeds a sealed threshold string.
     thresholded: bool = False
 
+    @property
+    def rule(self) -> str:
+        """How the policy picks a path per row (:func:`price_rows`): ``medium``, ``full``,
+        ``threshold`` (its mask), ``matched`` (the expectation at a rate) or ``cheaper`` (the
+        cheaper path, known from realized outcomes)."""
+        if self.thresholded:
+            return "threshold"
+        return {"fixed-medium": "medium", "fixed-full": "full", "matched-random": "matched",
+                "clairvoyant": "cheaper"}[self.name]
+
 
 MARGIN_ROUTER = "medium-margin-router"
 _POLICIES = (
@@ -174,6 +184,45 @@ def policy_cost(
 def routed_cost(mask: NDArray[np.bool_], escalated: NDArray[np.float64], default: NDArray[np.float64]) -> NDArray[np.float64]:
     """Per-row cost of a threshold router: the escalated path where it escalates."""
     return np.where(mask, escalated, default)
+
+
+@dataclass(frozen=True)
+class PricedRows:
+    """One policy's per-row outcome at one price: the path it takes (``mask``: Full's; None for
+    the matched-rate expectation), its regret, its latency (ms) and cost = regret + λ × latency."""
+
+    mask: NDArray[np.bool_] | None
+    regret: NDArray[np.float64]
+    latency: NDArray[np.float64]
+    cost: NDArray[np.float64]
+
+
+RULES = ("medium", "full", "threshold", "matched", "cheaper")
+
+
+def price_rows(rule: str, regret_medium: NDArray[np.float64], regret_full: NDArray[np.float64],
+               default_ms: NDArray[np.float64], escalated_ms: NDArray[np.float64], price: float, *,
+               mask: NDArray[np.bool_] | None = None, rate: Any = None) -> PricedRows:
+    """The decision ledger per row, the one implementation inference, the release writer and
+    ``verify`` price with: every policy's cost is its regret plus ``price`` times its latency."""
+    lm, lf, d, e = regret_medium, regret_full, default_ms, escalated_ms
+    if rule == "matched":
+        if rate is None:
+            raise ValueError("matched: needs the candidate's escalation rate")
+        regret, latency = rate * lf + (1 - rate) * lm, rate * e + (1 - rate) * d
+        return PricedRows(None, regret, latency, regret + price * latency)
+    if rule == "medium":
+        mask = np.zeros(lm.shape, dtype=np.bool_)
+    elif rule == "full":
+        mask = np.ones(lm.shape, dtype=np.bool_)
+    elif rule == "cheaper":
+        mask = (lf + price * e) < (lm + price * d)
+    elif rule != "threshold":
+        raise ValueError(f"rule: {rule!r} is not one of {', '.join(RULES)}")
+    elif mask is None:
+        raise ValueError("threshold: needs an escalation mask")
+    regret, latency = np.where(mask, lf, lm), np.where(mask, e, d)
+    return PricedRows(mask, regret, latency, regret + price * latency)
 
 
 # --- the ledger on plain arrays (checked input) ------------------------------------------------

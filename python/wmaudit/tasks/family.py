@@ -21,6 +21,17 @@ class TaskFamily:
     #: ``(outcomes[..., n_fields], states[..., state_dim]) -> losses[..., n_tasks]``; the base
     #: state broadcasts against the outcomes (targets may be relative to it).
     loss: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+    #: The physical scales a unit of loss is measured in: ``position_scale`` (in
+    #: ``position_unit``) and ``angle_scale`` (radians); a protocol states them and must agree.
+    position_unit: str = ""
+    position_scale: float = 1.0
+    angle_scale: float = 1.0
+
+    @property
+    def units(self) -> str:
+        """How the losses are scaled, in words (for reports)."""
+        return (f"positions in units of {self.position_scale:g} {self.position_unit}, "
+                f"angles in units of {self.angle_scale:.6g} rad")
 
     def losses(self, outcomes: NDArray[np.float64], states: NDArray[np.float64]) -> NDArray[np.float64]:
         """Losses of ``outcomes`` shaped ``(..., candidates, fields)`` for base ``states``

@@ -23,6 +23,8 @@ from numpy.typing import NDArray
 
 from wmaudit.tasks.family import TaskFamily
 
+POSITION_SCALE = 100.0  # px
+ANGLE_SCALE = np.pi / 4  # rad
 LOSSES = ("balanced", "position-weighted", "orientation-weighted")
 WEIGHTS = np.array([(1.0, 1.0), (4.0, 1.0), (1.0, 4.0)])
 _compass = [(60 * np.cos(k * np.pi / 4), 60 * np.sin(k * np.pi / 4), 0.0) for k in range(8)]
@@ -36,9 +38,9 @@ def _loss(outcomes: NDArray[np.float64], states: NDArray[np.float64]) -> NDArray
     base = states[..., 2:5]  # block x, y, angle of the base state
     final = outcomes[..., None, 0:3]  # (..., 1, 3)
     target = base[..., None, :] + TARGETS  # (..., 13, 3)
-    p = np.hypot(final[..., 0] - target[..., 0], final[..., 1] - target[..., 1]) / 100.0
+    p = np.hypot(final[..., 0] - target[..., 0], final[..., 1] - target[..., 1]) / POSITION_SCALE
     turn = final[..., 2] - target[..., 2]
-    a = np.arctan2(np.sin(turn), np.cos(turn)) / (np.pi / 4)
+    a = np.arctan2(np.sin(turn), np.cos(turn)) / ANGLE_SCALE
     per_loss = [w_p * p**2 + w_a * a**2 for w_p, w_a in WEIGHTS]  # each (..., 13)
     return np.stack(per_loss, axis=-1).reshape(*final.shape[:-2], 39)
 
@@ -57,4 +59,7 @@ FAMILY = TaskFamily(
     descriptors=_descriptors(),
     outcome_fields=OUTCOME_FIELDS,
     loss=_loss,
+    position_unit="px",
+    position_scale=POSITION_SCALE,
+    angle_scale=ANGLE_SCALE,
 )

@@ -1,6 +1,8 @@
 """The 81-task PyBullet family: nine spatial targets for the box × nine loss geometries.
 
-With ``(dx, dy)`` the box's final offset from the target (metres):
+Units: positions in metres (a loss unit is 1 m²), angles in radians (the orientation-weighted
+geometry adds ``0.002 yaw²``); clearance and travel in metres. With ``(dx, dy)`` the box's final
+offset from the target:
 
 | geometry | loss |
 |---|---|
@@ -71,4 +73,7 @@ FAMILY = TaskFamily(
     descriptors=_descriptors(),
     outcome_fields=PyBulletPush.outcome_fields,
     loss=_loss,
+    position_unit="m",
+    position_scale=1.0,
+    angle_scale=1.0,
 )
