@@ -377,3 +377,23 @@ def test_dinov2_encoder_from_a_local_weights_file(tmp_path: Path, capsys: pytest
     run(protocol, out, encoder_weights=str(weights), until="develop", quiet=True)
     develop = json.loads((out / "develop" / "develop.json").read_text())
     assert develop["encoder"]["name"] == "dinov2-vits14" and develop["encoder"]["feature_dim"] == 384
+
+
+def test_development_on_ray_writes_the_same_bytes(tmp_path: Path) -> None:
+    """Bank shards of both regimes and every predictor and router fit as Ray tasks (a local Ray
+    instance): the frozen artifacts are byte-identical to the local run's (the latency ledger,
+    and the thresholds priced with it, are measured and differ between any two runs)."""
+    pytest.importorskip("pybullet")
+    pytest.importorskip("ray")
+    protocol = PROTOCOLS / "pybullet-tiny.toml"
+    local, on_ray = tmp_path / "local", tmp_path / "ray"
+    run(protocol, local, until="develop", quiet=True)
+    run(protocol, on_ray, until="develop", quiet=True, ray="local")
+    ours = json.loads((local / "develop" / "develop.json").read_text())["artifacts"]
+    theirs = json.loads((on_ray / "develop" / "develop.json").read_text())["artifacts"]
+    measured = {"latency.json", "thresholds.json"}
+    assert {k: v for k, v in ours.items() if k not in measured} == {k: v for k, v in theirs.items() if k not in measured}
+    assert any(k.startswith("routers/") for k in ours) and any(k.startswith("models/") for k in ours)
+    shards = lambda root: {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted((root / "banks").rglob("shard-*"))}  # noqa: E731
+    assert shards(local) == shards(on_ray)
+    assert "training 4 predictors" in (on_ray / "run.log").read_text() and "(ray)" in (on_ray / "run.log").read_text()

@@ -232,7 +232,7 @@ def generate_bank(
         raise ValueError(f"executor: must be 'local' or 'ray', got {executor!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob(".shard-*.staging-*"):
+    for stale in out.glob(".shard-*.staging"):
         stale.unlink()
     say = progress or (lambda line: print(line, file=sys.stderr))
     header = _header(factory(), config)

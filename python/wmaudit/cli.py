@@ -202,13 +202,13 @@ def run_protocol(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     if args.command == "demo":
         protocol, until = Path(__file__).parent / "protocols" / "pusht-demo.toml", "release"
-        weights, development, workers = None, None, 1
+        weights, development, workers, ray = None, None, 1, None
     else:
         protocol, until = args.protocol, "develop" if args.command == "develop" else args.until
-        weights, workers, development = args.encoder_weights, args.workers, args.development_from
+        weights, workers, development, ray = args.encoder_weights, args.workers, args.development_from, args.ray
     try:
         out = run(protocol, args.out, encoder_weights=str(weights) if weights else None, device=args.device, workers=workers,
-                  development_from=str(development) if development else None, until=until)
+                  development_from=str(development) if development else None, until=until, ray=ray)
     except ModuleNotFoundError as err:
         if err.name is None or err.name.split(".")[0] == "wmaudit":
             raise
@@ -287,6 +287,8 @@ def _add_pipeline_commands(commands: Any) -> None:
                          help="finished run directory whose frozen development a confirmation protocol reuses")
         run.add_argument("--device", help="torch device (default: cuda if available, else cpu)")
         run.add_argument("--workers", type=int, default=1, help="bank generation worker processes")
+        run.add_argument("--ray", metavar="ADDRESS", help="run bank shards and per-checkpoint development as Ray tasks on "
+                                                          "this cluster ('auto', 'local' or host:port); same outputs")
         _json_flag(run, "where the outputs are and the verify summary")
 
 

@@ -124,6 +124,9 @@ class Protocol:
     matched_count_draws: int
     comparisons: tuple[Comparison, ...]
     gates: tuple[Gate, ...]
+    #: Where bank shards and per-checkpoint development run: a Ray address, "auto" or "local"
+    #: (``[execution] ray``); None runs them in this process. Outputs are the same bytes either way.
+    ray: str | None = None
 
     @property
     def family_size(self) -> int:
@@ -195,8 +198,11 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     inference = _inference(top["inference"].object(), rules["scheme"])
     comparisons = _comparisons(top["comparisons"], inference["matched_count_draws"])
     gates = _gates(top.get("gates", []), [c.name for c in comparisons])
+    execution = top.get("execution", {}).object()
+    ray = execution.get("ray", None).string() if "ray" in execution else None
+    execution.done()
     top.done()
-    return Protocol(path=path, task_family=family, comparisons=comparisons, gates=gates, latency=latency, **head,
+    return Protocol(path=path, task_family=family, comparisons=comparisons, gates=gates, latency=latency, ray=ray, **head,
                     **environment, **shards, **encoder, **models, **router, **prices, **inference)
 
 

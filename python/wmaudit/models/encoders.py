@@ -63,8 +63,7 @@ import itertools
 import math
 import os
 import re
-from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +71,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit.errors import WmauditError
+from wmaudit.models.determinism import deterministic
 
 try:
     import timm
@@ -176,7 +176,7 @@ class Encoder:
         n = images.shape[0]
         out = np.empty((n, self.feature_dim), dtype=np.float32)
         self.module.eval()
-        with _deterministic(self._device), torch.inference_mode():
+        with deterministic(self._device), torch.inference_mode():
             for start in range(0, n, int(batch_size)):
                 chunk = images[start : start + int(batch_size)]
                 feats = self._features(self.preprocess(chunk))
@@ -195,26 +195,6 @@ def _check_images(images: Any) -> None:
         raise ValueError(f"images: expected shape (N, H, W, 3), got {images.shape}")
     if images.shape[1] == 0 or images.shape[2] == 0:
         raise ValueError(f"images: height and width must be positive, got {images.shape}")
-
-
-@contextmanager
-def _deterministic(device: torch.device) -> Iterator[None]:
-    """Deterministic kernels for the duration of one call; the previous settings come back."""
-    enabled = torch.are_deterministic_algorithms_enabled()
-    warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
-    cudnn = torch.backends.cudnn
-    cudnn_flags = (cudnn.deterministic, cudnn.benchmark)
-    # On CUDA, cuBLAS is only deterministic-by-contract with a workspace config; without it torch
-    # would raise in every matmul. Single-stream cuBLAS inference is run-to-run reproducible anyway.
-    strict = device.type != "cuda" or os.environ.get("CUBLAS_WORKSPACE_CONFIG") in {":4096:8", ":16:8"}
-    try:
-        if strict:
-            torch.use_deterministic_algorithms(True)
-        cudnn.deterministic, cudnn.benchmark = True, False
-        yield
-    finally:
-        torch.use_deterministic_algorithms(enabled, warn_only=warn_only)
-        cudnn.deterministic, cudnn.benchmark = cudnn_flags
 
 
 # ---------------------------------------------------------------------------------------------

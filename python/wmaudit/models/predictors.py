@@ -58,6 +58,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from wmaudit._files import write_bytes_atomically
+from wmaudit.models.determinism import deterministic
 
 __all__ = [
     "ARCHITECTURES",
@@ -418,29 +419,30 @@ def train_predictor(
     validation_history: list[float] = []
     best: dict[str, torch.Tensor] | None = None
     best_epoch = 0
-    for epoch in range(1, epochs + 1):
-        module.train()
-        order = torch.randperm(n, generator=shuffle).to(dev)
-        running = torch.zeros((), dtype=torch.float64, device=dev)
-        for start in range(0, n, batch_size):
-            idx = order[start : start + batch_size]
-            pred = module(z[idx], a[idx], None if context is None else context[idx])
-            loss = nn.functional.mse_loss(pred, z_next[idx])
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            running += loss.detach().double() * idx.numel()
-        train_history.append(float(running.item()) / n)
-        module.eval()
-        with torch.inference_mode():
-            validation_history.append(_mse(module, validation_t, 4096))
-        if best is None or validation_history[-1] < validation_history[best_epoch - 1]:
-            best_epoch = epoch
-            best = {k: v.detach().to("cpu", copy=True) for k, v in module.state_dict().items()}
-        if progress is not None:
-            progress(epoch, train_history[-1], validation_history[-1])
-        if patience and epoch - best_epoch >= patience:
-            break
+    with deterministic(dev):
+        for epoch in range(1, epochs + 1):
+            module.train()
+            order = torch.randperm(n, generator=shuffle).to(dev)
+            running = torch.zeros((), dtype=torch.float64, device=dev)
+            for start in range(0, n, batch_size):
+                idx = order[start : start + batch_size]
+                pred = module(z[idx], a[idx], None if context is None else context[idx])
+                loss = nn.functional.mse_loss(pred, z_next[idx])
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                running += loss.detach().double() * idx.numel()
+            train_history.append(float(running.item()) / n)
+            module.eval()
+            with torch.inference_mode():
+                validation_history.append(_mse(module, validation_t, 4096))
+            if best is None or validation_history[-1] < validation_history[best_epoch - 1]:
+                best_epoch = epoch
+                best = {k: v.detach().to("cpu", copy=True) for k, v in module.state_dict().items()}
+            if progress is not None:
+                progress(epoch, train_history[-1], validation_history[-1])
+            if patience and epoch - best_epoch >= patience:
+                break
 
     assert best is not None
     training = {"epochs": epochs, "batch_size": batch_size, "lr": lr, "weight_decay": weight_decay,

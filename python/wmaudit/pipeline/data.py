@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -42,7 +43,8 @@ class BankArrays:
     base: NDArray[np.float64]  # (N, S)
     actions: NDArray[np.float64]  # (N, C, H, A)
     outcomes: NDArray[np.float64]  # (N, C, F)
-    features: NDArray[np.float32]  # (N, 1 + C, D): base observation, then each candidate's outcome
+    # (N, 1 + C, D): base observation, then each candidate's outcome; audit banks (N, 1, D), the base only
+    features: NDArray[np.float32]
     shard_sha256: tuple[str, ...]
 
     @property
@@ -86,9 +88,25 @@ class EnvFactory:
 
 
 def ensure_bank(protocol: AuditProtocol, regime: str | None, out: Path, shards: tuple[int, ...], log: Log,
-                workers: int = 1) -> None:
+                workers: int = 1, executor: str = "local") -> None:
     factory = EnvFactory(protocol.environment, protocol.backend, regime)
-    generate_bank(factory, bank_config(protocol, regime), out, shards, workers=workers, progress=log)
+    generate_bank(factory, bank_config(protocol, regime), out, shards, workers=workers, progress=log, executor=executor)
+
+
+def ensure_banks(protocol: AuditProtocol, banks: list[tuple[str | None, Path]], shards: tuple[int, ...], log: Log,
+                 workers: int, runner: Any) -> None:
+    """Every bank's missing shards: one bank after another locally; on Ray, the shards of all
+    banks (regimes) at once."""
+    if runner.name != "ray":
+        for regime, out in banks:
+            ensure_bank(protocol, regime, out, shards, log, workers)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    runner.connect()
+    with ThreadPoolExecutor(max_workers=len(banks)) as pool:
+        for done in [pool.submit(ensure_bank, protocol, regime, out, shards, log, workers, "ray") for regime, out in banks]:
+            done.result()
 
 
 def _matrix(series: Any) -> NDArray[np.float64]:
@@ -99,23 +117,49 @@ def _matrix(series: Any) -> NDArray[np.float64]:
     return np.asarray(values, dtype=np.float64)
 
 
-def _images(adapter: Adapter, env: Any, base: NDArray[np.float64], outcomes: NDArray[np.float64]) -> NDArray[np.uint8]:
-    states = adapter.outcome_state(outcomes, base)  # (N, C, S)
-    frames = []
-    for i in range(base.shape[0]):
-        frames.append(env.render(base[i], adapter.render_size))
-        frames.extend(env.render(states[i, c], adapter.render_size) for c in range(states.shape[1]))
-    return np.stack(frames)
+def _render_states(factory: EnvFactory, size: int, states: NDArray[np.float64]) -> NDArray[np.uint8]:
+    """Frames of ``states`` (rows first), in one environment (what a render worker runs)."""
+    env = factory()
+    try:
+        return np.stack([env.render(state, size) for state in states])
+    finally:
+        close = getattr(env, "close", None)
+        if close is not None:
+            close()
+
+
+def _images(adapter: Adapter, factory: EnvFactory, base: NDArray[np.float64], outcomes: NDArray[np.float64] | None,
+            workers: int = 1) -> NDArray[np.uint8]:
+    """Each state's base frame, then (with ``outcomes``) each candidate's outcome frame; rendering
+    is single-threaded per environment, so ``workers > 1`` splits the frames across processes
+    (same frames, same order)."""
+    if outcomes is None:
+        states = base
+    else:
+        after = adapter.outcome_state(outcomes, base)  # (N, C, S)
+        states = np.concatenate([base[:, None, :], after], axis=1).reshape(-1, base.shape[1])
+    if workers <= 1 or states.shape[0] < 2 * workers:
+        return _render_states(factory, adapter.render_size, states)
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    chunks = np.array_split(states, workers)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return np.concatenate(list(pool.map(_render_states, [factory] * workers, [adapter.render_size] * workers, chunks)))
 
 
 def _encoder_key(encoder: Encoder) -> dict[str, Any]:
     return {"encoder": encoder.name, "weights_sha256": encoder.weights_sha256, "input_size": encoder.input_size}
 
 
-def shard_features(adapter: Adapter, env: Any, encoder: Encoder, table: Any, shard_sha: str, cache: Path, name: str,
-                   log: Log) -> NDArray[np.float32]:
+def shard_features(adapter: Adapter, factory: EnvFactory, encoder: Encoder, table: Any, shard_sha: str, cache: Path,
+                   name: str, log: Log, outcome_views: bool = True, workers: int = 1) -> NDArray[np.float32]:
+    """``(N, views, D)`` features of one shard: the base observation and, with ``outcome_views``,
+    every candidate's outcome observation (only development states need those: they are the
+    predictors' training targets and the PCA's data)."""
     meta_path, array_path = cache / f"{name}.json", cache / f"{name}.npy"
-    key = {"shard_sha256": shard_sha, **_encoder_key(encoder), "render_size": adapter.render_size}
+    key = {"shard_sha256": shard_sha, **_encoder_key(encoder), "render_size": adapter.render_size,
+           "views": "base+outcomes" if outcome_views else "base"}
     if meta_path.is_file() and array_path.is_file():
         try:
             meta = json.loads(meta_path.read_text())
@@ -125,36 +169,39 @@ def shard_features(adapter: Adapter, env: Any, encoder: Encoder, table: Any, sha
             pass
     base = _matrix(table["base_state"])
     candidates = _matrix(table["outcomes"]).reshape(base.shape[0], -1, len(adapter.family.outcome_fields))
-    images = _images(adapter, env, base, candidates)
-    features = encoder.encode(images).reshape(base.shape[0], 1 + candidates.shape[1], -1).astype(np.float32)
+    start = time.perf_counter()
+    images = _images(adapter, factory, base, candidates if outcome_views else None, workers)
+    rendered = time.perf_counter()
+    features = encoder.encode(images).reshape(base.shape[0], -1, encoder.feature_dim).astype(np.float32)
+    encoded = time.perf_counter()
+
     def save(staging: Path) -> None:
         with staging.open("wb") as handle:
             np.save(handle, features)
 
     write_atomically(array_path, save)
     write_text_atomically(meta_path, json.dumps({"key": key, "sha256": sha256_file(array_path)}, indent=2) + "\n")
-    log(f"features {cache.name}/{name}: {images.shape[0]} observations encoded with {encoder.name}")
+    n = images.shape[0]
+    log(f"features {cache.name}/{name}: {n} observations rendered in {rendered - start:.1f} s "
+        f"({n / max(rendered - start, 1e-9):,.0f}/s), encoded with {encoder.name} in {encoded - rendered:.1f} s "
+        f"({n / max(encoded - rendered, 1e-9):,.0f}/s)")
     return features
 
 
 def load_bank(protocol: AuditProtocol, adapter: Adapter, encoder: Encoder, name: str, regime: str | None, bank_dir: Path,
-              shards: tuple[int, ...], cache: Path, log: Log) -> BankArrays:
-    env = EnvFactory(protocol.environment, protocol.backend, regime)()
+              shards: tuple[int, ...], cache: Path, log: Log, outcome_views: bool = True, workers: int = 1) -> BankArrays:
+    factory = EnvFactory(protocol.environment, protocol.backend, regime)
     ids, base, actions, outcomes, features, hashes = [], [], [], [], [], []
-    try:
-        for shard in shards:
-            manifest, table = read_shard(bank_dir, shard)
-            n = table.height
-            ids.append(table["state_id"].to_numpy())
-            base.append(_matrix(table["base_state"]))
-            actions.append(_matrix(table["actions"]).reshape(n, protocol.candidates, -1, adapter.env_action_dim))
-            outcomes.append(_matrix(table["outcomes"]).reshape(n, protocol.candidates, -1))
-            features.append(shard_features(adapter, env, encoder, table, manifest["file"]["sha256"], cache, f"shard-{shard:05d}", log))
-            hashes.append(manifest["file"]["sha256"])
-    finally:
-        close = getattr(env, "close", None)
-        if close is not None:
-            close()
+    for shard in shards:
+        manifest, table = read_shard(bank_dir, shard)
+        n = table.height
+        ids.append(table["state_id"].to_numpy())
+        base.append(_matrix(table["base_state"]))
+        actions.append(_matrix(table["actions"]).reshape(n, protocol.candidates, -1, adapter.env_action_dim))
+        outcomes.append(_matrix(table["outcomes"]).reshape(n, protocol.candidates, -1))
+        features.append(shard_features(adapter, factory, encoder, table, manifest["file"]["sha256"], cache,
+                                       f"shard-{shard:05d}", log, outcome_views, workers))
+        hashes.append(manifest["file"]["sha256"])
     return BankArrays(name, regime, np.concatenate(ids), np.concatenate(base), np.concatenate(actions),
                       np.concatenate(outcomes), np.concatenate(features), tuple(hashes))
 

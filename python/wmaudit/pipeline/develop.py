@@ -13,7 +13,7 @@ thresholds chosen on validation rows only — for every checkpoint pair, router 
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,7 @@ from wmaudit._files import sha256_file, write_text_atomically
 from wmaudit.adapters import Adapter
 from wmaudit.linalg import PCA, Ridge
 from wmaudit.pipeline.data import BankArrays
+from wmaudit.pipeline.executor import LocalExecutor
 from wmaudit.pipeline.evaluate import Latents, ModelView, calibrator_inputs, latents, model_view, predicted_latents, true_losses
 from wmaudit.pipeline.interface_rows import margin_scores, router_rows
 from wmaudit.pipeline.log import Log
@@ -83,6 +84,7 @@ class Development:
     models: list[dict[str, Any]] = field(default_factory=list)
     projection: interfaces.StateProjection | None = None
     routers: dict[tuple[str, int], Any] = field(default_factory=dict)
+    executor: Any = field(default_factory=LocalExecutor)
 
     def save_json(self, name: str, record: Any) -> None:
         path = self.out / name
@@ -92,18 +94,21 @@ class Development:
 
 
 def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encoder_record: Mapping[str, Any], out: Path,
-            log: Log, device: str | None = None) -> dict[str, Any]:
-    """Fit and freeze everything into ``out`` (a staging directory); returns the record."""
+            log: Log, device: str | None = None, executor: Any = None) -> dict[str, Any]:
+    """Fit and freeze everything into ``out`` (a staging directory); returns the record.
+    ``executor`` runs the per-checkpoint training and router fits (:mod:`wmaudit.pipeline.executor`;
+    local by default)."""
     import torch
 
     need = protocol.training_states + protocol.validation_states
     for bank in banks:
         if bank.states < need:
             raise ValueError(f"bank {bank.name}: {bank.states} development states, the splits need {need}")
-    d = Development(protocol, adapter, banks, out, log, device, protocol.splits)
+    d = Development(protocol, adapter, banks, out, log, device, protocol.splits, executor=executor or LocalExecutor())
     _fit_latents(d)
+    checkpoints = _train_predictors(d)
     for capacity in CAPACITIES:
-        _fit_capacity(d, capacity)
+        _freeze_capacity(d, capacity, checkpoints)
     _fit_routers(d)
     from wmaudit.pipeline.timing import measure_components
 
@@ -145,14 +150,37 @@ def _fit_latents(d: Development) -> None:
     d.log(f"develop: PCA {train_features.shape[1]} → {d.protocol.pca_dim} on {train_features.shape[0]} training-state observations")
 
 
-def _fit_capacity(d: Development, capacity: str) -> None:
-    """One predictor per checkpoint seed and its ridge calibrator, from ``[predicted latent,
-    current latent]`` to the physical consequence."""
-    from wmaudit.models.predictors import FrozenPredictor, macs_per_candidate, parameter_count, save_checkpoint, train_predictor
+def _train(spec: Any, train_rows: Any, val_rows: Any, seed: int, setup: Mapping[str, Any], device: str | None) -> Any:
+    """One predictor, trained: what a Ray task runs."""
+    from wmaudit.models.predictors import train_predictor
+
+    return train_predictor(spec, train_rows, val_rows, seed=seed, epochs=setup["epochs"], batch_size=setup["batch_size"],
+                           lr=setup["learning_rate"], weight_decay=setup["weight_decay"], patience=setup["patience"],
+                           device=device)
+
+
+def _train_predictors(d: Development) -> dict[tuple[str, int], Any]:
+    """Every (capacity, checkpoint seed) predictor, on the executor."""
+    s = d.splits
+    train_rows, val_rows = _transitions(d.lat, s.predictor_training), _transitions(d.lat, s.predictor_validation)
+    keys = [(capacity, seed) for capacity in CAPACITIES for seed in d.protocol.checkpoint_seeds]
+    d.log(f"develop: training {len(keys)} predictors on {len(train_rows):,} rows ({d.executor.name})")
+    calls = [(predictor_spec(d.protocol, d.adapter, c), train_rows, val_rows, seed, d.protocol.training, d.device)
+             for c, seed in keys]
+    trained = {}
+    for (capacity, seed), checkpoint in zip(keys, d.executor.map(_train, calls)):
+        trained[(capacity, seed)] = checkpoint
+        d.log(f"develop: {capacity} seed {seed} trained ({len(checkpoint.validation_mse)} epochs)")
+    return trained
+
+
+def _freeze_capacity(d: Development, capacity: str, checkpoints: Mapping[tuple[str, int], Any]) -> None:
+    """Each checkpoint of ``capacity`` saved, with its ridge calibrator from ``[predicted latent,
+    current latent]`` to the physical consequence, and the decisions it implies."""
+    from wmaudit.models.predictors import FrozenPredictor, macs_per_candidate, parameter_count, save_checkpoint
     from wmaudit.models.predictors import build_predictor as build
 
     s, setup, protocol, adapter = d.splits, d.protocol.training, d.protocol, d.adapter
-    train_rows, val_rows = _transitions(d.lat, s.predictor_training), _transitions(d.lat, s.predictor_validation)
     realized = [true_losses(adapter, b) for b in d.banks]
     spec = predictor_spec(protocol, adapter, capacity)
     params = parameter_count(build(spec))
@@ -163,14 +191,7 @@ def _fit_capacity(d: Development, capacity: str) -> None:
     (d.out / "models").mkdir(parents=True, exist_ok=True)
     (d.out / "calibrators").mkdir(parents=True, exist_ok=True)
     for seed in protocol.checkpoint_seeds:
-        bar = iter(d.log.bar(range(setup["epochs"]), f"{capacity} seed {seed}"))
-
-        def tick(epoch: int, train_mse: float, val_mse: float) -> None:
-            next(bar, None)
-
-        ckpt = train_predictor(spec, train_rows, val_rows, seed=seed, epochs=setup["epochs"], batch_size=setup["batch_size"],
-                               lr=setup["learning_rate"], weight_decay=setup["weight_decay"], patience=setup["patience"],
-                               device=d.device, progress=tick)
+        ckpt = checkpoints[(capacity, seed)]
         name = f"models/{capacity}-{seed}.safetensors"
         d.artifacts[name] = save_checkpoint(ckpt, d.out / name)
         frozen = FrozenPredictor(ckpt, d.device)
@@ -188,8 +209,15 @@ def _fit_capacity(d: Development, capacity: str) -> None:
               f"(validation MSE {ckpt.selected_validation_mse:.4g}), {params:,} parameters")
 
 
+def _fit_router(x: Any, target: Any, hidden: tuple[int, ...], seed: int, max_iter: int,
+                early_stopping: bool) -> tuple[Any, tuple[int, int]]:
+    """One router, fitted (what a Ray task runs), and the shape of its training rows."""
+    return routers.fit_router(x, target, hidden=hidden, seed=seed, max_iter=max_iter, early_stopping=early_stopping), x.shape
+
+
 def _fit_routers(d: Development) -> None:
-    """Score routers on training rows, per checkpoint pair; the current-state projection first."""
+    """Score routers on training rows, per checkpoint pair (fits on the executor); the
+    current-state projection first."""
     wanted, training = d.protocol.score_routers, d.splits.training
     block = interfaces.prediction_block_dim(d.protocol.candidates, len(d.adapter.consequence_fields))
     if "current-state-actions-router" in wanted:
@@ -197,17 +225,20 @@ def _fit_routers(d: Development) -> None:
             _concat([one.z[training] for one in d.lat]), _concat([one.actions[training] for one in d.lat]))
         d.save_json("projection.json", d.projection.to_dict())
     (d.out / "routers").mkdir(parents=True, exist_ok=True)
-    for seed in d.protocol.checkpoint_seeds:
-        medium, full = d.views[("medium", seed)], d.views[("full", seed)]
-        target = _concat([(m.regret[training] - f.regret[training]).ravel() for m, f in zip(medium, full)])
-        for policy in wanted:
+    keys = [(policy, seed) for seed in d.protocol.checkpoint_seeds for policy in wanted]
+
+    def calls() -> Iterator[tuple[Any, ...]]:  # built one at a time: a local run holds one feature matrix
+        for policy, seed in keys:
+            medium, full = d.views[("medium", seed)], d.views[("full", seed)]
+            target = _concat([(m.regret[training] - f.regret[training]).ravel() for m, f in zip(medium, full)])
             x = _concat([router_rows(policy, d.adapter, one, m, d.projection, training) for one, m in zip(d.lat, medium)])
-            model = routers.fit_router(x, target, hidden=d.protocol.router_hidden, seed=seed, max_iter=d.protocol.router_max_iter,
-                                       early_stopping=d.protocol.router_early_stopping)
-            name = f"routers/{policy}-{seed}.json"
-            d.artifacts[name] = routers.save_router(model, d.out / name)
-            d.routers[(policy, seed)] = model
-            d.log(f"develop: router {policy} seed {seed} fit on {x.shape[0]:,} training rows × {x.shape[1]} features")
+            yield x, target, tuple(d.protocol.router_hidden), seed, d.protocol.router_max_iter, d.protocol.router_early_stopping
+
+    for (policy, seed), (model, shape) in zip(keys, d.executor.map(_fit_router, calls())):
+        name = f"routers/{policy}-{seed}.json"
+        d.artifacts[name] = routers.save_router(model, d.out / name)
+        d.routers[(policy, seed)] = model
+        d.log(f"develop: router {policy} seed {seed} fit on {shape[0]:,} training rows × {shape[1]} features")
 
 
 def _choose_thresholds(d: Development, components: Mapping[str, Mapping[str, float]]

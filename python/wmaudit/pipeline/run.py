@@ -36,6 +36,7 @@ from wmaudit._files import sha256_file, staged_directory, write_bytes_atomically
 from wmaudit.adapters import adapter as make_adapter
 from wmaudit.banks import state_seed
 from wmaudit.pipeline import STAGES, data
+from wmaudit.pipeline.executor import executor as make_executor
 from wmaudit.pipeline.log import Log
 from wmaudit.errors import WmauditError
 from wmaudit.protocol import Protocol, load_protocol
@@ -64,10 +65,13 @@ class Run:
     device: str | None = None
     workers: int = 1
     development_from: Path | None = None
+    #: Ray address for bank shards and per-checkpoint development (None: this process).
+    ray: str | None = None
 
     def __post_init__(self) -> None:
         self.adapter = make_adapter(self.protocol.environment)
         self._encoder: Any = None
+        self.executor = make_executor(self.ray or self.protocol.ray)
 
     # --- stage bookkeeping ---------------------------------------------------------------------
 
@@ -127,13 +131,12 @@ class Run:
         """Development or audit banks, generated where missing, with their features."""
         shards = self.protocol.development_shards if kind == "development" else self.protocol.audit_shards
         root = self.dir / ("banks" if kind == "development" else "audit-banks")
-        out = []
-        for name, regime in data.bank_names(self.protocol):
-            bank_dir = root / name
-            data.ensure_bank(self.protocol, regime, bank_dir, shards, self.log, self.workers)
-            out.append(data.load_bank(self.protocol, self.adapter, self.encoder, name, regime, bank_dir, shards,
-                                      bank_dir / "features", self.log))
-        return out
+        names = data.bank_names(self.protocol)
+        data.ensure_banks(self.protocol, [(regime, root / name) for name, regime in names], shards, self.log, self.workers,
+                          self.executor)
+        return [data.load_bank(self.protocol, self.adapter, self.encoder, name, regime, root / name, shards,
+                               root / name / "features", self.log, outcome_views=kind == "development",
+                               workers=self.workers) for name, regime in names]
 
     def audit_seed_manifest(self) -> dict[str, Any]:
         p = self.protocol
@@ -179,7 +182,7 @@ class Run:
         def build(staging: Path) -> None:
             from wmaudit.pipeline.develop import develop
 
-            develop(self.protocol, self.adapter, banks, self.encoder_record(), staging, self.log, self.device)
+            develop(self.protocol, self.adapter, banks, self.encoder_record(), staging, self.log, self.device, self.executor)
 
         self.stage("develop", inputs, build)
 
@@ -318,22 +321,30 @@ def prepare(protocol_path: Path, out: Path) -> Protocol:
 
 def run(protocol_path: str | os.PathLike[str], out: str | os.PathLike[str], *, encoder_weights: str | None = None,
         device: str | None = None, workers: int = 1, development_from: str | None = None, until: str = "release",
-        quiet: bool = False) -> Path:
-    """Run the protocol's stages up to ``until``; returns the run directory."""
+        quiet: bool = False, ray: str | None = None) -> Path:
+    """Run the protocol's stages up to ``until``; returns the run directory. ``ray`` (an address,
+    ``"auto"`` or ``"local"``) runs bank shards and per-checkpoint development as Ray tasks."""
     if until not in STAGES:
         raise ValueError(f"until: must be one of {', '.join(STAGES)}")
     out_dir = Path(out)
     protocol = prepare(Path(protocol_path), out_dir)
     r = Run(protocol, out_dir, Log(out_dir / "run.log", quiet=quiet), Path(encoder_weights) if encoder_weights else None,
-            device, workers, Path(development_from) if development_from else None)
+            device, workers, Path(development_from) if development_from else None, ray)
     r.log(f"run: {protocol.summary()}")
-    steps = STAGES[: STAGES.index(until) + 1]
+    try:
+        _stages(r, STAGES[: STAGES.index(until) + 1])
+    finally:
+        r.executor.close()
+    return out_dir
+
+
+def _stages(r: Run, steps: tuple[str, ...]) -> None:
     r.develop()
     if "seal" not in steps:
-        return out_dir
+        return
     sealed = r.seal()
     if "audit" not in steps:
-        return out_dir
+        return
     sealed = r.audit()
     if "infer" in steps:
         r.infer(sealed)
@@ -341,4 +352,3 @@ def run(protocol_path: str | os.PathLike[str], out: str | os.PathLike[str], *, e
         r.report()
     if "release" in steps:
         r.release(sealed)
-    return out_dir
