@@ -58,8 +58,13 @@ def _pusht_outcome_state(outcomes: F64, base: F64) -> F64:
 
 
 def _pusht_action_features(actions: F64, base: F64) -> F64:
-    """Where the push ends, in the 512-pixel world scaled to [-0.5, 0.5]."""
-    return actions[..., -1, :] / 512.0 - 0.5
+    """The push: the last waypoint minus the waypoint that ends the approach phase (the first
+    ``horizon // 3`` steps, as :func:`wmaudit.envs.pusht_geometry.candidates` builds them), in
+    pixels / 2. From the action sequence alone. The scale is ours: its spread (≈ 66) matches the
+    unwhitened PCA latent's, so the predictors do not ignore the action, as they did with the
+    earlier end point in [-0.5, 0.5] (README, "PushT model quality")."""
+    approach = max(1, actions.shape[-2] // 3)
+    return (actions[..., -1, :] - actions[..., approach - 1, :]) / 2.0
 
 
 def _pusht_encode(outcomes: F64, base: F64) -> F64:

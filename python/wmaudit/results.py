@@ -51,8 +51,14 @@ def check_results(results: Any) -> None:
     ``clairvoyant``, ``crossed`` and escalation rates may be null."""
     r = Node(results, "results", error=ResultsError).object()
     r["format"].string((FORMAT,))
+    proto = r["protocol"].object()
     for key in ("id", "description", "environment", "backend", "sha256"):
-        r["protocol"].object()[key].string()
+        proto[key].string()
+    for key in ("task_family", "units"):  # optional: results written before they were recorded lack them
+        if key in proto:
+            proto[key].string()
+    if "candidates" in proto:
+        proto["candidates"].integer(1)
     _check_design(r["design"].object())
     r["primary_price"].finite(0.0)
     for p in r["price_grid"].items():

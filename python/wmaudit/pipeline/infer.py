@@ -24,8 +24,19 @@ from wmaudit.pipeline.audit_rows import AuditRows, PricedPolicies
 from wmaudit.protocol import Comparison, Protocol
 from wmaudit.release import compute
 from wmaudit.results import FORMAT
-from wmaudit.routing.policies import KINDS, LABELS, THRESHOLD_POLICIES, component_totals, policy_cost
-from wmaudit.stats import bootstrap, break_even, matched_count_benchmark, replay_divergence
+from wmaudit.routing.policies import (
+    KINDS,
+    LABELS,
+    THRESHOLD_POLICIES,
+    component_totals,
+    policy_cost,
+)
+from wmaudit.stats import (
+    bootstrap,
+    break_even,
+    matched_count_benchmark,
+    replay_divergence,
+)
 from wmaudit.stats.bootstrap import CROSSED, BootstrapResult
 
 F64 = NDArray[np.float64]
@@ -43,6 +54,13 @@ def _interval(result: BootstrapResult) -> dict[str, float]:
 def compared_policies(protocol: Protocol) -> list[str]:
     """Every policy a comparison names, in table order."""
     return sorted({c.candidate for c in protocol.comparisons} | {c.reference for c in protocol.comparisons}, key=list(KINDS).index)
+
+
+def _units(protocol: Protocol) -> str:
+    """The task family's loss units, in words (``TaskFamily.units``)."""
+    from wmaudit.adapters import adapter
+
+    return adapter(protocol.environment, protocol.task_family).family.units
 
 
 def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any], develop_record: Mapping[str, Any],
@@ -64,7 +82,8 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
         "format": FORMAT,
         "created_by": {"package": "wmaudit", "version": __version__, "rng": RNG_IDENTITY},
         "protocol": {"id": protocol.id, "description": protocol.description, "environment": protocol.environment,
-                     "backend": protocol.backend, "sha256": protocol_sha256},
+                     "backend": protocol.backend, "sha256": protocol_sha256, "candidates": protocol.candidates,
+                     "task_family": protocol.task_family, "units": _units(protocol)},
         "design": {"states": sum(n for _, n in audit.banks), "tasks": audit.tasks, "checkpoints": list(protocol.checkpoint_seeds),
                    "banks": [{"name": n, "states": s} for n, s in audit.banks],
                    "task_profiles": list(dict.fromkeys(profiles.tolist()))},

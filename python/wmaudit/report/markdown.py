@@ -92,8 +92,10 @@ def _header(r: Mapping[str, Any]) -> list[str]:
         ["Results format", _code(r["format"])],
         ["Candidate policy", f"{cand['label']} ({_code(cand['name'])})"],
     ], "ll")
-    lines += ["Conventions: regret is in task-loss units; latency is in milliseconds per decision unit (one "
-              "physical state, one task, five candidate actions); decision cost is regret + λ × latency at the "
+    units = f" ({proto['units']})" if proto.get("units") else ""
+    candidates = f"{proto['candidates']} candidate actions" if proto.get("candidates") else "its candidate actions"
+    lines += [f"Conventions: regret is in task-loss units{units}; latency is in milliseconds per decision unit (one "
+              f"physical state, one task, {candidates}); decision cost is regret + λ × latency at the "
               f"frozen primary price λ = {lam_text} per ms. Every difference is candidate minus reference, so "
               "negative values favour the candidate.", ""]
     return lines

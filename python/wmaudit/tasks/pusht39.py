@@ -10,9 +10,12 @@ the block's body origin and ``dθ`` in radians:
 | 9, 10 | turn in place by +π/4, −π/4 |
 | 11, 12 | (+45, +45, +π/4) and (−45, +45, −π/4) |
 
-With ``p = |final − target position| / 100 px`` and ``a = wrap(final − target angle) / (π/4)``,
+Units: ``p = |final − target position| / 512 px`` (the side of the 512 × 512 world) and
+``a = wrap(final − target angle) / 2π`` (a full turn), so both are fractions of their full range;
 the losses are balanced ``p² + a²``, position-weighted ``4p² + a²`` and orientation-weighted
-``p² + 4a²``. Descriptors (the 22 task features routers see): one-hot target (13), one-hot loss
+``p² + 4a²``. The scales are ours (the protocol leaves them open): at the protocol's sizes they
+put the fixed policies' regret at ≈ 0.03 and priced latency at λ = 0.002/ms at a few percent of
+decision cost, the protocol's operating point (README, "Loss units"). Descriptors (the 22 task features routers see): one-hot target (13), one-hot loss
 (3), the displacement ``(dx/100, dy/100, sin dθ, cos dθ)`` and the two weights.
 """
 
@@ -23,8 +26,8 @@ from numpy.typing import NDArray
 
 from wmaudit.tasks.family import TaskFamily
 
-POSITION_SCALE = 100.0  # px
-ANGLE_SCALE = np.pi / 4  # rad
+POSITION_SCALE = 512.0  # px: the world's side
+ANGLE_SCALE = 2 * np.pi  # rad: a full turn
 LOSSES = ("balanced", "position-weighted", "orientation-weighted")
 WEIGHTS = np.array([(1.0, 1.0), (4.0, 1.0), (1.0, 4.0)])
 _compass = [(60 * np.cos(k * np.pi / 4), 60 * np.sin(k * np.pi / 4), 0.0) for k in range(8)]
