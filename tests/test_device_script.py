@@ -20,7 +20,7 @@ def test_device_script_repeats_the_frozen_development(tmp_path: Path) -> None:
     env = {**os.environ, "OUT": str(tmp_path)}
     done = subprocess.run(
         ["bash", str(SCRIPT), str(PROTOCOL), "cpu", "2"],
-        env=env, capture_output=True, text=True, timeout=1200,
+        env=env, check=False, capture_output=True, text=True, timeout=1200,
     )
     assert done.returncode == 0, done.stdout + done.stderr
     lines = done.stdout.splitlines()

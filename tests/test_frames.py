@@ -5,11 +5,11 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import polars as pl
 import pytest
-
 import wmaudit
 from wmaudit.frames import FROZEN, RESELECTED, RunFrames, load_results
 from wmaudit.results import ResultsError, check_results
@@ -154,20 +154,18 @@ def test_frames_of_a_run(tmp_path):
         frames.policies = pl.DataFrame()  # type: ignore[misc]
 
 
+def readme_block(heading):
+    """The first python code block after ``heading`` in the README."""
+    text = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    return text.split(heading, 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+
+
 def test_readme_analyses(tmp_path):
-    frames = load_results(write_run(tmp_path / "run"))
-    # Cost by checkpoint and policy.
-    table = frames.policies.pivot(on="checkpoint", index="policy", values="cost").sort("policy")
-    assert table.columns == ["policy", "92002", "2026"] and table.height == 3
-    # Which comparisons are negative (point and whole interval) at every frozen price.
-    negative = (frames.price_sensitivity.filter(pl.col("thresholds") == "frozen")
-                .group_by("comparison")
-                .agg(point_negative=(pl.col("point") < 0).all(), interval_negative=(pl.col("high") < 0).all())
-                .filter(pl.col("point_negative")))
+    names = {"run_dir": write_run(tmp_path / "run")}
+    exec(compile(readme_block("### Results as frames"), "README.md", "exec"), names)
+    cost, negative, reversals = names["cost"], names["negative"], names["reversals"]
+    assert cost.columns == ["policy", "92002", "2026"] and cost.height == 3
     assert negative["comparison"].to_list() == ["router-vs-medium"] and negative["interval_negative"].to_list() == [False]
-    # Capacity reversals by task profile, straight from the audit rows.
-    reversals = (frames.rows.group_by("profile").agg(full_better=(pl.col("regret_full") < pl.col("regret_medium")).mean())
-                 .sort("profile").collect())
     assert reversals["profile"].to_list() == ["balanced", "position"]
 
 

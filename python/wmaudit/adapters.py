@@ -152,9 +152,32 @@ def _pybullet() -> Adapter:
     )
 
 
-def adapter(environment: str) -> Adapter:
+def adapter(environment: str, family: str | None = None) -> Adapter:
+    """The adapter of a built-in environment (``"pusht"``, ``"pybullet"``), or of a user's one
+    named ``"module:object"`` (an :class:`Adapter`, or a callable returning one); with a
+    ``family`` named ``"module:object"``, that :class:`TaskFamily` scores it instead."""
+    from dataclasses import replace
+
+    from wmaudit import plugins
+
     if environment == "pusht":
-        return _pusht()
-    if environment == "pybullet":
-        return _pybullet()
-    raise ValueError(f"environment: {environment!r} has no adapter (known: pusht, pybullet)")
+        found = _pusht()
+    elif environment == "pybullet":
+        found = _pybullet()
+    elif plugins.is_plugin(environment):
+        found = plugins.resolve(environment, "environment.name")
+        if not isinstance(found, Adapter) and callable(found):
+            found = found()
+        if not isinstance(found, Adapter):
+            raise plugins.PluginError(f"environment.name: {environment!r} is a {type(found).__name__}, not a wmaudit.adapters.Adapter")
+    else:
+        raise ValueError(f"environment: {environment!r} has no adapter (known: pusht, pybullet, or 'module:object')")
+    if family is not None and plugins.is_plugin(family):
+        tasks = plugins.resolve(family, "tasks.family")
+        if not isinstance(tasks, TaskFamily):
+            raise plugins.PluginError(f"tasks.family: {family!r} is a {type(tasks).__name__}, not a wmaudit.tasks.family.TaskFamily")
+        if tasks.outcome_fields != found.family.outcome_fields:
+            raise plugins.PluginError(f"tasks.family: {family!r} reads outcome fields {tasks.outcome_fields}, "
+                                      f"the environment's are {found.family.outcome_fields}")
+        found = replace(found, family=tasks)
+    return found

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from wmaudit import plugins
 from wmaudit._schema import Node
 from wmaudit.errors import WmauditError
 from wmaudit.gates import GATE_KINDS
@@ -29,6 +30,8 @@ ENVIRONMENTS: dict[str, dict[str, Any]] = {
     "pusht": {"backends": ("rapier", "pymunk"), "tasks": "pusht-39", "scheme": CLUSTERED},
     "pybullet": {"backends": ("pybullet",), "tasks": "pybullet-81", "scheme": STRATIFIED},
 }
+#: A user's environment (``module:object``): its own task family (a plugin too), one bank.
+PLUGIN_RULES: dict[str, Any] = {"backends": None, "tasks": None, "scheme": CLUSTERED}
 _ID = re.compile(r"^[a-z0-9][a-z0-9.+-]{0,63}$")
 
 
@@ -97,6 +100,10 @@ class Protocol:
     predictor_training_states: int
     predictor_validation_states: int
     task_family: str
+    #: A plugin family's declared task count (``[tasks] count``) and loss scales, which the run
+    #: checks against the family it imports; verification reads them without importing it.
+    task_count: int | None
+    task_scales: tuple[float | None, float | None]
     encoder: str
     pca_dim: int
     encoder_input_size: int
@@ -185,11 +192,8 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     head = _head(top["protocol"].object())
     environment = _environment(top["environment"].object())
     shards = _shards(top["shards"].object(), developing=head["development_from"] is None)
-    rules = ENVIRONMENTS[environment["environment"]]
-    tasks = top["tasks"].object()
-    family = tasks["family"].string((rules["tasks"],))
-    _check_units(tasks, family)
-    tasks.done()
+    rules = ENVIRONMENTS.get(environment["environment"], PLUGIN_RULES)
+    tasks = _tasks(top["tasks"].object(), rules["tasks"])
     encoder = _encoder(top["encoder"].object())
     models = _models(top["models"].object())
     router = _router(top["router"].object())
@@ -202,8 +206,27 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     ray = execution.get("ray", None).string() if "ray" in execution else None
     execution.done()
     top.done()
-    return Protocol(path=path, task_family=family, comparisons=comparisons, gates=gates, latency=latency, ray=ray, **head,
+    return Protocol(path=path, **tasks, comparisons=comparisons, gates=gates, latency=latency, ray=ray, **head,
                     **environment, **shards, **encoder, **models, **router, **prices, **inference)
+
+
+def _tasks(tasks: Node, builtin: str | None) -> dict[str, Any]:
+    """The task family: the environment's built-in one, or a user's ``module:object`` (which then
+    declares its task count); stated loss scales must be the family's."""
+    name = tasks["family"].string()
+    if not plugins.is_plugin(name):
+        name = tasks["family"].string((builtin,) if builtin else ("module:object",))
+        _check_units(tasks, name)
+        tasks.done()
+        return {"task_family": name, "task_count": None, "task_scales": (None, None)}
+    try:
+        plugins.check_name(name, "tasks.family")
+    except plugins.PluginError as err:
+        raise ProtocolError(str(err)) from None
+    out = {"task_family": name, "task_count": tasks["count"].integer(1, 1_000_000),
+           "task_scales": tuple(tasks[key].finite(0.0) if key in tasks else None for key in ("position_scale", "angle_scale"))}
+    tasks.done()
+    return out
 
 
 def _check_units(tasks: Node, family: str) -> None:
@@ -220,6 +243,17 @@ def _check_units(tasks: Node, family: str) -> None:
                                 f"{getattr(FAMILY, key)!r} {unit}")
 
 
+def check_plugin_family(protocol: Protocol, family: Any) -> None:
+    """A plugin family, once imported by a run, must be what its protocol declares."""
+    if protocol.task_count is not None and len(family.tasks) != protocol.task_count:
+        raise ProtocolError(f"{protocol.path}: tasks.count: {protocol.task_count}, but {protocol.task_family!r} "
+                            f"has {len(family.tasks)} tasks")
+    for key, declared in zip(("position_scale", "angle_scale"), protocol.task_scales):
+        if declared is not None and not math.isclose(declared, getattr(family, key), rel_tol=1e-12):
+            raise ProtocolError(f"{protocol.path}: tasks.{key}: {declared!r}, but {protocol.task_family!r} "
+                                f"measures losses with {getattr(family, key)!r}")
+
+
 def _head(head: Node) -> dict[str, Any]:
     if head["format"].string() != FORMAT:
         raise ProtocolError(f"protocol.format: expected {FORMAT!r}")
@@ -233,8 +267,17 @@ def _head(head: Node) -> dict[str, Any]:
 
 
 def _environment(env: Node) -> dict[str, Any]:
-    environment = env["name"].string(tuple(ENVIRONMENTS))
-    out = {"environment": environment, "backend": env["backend"].string(ENVIRONMENTS[environment]["backends"]),
+    environment = env["name"].string()
+    if plugins.is_plugin(environment):
+        try:
+            plugins.check_name(environment, "environment.name")
+        except plugins.PluginError as err:
+            raise ProtocolError(str(err)) from None
+        backend = env.get("backend", "default").string()
+    else:
+        environment = env["name"].string(tuple(ENVIRONMENTS))
+        backend = env["backend"].string(ENVIRONMENTS[environment]["backends"])
+    out = {"environment": environment, "backend": backend,
            "candidates": env["candidates"].integer(2, 64), "horizon": env["horizon"].integer(1, 100_000),
            "regimes": env.get("regimes", []).strings(PYBULLET_REGIMES)}
     env.done()
@@ -242,6 +285,8 @@ def _environment(env: Node) -> dict[str, Any]:
         raise ProtocolError("environment.regimes: a PyBullet protocol names its regimes (one bank each)")
     if environment == "pusht" and out["regimes"]:
         raise ProtocolError("environment.regimes: PushT has no regimes")
+    if environment != "pybullet" and out["regimes"]:
+        raise ProtocolError(f"environment.regimes: a user's environment ({environment}) has one bank and no regimes")
     return out
 
 
@@ -297,8 +342,16 @@ def _encoder(enc: Node) -> dict[str, Any]:
 
 def _model(r: Node) -> Model:
     r.object()
-    architecture = r["architecture"].string(("residual-mlp", "token-transformer"))
-    heads = r["heads"].integer(1, 64) if architecture == "token-transformer" else None
+    architecture = r["architecture"].string()
+    if plugins.is_plugin(architecture):
+        try:
+            plugins.check_name(architecture, "models.architecture")
+        except plugins.PluginError as err:
+            raise ProtocolError(str(err)) from None
+        heads = r["heads"].integer(1, 64) if "heads" in r else None
+    else:
+        architecture = r["architecture"].string(("residual-mlp", "token-transformer"))
+        heads = r["heads"].integer(1, 64) if architecture == "token-transformer" else None
     model = Model(architecture, r["width"].integer(1, 65536), r["layers"].integer(1, 64), heads)
     r.done()
     return model

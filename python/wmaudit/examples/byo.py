@@ -11,6 +11,12 @@ processes::
 
     generate_bank(make_env, BankConfig("byo-puck", seed=1, states_per_shard=50, candidates=5, horizon=20),
                   "banks/byo-puck", shards=range(2), workers=2)
+
+The rest makes it a whole audit: :data:`TASKS` (a 16-task family), :data:`ADAPTER` (how outcomes
+become consequences and frames), :func:`predictor` (a user's predictor architecture), all named
+as ``module:object`` by the protocol ``byo-puck.toml`` beside this file::
+
+    wmaudit run "$(python -c 'import wmaudit.examples as e; print(e.__path__[0])')/byo-puck.toml" --out runs/byo
 """
 
 from __future__ import annotations
@@ -22,7 +28,9 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from wmaudit.adapters import Adapter
 from wmaudit.envs.gymnasium import GymnasiumExactEnv, from_gymnasium
+from wmaudit.tasks.family import TaskFamily
 
 SIZE, DT, DRAG = 10.0, 0.05, 0.2
 
@@ -60,8 +68,87 @@ def sample_state(seed: int) -> NDArray[np.float64]:
     return np.concatenate([rng.uniform(1, SIZE - 1, 2), rng.normal(0, 0.5, 2)])
 
 
-def make_env() -> GymnasiumExactEnv:
+def render(env: Any, state: NDArray[np.float64], size: int) -> NDArray[np.uint8]:
+    """A top-down frame: the puck (red) and, half a second behind it, where it came from (blue),
+    so one frame shows the velocity too."""
+    ys, xs = np.mgrid[0:size, 0:size] * (SIZE / size)
+    image = np.full((size, size, 3), 200, dtype=np.uint8)
+    for (x, y), colour in (((state[0] - 0.5 * state[2], state[1] - 0.5 * state[3]), (40, 40, 220)), ((state[0], state[1]), (220, 40, 40))):
+        image[(xs - x) ** 2 + (ys - y) ** 2 <= 0.4**2] = colour
+    return image
+
+
+def make_env(backend: str = "default", regime: str | None = None) -> GymnasiumExactEnv:
     """The exact-reset env (its exactness is checked on construction); candidates are seeded
-    uniform force sequences, the outcome the final ``(x, y, vx, vy)``."""
+    uniform force sequences, the outcome the final ``(x, y, vx, vy)``. (``backend`` and
+    ``regime`` are what a protocol passes; this world has one of each.)"""
     return from_gymnasium(PuckOnIce(), reset="state", sample_state=sample_state, after_done="continue",
-                          outcome_fields=("x", "y", "vx", "vy"), name="byo-puck-on-ice", version="1")
+                          outcome_fields=("x", "y", "vx", "vy"), render=render, name="byo-puck-on-ice", version="1")
+
+
+# --- the audit's parts: tasks, adapter, predictor -----------------------------------------------
+
+OFFSETS = np.array([(2.0 * np.cos(k * np.pi / 4), 2.0 * np.sin(k * np.pi / 4)) for k in range(8)])
+PROFILES = ("reach", "reach-and-stop")
+
+
+def _loss(outcomes: NDArray[np.float64], states: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(…, C, 16): squared distance to ``start + offset`` in units of the table's side; the
+    ``reach-and-stop`` profile adds the squared final speed (in table sides per second)."""
+    target = states[..., None, :2] + OFFSETS  # (…, 1, 8, 2)
+    miss = ((outcomes[..., None, :2] - target) ** 2).sum(-1) / SIZE**2  # (…, C, 8)
+    speed = (outcomes[..., None, 2:4] ** 2).sum(-1) / SIZE**2
+    return np.stack([miss, miss + speed], axis=-1).reshape(*miss.shape[:-1], 16)
+
+
+def _descriptors() -> NDArray[np.float64]:
+    return np.array([np.concatenate([np.eye(8)[t], np.eye(2)[k], OFFSETS[t] / SIZE]) for t in range(8) for k in range(2)])
+
+
+TASKS = TaskFamily(name="byo-puck-16", tasks=tuple(f"target-{t}/{k}" for t in range(8) for k in PROFILES),
+                   descriptors=_descriptors(), outcome_fields=("x", "y", "vx", "vy"), loss=_loss,
+                   position_unit="table side", position_scale=SIZE, angle_scale=1.0)
+
+
+def _encode(outcomes: NDArray[np.float64], base: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Consequence a calibrator regresses: displacement and final velocity."""
+    return np.concatenate([outcomes[..., :2] - base[..., None, :2], outcomes[..., 2:4]], axis=-1)
+
+
+def _decode(consequence: NDArray[np.float64], base: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.concatenate([base[..., None, :2] + consequence[..., :2], consequence[..., 2:4]], axis=-1)
+
+
+ADAPTER = Adapter(
+    environment="byo-puck", family=TASKS, consequence_fields=("dx", "dy", "vx", "vy"),
+    env_action_dim=2, action_feature_dim=2, context_dim=0, render_size=64, make_env=make_env,
+    outcome_state=lambda outcomes, base: outcomes,  # the outcome is the whole state
+    action_features=lambda actions, base: actions.mean(axis=-2) * 10.0,  # mean force, O(1..10)
+    encode=_encode, decode=_decode, context=lambda regime: np.zeros(0),
+)
+
+
+def predictor(spec: Any) -> Any:
+    """A user's predictor architecture: ``z' = z + g ⊙ h`` with a gate ``g`` and an update ``h``,
+    each an MLP of ``spec.layers`` × ``spec.width`` over ``(z, a)``."""
+    from torch import nn
+
+    class GatedResidual(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            def mlp() -> nn.Sequential:
+                layers: list[nn.Module] = []
+                features = spec.latent_dim + spec.action_dim
+                for _ in range(spec.layers):
+                    layers += [nn.Linear(features, spec.width), nn.GELU()]
+                    features = spec.width
+                return nn.Sequential(*layers, nn.Linear(features, spec.latent_dim))
+            self.gate, self.update = mlp(), mlp()
+
+        def forward(self, z: Any, a: Any, context: Any = None) -> Any:
+            import torch
+
+            x = torch.cat([z, a], dim=-1)
+            return z + torch.sigmoid(self.gate(x)) * self.update(x)
+
+    return GatedResidual()

@@ -117,12 +117,19 @@ class PredictorSpec:
     context_dim: int = 0
 
     def __post_init__(self) -> None:
-        if self.architecture not in ARCHITECTURES:
-            raise ValueError(f"architecture: expected one of {ARCHITECTURES}, got {self.architecture!r}")
+        from wmaudit import plugins
+
+        if self.architecture not in ARCHITECTURES and not plugins.is_plugin(self.architecture):
+            raise ValueError(f"architecture: expected one of {ARCHITECTURES} or 'module:object', got {self.architecture!r}")
         for name in ("width", "layers", "action_dim", "latent_dim"):
             _positive_int(name, getattr(self, name))
         if isinstance(self.context_dim, bool) or not isinstance(self.context_dim, int) or self.context_dim < 0:
             raise ValueError(f"context_dim: must be a non-negative integer, got {self.context_dim!r}")
+        if plugins.is_plugin(self.architecture):
+            plugins.check_name(self.architecture, "architecture")
+            if self.heads is not None:
+                _positive_int("heads", self.heads)
+            return
         if self.architecture == "residual-mlp":
             if self.heads is not None:
                 raise ValueError(f"heads: only residual-transformer has heads, got {self.heads!r} for residual-mlp")
@@ -234,7 +241,18 @@ class ResidualTransformer(nn.Module):
 
 def build_predictor(spec: PredictorSpec) -> nn.Module:
     """A freshly initialised predictor (PyTorch default initialisation; positional embeddings
-    N(0, 0.02²)), drawing from the global torch RNG — :func:`train_predictor` seeds it locally."""
+    N(0, 0.02²)), drawing from the global torch RNG — :func:`train_predictor` seeds it locally.
+
+    A ``module:object`` architecture is a user's: ``object(spec)`` must return an ``nn.Module``
+    whose ``forward(z, a, context)`` returns the predicted future latent (``context`` is None when
+    ``spec.context_dim`` is 0), built from the global torch RNG only."""
+    from wmaudit import plugins
+
+    if plugins.is_plugin(spec.architecture):
+        module = plugins.resolve(spec.architecture, "architecture")(spec)
+        if not isinstance(module, nn.Module):
+            raise plugins.PluginError(f"architecture: {spec.architecture!r} returned a {type(module).__name__}, not a torch.nn.Module")
+        return module
     if spec.architecture == "residual-mlp":
         return ResidualMLP(spec)
     return ResidualTransformer(spec)
@@ -246,7 +264,19 @@ def parameter_count(module: nn.Module) -> int:
 
 
 def macs_per_candidate(spec: PredictorSpec) -> int:
-    """Multiply-accumulates of one candidate's forward, by the rule in the module doc."""
+    """Multiply-accumulates of one candidate's forward, by the rule in the module doc; for a
+    user's architecture, half the floating-point operations torch's ``FlopCounterMode`` counts in
+    one forward of one candidate (matrix products and convolutions)."""
+    from wmaudit import plugins
+
+    if plugins.is_plugin(spec.architecture):
+        from torch.utils.flop_counter import FlopCounterMode
+
+        module = build_predictor(spec).eval()
+        context = torch.zeros(1, spec.context_dim) if spec.context_dim else None
+        with FlopCounterMode(display=False) as counter, torch.no_grad():
+            module(torch.zeros(1, spec.latent_dim), torch.zeros(1, spec.action_dim), context)
+        return int(counter.get_total_flops()) // 2
     if spec.architecture == "residual-mlp":
         features = spec.latent_dim + spec.action_dim + spec.context_dim
         macs = 0
@@ -496,10 +526,12 @@ def _read_safetensors(path: Path, data: bytes) -> tuple[dict[str, Any], dict[str
     return record, load(data)
 
 
-def load_checkpoint(path: str | os.PathLike[str], expected_sha256: str | None = None) -> Checkpoint:
+def load_checkpoint(path: str | os.PathLike[str], expected_sha256: str | None = None,
+                    plugins: tuple[str, ...] = ()) -> Checkpoint:
     """Read a checkpoint written by :func:`save_checkpoint`; refuse (``ValueError`` naming the
     file) a hash other than ``expected_sha256``, a torch-pickle checkpoint of an older wmaudit,
-    or anything that is not such a checkpoint."""
+    anything that is not such a checkpoint, or one whose architecture is a ``module:object``
+    not listed in ``plugins`` (reading a checkpoint imports no module the caller did not name)."""
     path = Path(path)
     if path.suffix in (".pt", ".pth"):
         raise ValueError(f"{path}: a torch-pickle checkpoint from an older wmaudit; predictor checkpoints are "
@@ -526,6 +558,9 @@ def load_checkpoint(path: str | os.PathLike[str], expected_sha256: str | None = 
         training = dict(raw.get("training", {}))
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: malformed predictor checkpoint ({err})") from None
+    if ":" in spec.architecture and spec.architecture not in plugins:
+        raise ValueError(f"{path}: its architecture {spec.architecture!r} is a user module the caller did not name; "
+                         "not importing it")
     if not isinstance(seed, int) or not isinstance(selected, int) or not 1 <= selected <= len(validation_mse):
         raise ValueError(f"{path}: malformed predictor checkpoint (seed/selected_epoch)")
     with torch.device("meta"):
@@ -556,8 +591,8 @@ class FrozenPredictor:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], expected_sha256: str | None = None,
-             device: str | torch.device | None = None) -> FrozenPredictor:
-        return cls(load_checkpoint(path, expected_sha256), device)
+             device: str | torch.device | None = None, plugins: tuple[str, ...] = ()) -> FrozenPredictor:
+        return cls(load_checkpoint(path, expected_sha256, plugins), device)
 
     def _context(self, context: Any, rows: int) -> NDArray[np.float32] | None:
         if self.spec.context_dim == 0:

@@ -62,7 +62,8 @@ def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: 
     projection = None
     if "develop/projection.json" in hashes:
         projection = interfaces.StateProjection.from_dict(_load_json(develop_dir / "projection.json", hashes["develop/projection.json"]))
-    frozen = Frozen(develop_dir, hashes, develop["routers"], projection, device)
+    frozen = Frozen(develop_dir, hashes, develop["routers"], projection, device,
+                    plugins=(protocol.medium.architecture, protocol.full.architecture))
     lat = [latents(adapter, pca, b) for b in banks]
     realized = [true_losses(adapter, b) for b in banks]
     masks: list[dict[str, Any]] = []
@@ -100,13 +101,16 @@ class Frozen:
     routers: list[str]
     projection: interfaces.StateProjection | None
     device: str | None
+    #: ``module:object`` architectures the protocol declares (the only ones a checkpoint may name).
+    plugins: tuple[str, ...] = ()
 
     def view(self, adapter: Adapter, capacity: str, seed: int, lat: list[Any], banks: list[BankArrays],
              realized: list[NDArray[np.float64]]) -> list[ModelView]:
         from wmaudit.models.predictors import FrozenPredictor
 
         name = f"models/{capacity}-{seed}.safetensors"
-        predictor = FrozenPredictor.load(self.develop_dir / name, self.hashes[f"develop/{name}"], self.device)
+        predictor = FrozenPredictor.load(self.develop_dir / name, self.hashes[f"develop/{name}"], self.device,
+                                          plugins=self.plugins)
         calibration = f"calibrators/{capacity}-{seed}.json"
         calibrator = Ridge.from_dict(_load_json(self.develop_dir / calibration, self.hashes[f"develop/{calibration}"]))
         return [model_view(adapter, predictor, calibrator, one, b, r) for one, b, r in zip(lat, banks, realized)]

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from wmaudit import plugins
 from wmaudit._files import sha256_file, write_atomically, write_text_atomically
 from wmaudit.adapters import Adapter
 from wmaudit.banks import BankConfig, generate_bank, read_shard
@@ -60,6 +61,10 @@ def bank_names(protocol: AuditProtocol) -> list[tuple[str, str | None]]:
     """(bank name, regime): PushT has one bank; PyBullet one per declared regime."""
     if protocol.environment == "pybullet":
         return [(regime.replace("+", "-"), regime) for regime in protocol.regimes]
+    if plugins.is_plugin(protocol.environment):  # a user's environment: its adapter's name
+        from wmaudit.adapters import adapter
+
+        return [(adapter(protocol.environment).environment, None)]
     return [(protocol.environment, None)]
 
 

@@ -25,8 +25,16 @@ from wmaudit._files import sha256_file, write_text_atomically
 from wmaudit.adapters import Adapter
 from wmaudit.linalg import PCA, Ridge
 from wmaudit.pipeline.data import BankArrays
+from wmaudit.pipeline.evaluate import (
+    Latents,
+    ModelView,
+    calibrator_inputs,
+    latents,
+    model_view,
+    predicted_latents,
+    true_losses,
+)
 from wmaudit.pipeline.executor import LocalExecutor
-from wmaudit.pipeline.evaluate import Latents, ModelView, calibrator_inputs, latents, model_view, predicted_latents, true_losses
 from wmaudit.pipeline.interface_rows import margin_scores, router_rows
 from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol, Splits
@@ -42,7 +50,7 @@ def predictor_spec(protocol: Protocol, adapter: Adapter, capacity: str) -> Any:
     from wmaudit.models.predictors import PredictorSpec
 
     model = protocol.medium if capacity == "medium" else protocol.full
-    return PredictorSpec(architecture=ARCHITECTURES[model.architecture], width=model.width, layers=model.layers,  # type: ignore[arg-type]
+    return PredictorSpec(architecture=ARCHITECTURES.get(model.architecture, model.architecture), width=model.width, layers=model.layers,  # type: ignore[arg-type]
                          heads=model.heads, action_dim=adapter.action_feature_dim, latent_dim=protocol.pca_dim,
                          context_dim=adapter.context_dim)
 
@@ -177,7 +185,12 @@ def _train_predictors(d: Development) -> dict[tuple[str, int], Any]:
 def _freeze_capacity(d: Development, capacity: str, checkpoints: Mapping[tuple[str, int], Any]) -> None:
     """Each checkpoint of ``capacity`` saved, with its ridge calibrator from ``[predicted latent,
     current latent]`` to the physical consequence, and the decisions it implies."""
-    from wmaudit.models.predictors import FrozenPredictor, macs_per_candidate, parameter_count, save_checkpoint
+    from wmaudit.models.predictors import (
+        FrozenPredictor,
+        macs_per_candidate,
+        parameter_count,
+        save_checkpoint,
+    )
     from wmaudit.models.predictors import build_predictor as build
 
     s, setup, protocol, adapter = d.splits, d.protocol.training, d.protocol, d.adapter

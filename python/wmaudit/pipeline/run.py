@@ -32,16 +32,28 @@ from typing import Any
 import polars as pl
 
 from wmaudit._core import RNG_IDENTITY
-from wmaudit._files import sha256_file, staged_directory, write_bytes_atomically, write_text_atomically
+from wmaudit._files import (
+    sha256_file,
+    staged_directory,
+    write_bytes_atomically,
+    write_text_atomically,
+)
 from wmaudit.adapters import adapter as make_adapter
 from wmaudit.banks import state_seed
+from wmaudit.errors import WmauditError
 from wmaudit.pipeline import STAGES, data
 from wmaudit.pipeline.executor import executor as make_executor
 from wmaudit.pipeline.log import Log
-from wmaudit.errors import WmauditError
-from wmaudit.protocol import Protocol, load_protocol
+from wmaudit.protocol import Protocol, check_plugin_family, load_protocol
 from wmaudit.routing.policies import THRESHOLD_POLICIES
-from wmaudit.seal import SealError, Threshold, check_seal, claim_outputs, code_fingerprint, write_seal
+from wmaudit.seal import (
+    SealError,
+    Threshold,
+    check_seal,
+    claim_outputs,
+    code_fingerprint,
+    write_seal,
+)
 
 
 class RunError(WmauditError, RuntimeError):
@@ -69,7 +81,8 @@ class Run:
     ray: str | None = None
 
     def __post_init__(self) -> None:
-        self.adapter = make_adapter(self.protocol.environment)
+        self.adapter = make_adapter(self.protocol.environment, self.protocol.task_family)
+        check_plugin_family(self.protocol, self.adapter.family)
         self._encoder: Any = None
         self.executor = make_executor(self.ray or self.protocol.ray)
 

@@ -104,7 +104,7 @@ def _check_design(m: Manifest, seal: dict[str, Any], protocol: Any, report: Veri
     report.add("design banks (sealed audit manifest)", audit.get("banks"), [name for name, _ in m.banks])
     report.add("design states per bank (sealed audit manifest)", [per_bank] * len(m.banks), [n for _, n in m.banks])
     report.add("design checkpoint seeds (protocol)", list(protocol.checkpoint_seeds), list(m.checkpoint_seeds or ()))
-    report.add("design tasks (protocol task family)", TASKS.get(protocol.task_family), m.tasks)
+    report.add("design tasks (protocol task family)", TASKS.get(protocol.task_family, protocol.task_count), m.tasks)
 
 
 def _check_comparisons(m: Manifest, seal: dict[str, Any], protocol: Any, report: VerifyReport) -> None:
