@@ -211,6 +211,23 @@ def _run_on_ray(factory: EnvFactory, config: BankConfig, out: Path, todo: list[i
             ray.shutdown()
 
 
+def _pending(factory: EnvFactory, config: BankConfig, out: Path, shards: Iterable[int],
+             say: Callable[[str], None]) -> tuple[list[int], dict[int, dict[str, Any]]]:
+    """The shards of one bank still to generate, and the manifests of those up to date."""
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(".shard-*.staging"):
+        stale.unlink()
+    header = _header(factory(), config)
+    todo, done = [], {}
+    for shard in sorted(set(shards)):
+        try:
+            done[shard] = check_shard(out, shard, header)
+            say(f"shard {shard}: up to date, skipped")
+        except BankError:
+            todo.append(shard)
+    return todo, done
+
+
 def generate_bank(
     factory: EnvFactory,
     config: BankConfig,
@@ -230,33 +247,44 @@ def generate_bank(
     """
     if executor not in ("local", "ray"):
         raise ValueError(f"executor: must be 'local' or 'ray', got {executor!r}")
+    if executor == "local":
+        return generate_banks([(factory, config, out_dir, shards)], workers=workers, progress=progress)[0]
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob(".shard-*.staging"):
-        stale.unlink()
     say = progress or (lambda line: print(line, file=sys.stderr))
-    header = _header(factory(), config)
-    todo, done = [], {}
-    for shard in sorted(set(shards)):
-        try:
-            done[shard] = check_shard(out, shard, header)
-            say(f"shard {shard}: up to date, skipped")
-        except BankError:
-            todo.append(shard)
-    started = time.perf_counter()
-    if executor == "ray" and todo:
+    todo, done = _pending(factory, config, out, shards, say)
+    if todo:
         done.update(_run_on_ray(factory, config, out, todo, workers, say))
-    elif workers <= 1 or len(todo) <= 1:
-        for shard in todo:
+    return [done[s] for s in sorted(done)]
+
+
+def generate_banks(
+    banks: Iterable[tuple[EnvFactory, BankConfig, str | os.PathLike[str], Iterable[int]]],
+    *,
+    workers: int = 1,
+    progress: Callable[[str], None] | None = None,
+) -> list[list[dict[str, Any]]]:
+    """Several banks' missing shards, ``(factory, config, out_dir, shards)`` each, in one local
+    process pool of ``workers``: shards of different banks run side by side, so six one-shard
+    regimes keep every worker busy. Each bank's manifests, in shard order; the bytes are those
+    each bank would get alone."""
+    say = progress or (lambda line: print(line, file=sys.stderr))
+    jobs = [(factory, config, Path(out_dir), *_pending(factory, config, Path(out_dir), shards, say))
+            for factory, config, out_dir, shards in banks]
+    todo = [(k, shard) for k, (_, _, _, pending, _) in enumerate(jobs) for shard in pending]
+    started = time.perf_counter()
+    if workers <= 1 or len(todo) <= 1:
+        for k, shard in todo:
+            factory, config, out, _, done = jobs[k]
             done[shard] = generate_shard(factory(), config, out, shard, progress=say)
             say(f"shard {shard}: {config.states_per_shard} states written ({time.perf_counter() - started:.1f} s)")
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {shard: pool.submit(_worker, factory, config, str(out), shard) for shard in todo}
-            for shard, future in futures.items():
-                done[shard] = future.result()
-                say(f"shard {shard}: {config.states_per_shard} states written ({time.perf_counter() - started:.1f} s)")
-    return [done[s] for s in sorted(done)]
+            futures = [(k, shard, pool.submit(_worker, jobs[k][0], jobs[k][1], str(jobs[k][2]), shard)) for k, shard in todo]
+            for k, shard, future in futures:
+                jobs[k][4][shard] = future.result()
+                say(f"{jobs[k][2].name} shard {shard}: {jobs[k][1].states_per_shard} states written "
+                    f"({time.perf_counter() - started:.1f} s)")
+    return [[done[s] for s in sorted(done)] for *_, done in jobs]
 
 
 def read_shard(out_dir: str | os.PathLike[str], shard: int) -> tuple[dict[str, Any], pl.DataFrame]:

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from wmaudit import plugins
 from wmaudit._files import sha256_file, write_atomically, write_text_atomically
 from wmaudit.adapters import Adapter
-from wmaudit.banks import BankConfig, generate_bank, read_shard
+from wmaudit.banks import BankConfig, generate_bank, generate_banks, read_shard
 from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol as AuditProtocol
 
@@ -100,11 +100,11 @@ def ensure_bank(protocol: AuditProtocol, regime: str | None, out: Path, shards: 
 
 def ensure_banks(protocol: AuditProtocol, banks: list[tuple[str | None, Path]], shards: tuple[int, ...], log: Log,
                  workers: int, runner: Any) -> None:
-    """Every bank's missing shards: one bank after another locally; on Ray, the shards of all
-    banks (regimes) at once."""
+    """Every bank's missing shards, those of all banks (regimes) side by side: in one local
+    process pool of ``workers``, or as Ray tasks."""
     if runner.name != "ray":
-        for regime, out in banks:
-            ensure_bank(protocol, regime, out, shards, log, workers)
+        generate_banks([(EnvFactory(protocol.environment, protocol.backend, regime), bank_config(protocol, regime), out, shards)
+                        for regime, out in banks], workers=workers, progress=log)
         return
     from concurrent.futures import ThreadPoolExecutor
 
