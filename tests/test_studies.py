@@ -1,0 +1,57 @@
+"""studies/pusht_ablation.py on a tiny developed run: every row, finite numbers, nothing written
+into the run, and the protocol's own setting reproduces the develop stage's validation regret."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+from wmaudit.pipeline.run import run  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "tests" / "protocols" / "pusht-tiny.toml"
+
+
+def _study():
+    name = "pusht_ablation_study"
+    spec = importlib.util.spec_from_file_location(name, ROOT / "studies" / "pusht_ablation.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
+    return {str(p): (p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_ablation_table_on_a_tiny_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    developed = run(TINY, tmp_path / "run", quiet=True, until="develop")
+    before = _snapshot(developed)
+    out = tmp_path / "table.md"
+    # The tiny protocol trains 4 epochs without patience at alpha 10: rows 3/4 at those settings
+    # are its own development, so the study must reproduce develop.json's validation regret.
+    assert _study().main([str(developed), "--seeds", "0", "--fixed-epochs", "2", "--epochs-cap", "4", "--patience", "0",
+                          "--alphas", "1e4", "1e6", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert out.read_text() == text
+    assert _snapshot(developed) == before
+
+    table = [line.split("|")[1:-1] for line in text.splitlines() if line.startswith("| ")]
+    rows = [r for r in table if len(r) == 11 and r[0].strip().isdigit()]  # the main table's rows
+    assert [(r[0].strip(), r[2].strip()) for r in rows] == [("1", "10"), ("2", "10"), ("3", "10"), ("4", "1e4"), ("4", "1e6"),
+                                                            ("5", "10"), ("5", "1e6")]
+    for r in rows:
+        cells = [r[3], r[4]] if r[0].strip() != "5" else []
+        cells += [r[5], r[6], *r[9].split("/"), *r[10].split("/")]
+        assert all(math.isfinite(float(c)) for c in cells), r
+    assert "protocol text" in rows[0][1] and "ceiling" in rows[-1][1]
+    units = [line for line in text.splitlines() if line.startswith(("| 512 px, 2π", "| 100 px, π/4"))]
+    assert len(units) == 2
+    assert "the largest absolute difference is 0." in text
