@@ -219,10 +219,7 @@ def _tasks(tasks: Node, builtin: str | None) -> dict[str, Any]:
         _check_units(tasks, name)
         tasks.done()
         return {"task_family": name, "task_count": None, "task_scales": (None, None)}
-    try:
-        plugins.check_name(name, "tasks.family")
-    except plugins.PluginError as err:
-        raise ProtocolError(str(err)) from None
+    _plugin(name, "tasks.family")
     out = {"task_family": name, "task_count": tasks["count"].integer(1, 1_000_000),
            "task_scales": tuple(tasks[key].finite(0.0) if key in tasks else None for key in ("position_scale", "angle_scale"))}
     tasks.done()
@@ -266,13 +263,18 @@ def _head(head: Node) -> dict[str, Any]:
     return out
 
 
+def _plugin(name: str, field: str) -> str:
+    """A well-formed ``module:object`` name (nothing is imported here), or a ProtocolError naming ``field``."""
+    try:
+        return plugins.check_name(name, field)
+    except plugins.PluginError as err:
+        raise ProtocolError(str(err)) from None
+
+
 def _environment(env: Node) -> dict[str, Any]:
     environment = env["name"].string()
     if plugins.is_plugin(environment):
-        try:
-            plugins.check_name(environment, "environment.name")
-        except plugins.PluginError as err:
-            raise ProtocolError(str(err)) from None
+        _plugin(environment, "environment.name")
         backend = env.get("backend", "default").string()
     else:
         environment = env["name"].string(tuple(ENVIRONMENTS))
@@ -344,10 +346,7 @@ def _model(r: Node) -> Model:
     r.object()
     architecture = r["architecture"].string()
     if plugins.is_plugin(architecture):
-        try:
-            plugins.check_name(architecture, "models.architecture")
-        except plugins.PluginError as err:
-            raise ProtocolError(str(err)) from None
+        _plugin(architecture, "models.architecture")
         heads = r["heads"].integer(1, 64) if "heads" in r else None
     else:
         architecture = r["architecture"].string(("residual-mlp", "token-transformer"))
