@@ -55,3 +55,15 @@ def test_ablation_table_on_a_tiny_run(tmp_path: Path, capsys: pytest.CaptureFixt
     units = [line for line in text.splitlines() if line.startswith(("| 512 px, 2π", "| 100 px, π/4"))]
     assert len(units) == 2
     assert "the largest absolute difference is 0." in text
+
+
+def test_random_candidate_regret_per_bank(tmp_path: Path) -> None:
+    import subprocess
+
+    developed = run(TINY, tmp_path / "run", quiet=True, until="develop")
+    done = subprocess.run([sys.executable, str(ROOT / "studies" / "random_regret.py"), str(developed)],
+                          check=False, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    first, bank = done.stdout.splitlines()[:2]
+    assert first == "pusht-tiny: pusht-39, positions in units of 512 px, angles in units of 6.28319 rad"
+    assert bank.split()[:2] == ["pusht", "72"] and 0 < float(bank.split("regret")[1].split()[0]) < 1
