@@ -9,7 +9,7 @@ import pytest
 from wmaudit.protocol import ProtocolError, load_protocol
 
 AUDIT = Path(__file__).resolve().parents[1] / "audit"
-SHIPPED = ["pusht-demo.toml", "pusht-v106.toml", "pusht-v107.toml", "pybullet-v104e.toml"]
+SHIPPED = ["pusht-demo.toml", "pusht-v106.toml", "pusht-v107.toml", "pybullet-v104e.toml", "pybullet-v104e-cpu.toml"]
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -61,8 +61,17 @@ def test_bad_protocols_name_file_and_key(tmp_path, case, change, words):
 
 def test_protocol_check_cli(tmp_path):
     ok = subprocess.run([sys.executable, "-m", "wmaudit.cli", "protocol", "check", *(AUDIT / n for n in SHIPPED)], capture_output=True, text=True)
-    assert ok.returncode == 0 and ok.stdout.count("\nok  ") == 3
+    assert ok.returncode == 0 and sum(line.startswith("ok  ") for line in ok.stdout.splitlines()) == len(SHIPPED)
     bad = tmp_path / "bad.toml"
     bad.write_text("[protocol]\n")
     run = subprocess.run([sys.executable, "-m", "wmaudit.cli", "protocol", "check", str(bad)], capture_output=True, text=True)
     assert run.returncode == 2 and run.stderr.count("\n") == 1 and str(bad) in run.stderr
+
+
+def test_the_cpu_variant_of_v104e_changes_only_its_declared_training_budget():
+    import tomllib
+
+    full, cpu = (tomllib.loads((AUDIT / f"{name}.toml").read_text()) for name in ("pybullet-v104e", "pybullet-v104e-cpu"))
+    for table, key in (("protocol", "id"), ("protocol", "description"), ("models", "epochs"), ("router", "max_iter")):
+        assert full[table].pop(key) != cpu[table].pop(key)
+    assert full == cpu
