@@ -8,9 +8,10 @@ Steps: bank generation per regime (one worker: sampling, five candidate rollouts
 restored state, and the duplicate replay), rendering (six frames a state, TinyRenderer),
 encoding (EfficientNet-Lite0 at the protocol's input size, at several batch sizes), one training
 epoch of each Transformer (rows/s at the protocol's batch size, on inputs of the protocol's
-shapes), one router epoch on a sample of router rows, and one call of every latency-ledger
-component. The reference for each projected total is the protocol's own count; the ratio column
-says how many times the measured step fits in 60 minutes.
+shapes), and one router epoch on router rows of the protocol's count and width. The latency
+ledger is not profiled: it is a fixed 7,200 timed calls per component whatever the bank size
+(its time is in the run log). The reference for each projected total is the protocol's own
+count; the ratio column says how many times the measured step fits in 60 minutes.
 """
 
 from __future__ import annotations
@@ -106,6 +107,8 @@ def main() -> None:
     parser.add_argument("--protocol", default="audit/pybullet-v104e.toml")
     parser.add_argument("--states", type=int, default=24, help="states per regime in the bank sample")
     parser.add_argument("--rows", type=int, default=4096, help="training rows in the one-epoch sample")
+    parser.add_argument("--router-rows", type=int, default=None,
+                        help="router rows in the one-epoch sample (default: the protocol's count)")
     args = parser.parse_args()
 
     import torch
@@ -139,7 +142,7 @@ def main() -> None:
         epochs = protocol.training["epochs"]
         rows.append((f"train {capacity} (1 epoch sample)", f"{1 / seconds:,.0f} rows/s",
                      seconds * dev_rows * epochs * seeds, 0.0))
-    router = _router(protocol, min(router_rows, 50_000))
+    router = _router(protocol, args.router_rows or router_rows)
     rows.append(("router (1 epoch sample)", f"{1 / router:,.0f} rows/s",
                  router * router_rows * protocol.router_max_iter * seeds * len(protocol.score_routers), 0.0))
 

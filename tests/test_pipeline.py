@@ -353,6 +353,35 @@ def test_demo_runs_the_packaged_protocol_and_verifies_its_release(tmp_path: Path
     assert core.ok and [(c.name, c.recomputed) for c in core.checks] == [(c.name, c.recomputed) for c in reference.checks]
     packaged = Path(wmaudit.__file__).parent / "protocols" / "pusht-demo.toml"
     assert (out / "protocol.toml").read_bytes() == packaged.read_bytes()
+    missing = readme_transcript_misses(README_DEMO, (out / "run.log").read_text() + printed, out)
+    assert not missing, "README demo transcript lines the demo did not print:\n" + "\n".join(missing)
+
+
+README_DEMO = "$ wmaudit demo"
+#: Lines whose numbers are measured (latency, and what depends on it: priced costs, seal digest,
+#: wall time) are matched with every number as a wildcard; the rest must appear exactly.
+MEASURED = ("latency:", "infer:", "seal:", "wmaudit: pusht-demo.toml finished")
+
+
+def readme_transcript_misses(marker: str, output: str, out: Path) -> list[str]:
+    """README transcript lines (after ``marker``, to the end of its code block) that ``output``
+    lacks; timestamps are ignored, a trailing ``…`` matches any rest of the line."""
+    import re
+
+    block = (Path(__file__).resolve().parent.parent / "README.md").read_text().split(marker, 1)[1].split("```", 1)[0]
+    printed = [re.sub(r"^\S+ \[ *[0-9.]+s\] ", "", line).replace(str(out), "wmaudit-demo") for line in output.splitlines()]
+    printed = [re.sub(r"^\[ *[0-9.]+s\] ", "", line) for line in printed]
+    missing = []
+    for line in block.splitlines()[1:]:
+        text = re.sub(r"^\[ *[0-9.]+s\] ", "", line.rstrip())
+        if not text:
+            continue
+        pattern = re.escape(text.removesuffix("…"))
+        if text.lstrip().startswith(MEASURED):
+            pattern = re.sub(r"(\\[-+])?\d[\d,]*(\\\.\d+)?", r"[-+]?[\\d,]+(?:\\.\\d+)?", pattern)
+        if not any(re.fullmatch(pattern + (".*" if text.endswith("…") else ""), p) for p in printed):
+            missing.append(line)
+    return missing
 
 
 def test_dinov2_encoder_from_a_local_weights_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -31,8 +31,9 @@ MAX_FILE_BYTES = 8 * 2**30
 MAX_ENTRIES = 10_000
 #: Resampled indices (plus matched-count draws × rows) ``verify`` may spend on one release, over
 #: all its comparisons, robustness rows, break-even prices, sensitivity points and benchmark:
-#: about 20 s (state-clustered) to 90 s (crossed) on this project's 2-core machine.
-MAX_RESAMPLED_INDICES = 2 * 10**10
+#: at most about 1 min (state-clustered) to 4 min (crossed) on this project's 2-core machine; the
+#: largest shipped protocol's release (V104E, 3.2e10) needs 26 s (docs/release-format.md).
+MAX_RESAMPLED_INDICES = 5 * 10**10
 KEY_COLUMNS = ("bank", "checkpoint", "state", "task")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,127}$")
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
