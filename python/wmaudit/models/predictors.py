@@ -395,6 +395,34 @@ def _mse(module: nn.Module, data: tuple[torch.Tensor, torch.Tensor, torch.Tensor
     return float(total.item()) / z_next.numel()
 
 
+def _check_budget(epochs: int, batch_size: int, patience: int, lr: float, weight_decay: float) -> None:
+    _positive_int("epochs", epochs)
+    _positive_int("batch_size", batch_size)
+    if isinstance(patience, bool) or not isinstance(patience, int) or patience < 0:
+        raise ValueError(f"patience: must be a non-negative integer, got {patience!r}")
+    if not (math.isfinite(lr) and lr > 0):
+        raise ValueError(f"lr: must be a positive finite number, got {lr!r}")
+    if not (math.isfinite(weight_decay) and weight_decay >= 0):
+        raise ValueError(f"weight_decay: must be a non-negative finite number, got {weight_decay!r}")
+
+
+def _train_epoch(module: nn.Module, optimizer: torch.optim.Optimizer, tensors: tuple[Any, ...],
+                 order: torch.Tensor, batch_size: int) -> float:
+    """One pass over the training rows in ``order``; the batch-size-weighted mean minibatch MSE."""
+    z, a, z_next, context = tensors
+    module.train()
+    running = torch.zeros((), dtype=torch.float64, device=z.device)
+    for start in range(0, order.numel(), batch_size):
+        idx = order[start : start + batch_size]
+        pred = module(z[idx], a[idx], None if context is None else context[idx])
+        loss = nn.functional.mse_loss(pred, z_next[idx])
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        running += loss.detach().double() * idx.numel()
+    return float(running.item()) / order.numel()
+
+
 def train_predictor(
     spec: PredictorSpec,
     train: PredictorData,
@@ -423,14 +451,7 @@ def train_predictor(
     each epoch (1-based). ``device`` defaults to CUDA when available.
     """
     init_seed, shuffle_seed = _seeds(seed)
-    _positive_int("epochs", epochs)
-    _positive_int("batch_size", batch_size)
-    if isinstance(patience, bool) or not isinstance(patience, int) or patience < 0:
-        raise ValueError(f"patience: must be a non-negative integer, got {patience!r}")
-    if not (math.isfinite(lr) and lr > 0):
-        raise ValueError(f"lr: must be a positive finite number, got {lr!r}")
-    if not (math.isfinite(weight_decay) and weight_decay >= 0):
-        raise ValueError(f"weight_decay: must be a non-negative finite number, got {weight_decay!r}")
+    _check_budget(epochs, batch_size, patience, lr, weight_decay)
     train.check("train", spec)
     validation.check("validation", spec)
     dev = torch.device(device if device is not None else default_device())
@@ -442,7 +463,6 @@ def train_predictor(
     optimizer = torch.optim.AdamW(module.parameters(), lr=lr, weight_decay=weight_decay)
     shuffle = torch.Generator(device="cpu").manual_seed(shuffle_seed)
     train_t, validation_t = _tensors(train, dev), _tensors(validation, dev)
-    z, a, z_next, context = train_t
     n = len(train)
 
     train_history: list[float] = []
@@ -451,18 +471,8 @@ def train_predictor(
     best_epoch = 0
     with deterministic(dev):
         for epoch in range(1, epochs + 1):
-            module.train()
             order = torch.randperm(n, generator=shuffle).to(dev)
-            running = torch.zeros((), dtype=torch.float64, device=dev)
-            for start in range(0, n, batch_size):
-                idx = order[start : start + batch_size]
-                pred = module(z[idx], a[idx], None if context is None else context[idx])
-                loss = nn.functional.mse_loss(pred, z_next[idx])
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                running += loss.detach().double() * idx.numel()
-            train_history.append(float(running.item()) / n)
+            train_history.append(_train_epoch(module, optimizer, train_t, order, batch_size))
             module.eval()
             with torch.inference_mode():
                 validation_history.append(_mse(module, validation_t, 4096))
