@@ -63,6 +63,7 @@ from wmaudit.pipeline import data
 from wmaudit.pipeline.develop import CAPACITIES, _transitions, predictor_spec
 from wmaudit.pipeline.evaluate import Latents, ModelView, calibrator_inputs, latents, model_view, predicted_latents
 from wmaudit.pipeline.log import Log
+from wmaudit.pipeline.quality import r_squared, random_candidate_regret
 from wmaudit.protocol import Protocol, load_protocol
 from wmaudit.tasks import pusht39
 from wmaudit.tasks.family import TaskFamily
@@ -248,15 +249,6 @@ def fit_calibrator(adapter: Adapter, predictors: list[Any], lat: list[Latents], 
 
 # --- measurement ----------------------------------------------------------------------------------
 
-def random_regret(realized: F64) -> float:
-    """Exact expectation over a uniformly random candidate of loss minus the oracle minimum."""
-    return float((realized.mean(axis=-2) - realized.min(axis=-2)).mean())
-
-
-def r_squared(pred: F64, true: F64) -> float:
-    return float(1.0 - np.sum((pred - true) ** 2) / np.sum((true - true.mean()) ** 2))
-
-
 def decoded_r2(adapter: Adapter, views: list[ModelView], banks: list[data.BankArrays]) -> dict[str, float]:
     """R² of the decoded prediction against the realized outcome: block dx, dy, sin/cos of the turn."""
     parts: dict[str, list[F64]] = {k: [] for k in ("dx", "dy", "sin", "cos", "tdx", "tdy", "tsin", "tcos")}
@@ -267,7 +259,7 @@ def decoded_r2(adapter: Adapter, views: list[ModelView], banks: list[data.BankAr
             for key, value in (("dx", outcome[..., 0] - base[..., 2]), ("dy", outcome[..., 1] - base[..., 3]),
                                ("sin", np.sin(turn)), ("cos", np.cos(turn))):
                 parts[prefix + key].append(value.ravel())
-    return {k: r_squared(np.concatenate(parts[k]), np.concatenate(parts["t" + k])) for k in ("dx", "dy", "sin", "cos")}
+    return {k: r_squared(np.concatenate(parts["t" + k]), np.concatenate(parts[k])) for k in ("dx", "dy", "sin", "cos")}
 
 
 @dataclass
@@ -349,7 +341,7 @@ def run_study(args: argparse.Namespace) -> tuple[list[Row], dict[str, Any]]:
     realized = {name: [a.family.losses(b.outcomes, b.base) for b in banks] for name, a in units.items()}
     ctx = {"protocol": protocol, "banks": banks, "units": units, "realized": realized,
            "lat": fit_latents(protocol, adapter, banks)}
-    ctx["random"] = {name: float(np.mean([random_regret(r[s.validation]) for r in rs])) for name, rs in realized.items()}
+    ctx["random"] = {name: float(np.mean([random_candidate_regret([r[s.validation]]) for r in rs])) for name, rs in realized.items()}
     say(f"splits: {', '.join(f'{k} {v.start}-{v.stop}' for k, v in vars(s).items())}; "
         f"random regret on validation: {ctx['random']}")
     fixed, cap = args.fixed_epochs, args.epochs_cap

@@ -18,6 +18,7 @@ import numpy as np
 from wmaudit.adapters import adapter
 from wmaudit.banks import read_shard
 from wmaudit.pipeline.data import _matrix, bank_names
+from wmaudit.pipeline.quality import random_candidate_regret
 from wmaudit.protocol import load_protocol
 
 
@@ -36,7 +37,7 @@ def main() -> None:
             outcomes = _matrix(table["outcomes"]).reshape(base.shape[0], protocol.candidates, -1)
             losses.append(family.losses(outcomes, base))  # (states, candidates, tasks)
         loss = np.concatenate(losses)
-        random_regret = (loss.mean(axis=1) - loss.min(axis=1)).mean()
+        random_regret = random_candidate_regret([loss])
         print(f"  {name:20s} {loss.shape[0]:6,d} states  random-candidate regret {random_regret:.5f}  mean loss {loss.mean():.5f}")
 
 
