@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import wmaudit
+from wmaudit import _core
 from wmaudit.stats import reference as ref
 
 f32 = st.floats(-1e6, 1e6, width=32, allow_nan=False, allow_infinity=False)
@@ -73,10 +74,11 @@ def test_threshold_arrays_of_strings_are_accepted():
         wmaudit.replay_thresholds(scores, np.array([0.2, 0.5, 0.2]))
 
 
-@pytest.mark.parametrize("text", ["inf", "-inf", " 2.5 ", "1e-50", "-0.0"])
+@pytest.mark.parametrize("text", ["inf", "-inf", "+inf", "2.5", "+2.5", "2.", ".5", "1e-50", "-0.0", "1E+2"])
 def test_edge_texts_match_numpy(text):
     scores = np.array([-np.inf, -1.0, 0.0, 1.0, 3.0], dtype=np.float32)[1:4]
     np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, text), ref.replay_thresholds(scores, text))
+    np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, text), scores > np.float32(text))
 
 
 @given(
@@ -111,3 +113,181 @@ def test_threshold_selection_prefers_endpoints_on_ties_and_finds_the_gain():
     assert (flat.index, flat.threshold, flat.escalations) == (0, "inf", 0)
     with pytest.raises(ValueError, match="cost_default: has 4999 rows"):
         wmaudit.select_threshold(scores, escalated, default[1:])
+
+
+# ---- One threshold grammar in the core and the reference ---------------------------------------
+
+NOT_A_THRESHOLD = "is not a threshold (a decimal number or inf, optionally signed)"
+DIGITS = "0123456789"
+# Characters the grammar refuses next to ones it takes: "_", white space, the letters of nan and
+# infinity, other scripts' digits (float() takes all of these).
+ALPHABET = DIGITS + "+-.eE_ \tnaifty٣３"
+
+
+def bits(value):
+    return int(np.array([value], dtype=np.float32).view(np.uint32)[0])
+
+
+def parsed(parse, text):
+    """The float32 bits of ``parse(text)``, or its ValueError's message."""
+    try:
+        return bits(parse(text))
+    except ValueError as err:
+        return str(err)
+
+
+sign = st.sampled_from(["", "+", "-"])
+digit_runs = st.one_of(
+    st.text(DIGITS, min_size=1, max_size=30),
+    st.builds(lambda zeros, tail: "0" * zeros + tail, st.integers(0, 400), st.text(DIGITS, min_size=1, max_size=3)),
+    st.builds(lambda d, n: d * n, st.sampled_from("0159"), st.integers(300, 1500)),
+)
+mantissas = st.one_of(
+    digit_runs,
+    digit_runs.map(lambda d: d + "."),
+    st.builds(lambda a, b: f"{a}.{b}", digit_runs, digit_runs),
+    digit_runs.map(lambda d: "." + d),
+)
+exponent_digits = st.one_of(
+    st.integers(0, 400).map(str),
+    st.integers(0, 10**30).map(str),
+    st.text(DIGITS, min_size=20, max_size=60),
+)
+exponents = st.one_of(
+    st.just(""), st.builds(lambda e, s, d: e + s + d, st.sampled_from("eE"), sign, exponent_digits)
+)
+# float32 boundaries: the largest value, half an ulp above it (overflow), the subnormals.
+boundaries = st.sampled_from([
+    "3.4028234663852886e38", "3.4028235677973362e38", "3.4028235677973366e38", "3.40282357e38", "1e39",
+    "1.401298464324817e-45", "7.006492321624085e-46", "7.006492321624087e-46", "1.1754942e-38", "1e-46",
+])
+grammar_strings = st.one_of(
+    st.builds(lambda s, m, e: s + m + e, sign, mantissas, exponents),
+    sign.map(lambda s: s + "inf"),
+    st.builds(lambda s, b: s + b, sign, boundaries),
+    st.floats(width=32, allow_nan=False).map(lambda v: repr(float(v))),
+)
+
+
+@st.composite
+def near_misses(draw):
+    """A grammar string with one character of ALPHABET inserted, replaced or removed."""
+    text = draw(grammar_strings)
+    at = draw(st.integers(0, len(text)))
+    edit = draw(st.sampled_from(["insert", "replace", "remove"]))
+    char = draw(st.sampled_from(ALPHABET))
+    if edit == "insert":
+        return text[:at] + char + text[at:]
+    if edit == "replace":
+        return text[:at] + char + text[at + 1:]
+    return text[:at] + text[at + 1:]
+
+
+@given(text=st.one_of(st.text(ALPHABET, max_size=12), grammar_strings, near_misses()))
+def test_core_and_reference_parse_alike(text):
+    core, reference = parsed(_core.parse_threshold, text), parsed(ref.parse_threshold, text)
+    assert core == reference
+    if ref.THRESHOLD.fullmatch(text) is None:
+        assert core == f"threshold: {ascii(text)} {NOT_A_THRESHOLD}"
+        return
+    with np.errstate(over="ignore"):
+        numpy = np.float32(text)
+    if isinstance(core, str):
+        assert "overflows float32" in core and np.isinf(numpy) and text.lstrip("+-") != "inf"
+    else:
+        assert core == bits(numpy)
+
+
+@given(
+    data=st.data(),
+    scores=arrays(np.float32, st.integers(0, 40), elements=f32 | st.sampled_from([0.0, 1.0, -1.0, float(np.finfo(np.float32).max)])),
+)
+def test_core_and_reference_replay_alike(data, scores):
+    text = data.draw(st.one_of(grammar_strings, near_misses()), label="shared")
+    texts = data.draw(st.lists(st.one_of(grammar_strings, near_misses()), min_size=scores.size, max_size=scores.size))
+    for thresholds in (text, texts):
+        try:
+            want = ref.replay_thresholds(scores, thresholds)
+        except ValueError as err:
+            with pytest.raises(ValueError) as got:
+                wmaudit.replay_thresholds(scores, thresholds)
+            assert str(got.value) == str(err)
+            continue
+        np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, thresholds), want)
+        assert wmaudit.replay_divergence(scores, thresholds).__dict__ == ref.replay_divergence(scores, thresholds)
+
+
+@pytest.mark.parametrize(
+    "text,want",
+    [
+        ("0." + "0" * 10**6 + "1e1000005", 1e4),  # Rust's own parser says 0.0
+        ("1" + "0" * 10**6 + "e-1000000", 1.0),  # ... and inf
+        ("0" * 10**6 + ".1" + "0" * 10**6, np.float32(0.1)),
+        ("1e" + "0" * 10**5 + "3", 1e3),
+        ("1." + "0" * 2000 + "1", 1.0),
+        ("1.000000059604644775390625" + "0" * 2000 + "1", 1.0),  # nearest float64 is float32's midpoint
+        ("-0e-" + "9" * 50, -0.0),
+        ("1e-" + "9" * 50, 0.0),
+    ],
+)
+def test_long_digit_strings_and_exponents(text, want):
+    assert parsed(_core.parse_threshold, text) == parsed(ref.parse_threshold, text) == bits(np.float32(text)) == bits(want)
+
+
+@pytest.mark.parametrize("text", ["1e" + "9" * 50, "-" + "9" * 400, "1" + "0" * 39])
+def test_float32_overflow_is_refused_alike(text):
+    sign = "-" if text.startswith("-") else ""
+    want = f"threshold: {ascii(text)} overflows float32 (write {sign}inf for an infinite threshold)"
+    assert parsed(_core.parse_threshold, text) == parsed(ref.parse_threshold, text) == want
+
+
+@pytest.mark.parametrize("text", [" 0.5", "0.5 ", "1_000", "١٢", "３", "nan", "-nan", "infinity", "Inf", "", ".", "e3", "1e"])
+def test_strings_float_accepts_are_refused_alike(text):
+    want = f"thresholds: {ascii(text)} {NOT_A_THRESHOLD}"
+    scores = np.zeros(3, dtype=np.float32)
+    for replay in (wmaudit.replay_thresholds, ref.replay_thresholds, wmaudit.replay_divergence, ref.replay_divergence):
+        with pytest.raises(ValueError) as err:
+            replay(scores, text)
+        assert str(err.value) == want
+    with pytest.raises(ValueError) as err:
+        wmaudit.replay_thresholds(scores, ["0.5", "inf", text])
+    assert str(err.value) == f"thresholds[2]: {ascii(text)} {NOT_A_THRESHOLD}"
+    with pytest.raises(ValueError, match=r"^thresholds\[2\]: "):
+        ref.replay_thresholds(scores, ["0.5", "inf", text])
+
+
+def test_refusals_are_one_line_and_quote_like_python():
+    assert parsed(_core.parse_threshold, "1_000") == f"threshold: '1_000' {NOT_A_THRESHOLD}"
+    for text in ["a\nb", "it's", "\x00\x7f", "é😀", "\\"]:
+        message = parsed(_core.parse_threshold, text)
+        assert message == parsed(ref.parse_threshold, text) == f"threshold: {ascii(text)} {NOT_A_THRESHOLD}"
+        assert "\n" not in message
+
+
+FLOAT32_CLASSES = {
+    "+0": 0x00000000, "-0": 0x80000000, "smallest subnormal": 0x00000001, "largest subnormal": 0x007FFFFF,
+    "smallest normal": 0x00800000, "one": 0x3F800000, "after one": 0x3F800001, "largest": 0x7F7FFFFF,
+    "-smallest subnormal": 0x80000001, "-largest": 0xFF7FFFFF, "+inf": 0x7F800000, "-inf": 0xFF800000,
+}
+
+
+def check_serialized(pattern):
+    value = np.array([pattern], dtype=np.uint32).view(np.float32)[0]
+    text = wmaudit.serialize_threshold(value)
+    assert ref.THRESHOLD.fullmatch(text), text
+    assert parsed(_core.parse_threshold, text) == parsed(ref.parse_threshold, text) == bits(np.float32(text)) == pattern
+
+
+@pytest.mark.parametrize("pattern", FLOAT32_CLASSES.values(), ids=FLOAT32_CLASSES.keys())
+def test_serialized_thresholds_are_grammar_strings_of_every_float32_class(pattern):
+    check_serialized(pattern)
+
+
+@given(pattern=st.integers(0, 2**32 - 1).filter(lambda p: (p & 0x7F800000) != 0x7F800000 or (p & 0x7FFFFF) == 0))
+def test_serialized_thresholds_are_grammar_strings(pattern):
+    check_serialized(pattern)
+
+
+def test_nan_is_not_serialized():
+    with pytest.raises(ValueError, match="cannot be NaN"):
+        wmaudit.serialize_threshold(np.float32("nan"))

@@ -3,6 +3,10 @@
 Every seeded function takes ``seed`` (recorded as given) and an optional ``pool``: the four mixed
 words of a NumPy ``SeedSequence`` (``SeedSequence.pool``), from which the generator starts instead
 of ``SeedSequence(seed)`` (how spawn keys reach the core).
+
+Errors: ValueError for bad input (the message names the argument), MemoryError when a count
+(``reps``, ``draws``, ``quantiles``, a size) asks for more memory than can be reserved (it names
+the count and the bytes), RuntimeError for an internal error.
 """
 
 from typing import Any
@@ -62,7 +66,8 @@ def matched_count_benchmark(
 ) -> dict[str, Any]: ...
 def replay_thresholds(scores: NDArray[np.float32], thresholds: str | list[str]) -> NDArray[np.bool_]: ...
 def replay_divergence(scores: NDArray[np.float32], thresholds: str | list[str]) -> dict[str, int]: ...
-def parse_threshold(text: str) -> float: ...
+def parse_threshold(text: str) -> float:
+    """``np.float32(text)`` as a float for a string of the threshold grammar (docs/release-format.md)."""
 def select_threshold(
     scores: NDArray[np.float32], cost_escalated: NDArray[np.float64], cost_default: NDArray[np.float64], quantiles: int
 ) -> dict[str, Any]: ...

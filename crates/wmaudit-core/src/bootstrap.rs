@@ -1,7 +1,7 @@
 //! The protocol's bootstrap schemes, each equal bit for bit to its NumPy reference
 //! (`wmaudit.stats.reference`): state-clustered, bank-stratified, and crossed seed × state.
 
-use crate::error::{require_finite, require_nonempty, InvalidInput, Result};
+use crate::error::{require_finite, require_nonempty, reserve, Error, InvalidInput, OutOfMemory, Result};
 use crate::quantile::{check_level, quantile_sorted};
 use crate::reduce::{mean, mean_columns, mean_gather, mean_gather_sequential, mean_rows};
 use crate::rng::{run_units, Generator, SeedSequence, Segment, RNG_IDENTITY};
@@ -83,8 +83,24 @@ pub struct BootstrapSummary {
     pub rng: &'static str,
 }
 
-fn summarize(scheme: Scheme, point: f64, replicates: Vec<f64>, levels: Levels) -> BootstrapSummary {
-    let mut sorted = replicates.clone();
+/// Room for the replicates and for their sorted copy, reserved before any is drawn.
+struct Buffers {
+    replicates: Vec<f64>,
+    sorted: Vec<f64>,
+}
+
+impl Buffers {
+    fn reserve(reps: usize) -> Result<Self, OutOfMemory> {
+        Ok(Self {
+            replicates: reserve("reps", reps, "the replicates")?,
+            sorted: reserve("reps", reps, "the sorted replicates")?,
+        })
+    }
+}
+
+fn summarize(scheme: Scheme, point: f64, buffers: Buffers, levels: Levels) -> BootstrapSummary {
+    let Buffers { replicates, mut sorted } = buffers;
+    sorted.extend_from_slice(&replicates);
     sorted.sort_unstable_by(f64::total_cmp);
     BootstrapSummary {
         scheme,
@@ -151,14 +167,20 @@ pub fn seed_state_effects(argument: &str, view: ArrayView) -> Result<(usize, usi
 }
 
 /// State-clustered bootstrap of the mean state effect.
-pub fn clustered(effects: ArrayView, reps: usize, seed: &SeedSequence, levels: Levels) -> Result<BootstrapSummary> {
+pub fn clustered(
+    effects: ArrayView,
+    reps: usize,
+    seed: &SeedSequence,
+    levels: Levels,
+) -> Result<BootstrapSummary, Error> {
     check_reps(reps)?;
     let state = state_effects("effects", effects)?;
+    let mut buffers = Buffers::reserve(reps)?;
     let n = state.len();
     let mut gen = Generator::from_seed_sequence(seed);
     let program = [Segment { n: n as u64, count: n }];
-    let replicates = run_units(&mut gen, &program, reps, || (), |_, idx| mean_gather(&state, idx));
-    Ok(summarize(Scheme::Clustered, mean(&state), replicates, levels))
+    run_units(&mut gen, &program, reps, &mut buffers.replicates, || (), |_, idx| mean_gather(&state, idx));
+    Ok(summarize(Scheme::Clustered, mean(&state), buffers, levels))
 }
 
 fn check_banks(banks: &[ArrayView]) -> Result<()> {
@@ -166,17 +188,24 @@ fn check_banks(banks: &[ArrayView]) -> Result<()> {
 }
 
 /// Bank-stratified bootstrap: states resampled within each bank, banks weighted equally.
-pub fn stratified(banks: &[ArrayView], reps: usize, seed: &SeedSequence, levels: Levels) -> Result<BootstrapSummary> {
+pub fn stratified(
+    banks: &[ArrayView],
+    reps: usize,
+    seed: &SeedSequence,
+    levels: Levels,
+) -> Result<BootstrapSummary, Error> {
     check_reps(reps)?;
     check_banks(banks)?;
     let states: Vec<Vec<f64>> =
         banks.iter().enumerate().map(|(b, v)| state_effects(&format!("banks[{b}]"), *v)).collect::<Result<_>>()?;
+    let mut buffers = Buffers::reserve(reps)?;
     let program: Vec<Segment> = states.iter().map(|s| Segment { n: s.len() as u64, count: s.len() }).collect();
     let mut gen = Generator::from_seed_sequence(seed);
-    let replicates = run_units(
+    run_units(
         &mut gen,
         &program,
         reps,
+        &mut buffers.replicates,
         || vec![0.0f64; states.len()],
         |bank_means, idx| {
             let mut at = 0;
@@ -188,12 +217,17 @@ pub fn stratified(banks: &[ArrayView], reps: usize, seed: &SeedSequence, levels:
         },
     );
     let point = mean(&states.iter().map(|s| mean(s)).collect::<Vec<_>>());
-    Ok(summarize(Scheme::Stratified, point, replicates, levels))
+    Ok(summarize(Scheme::Stratified, point, buffers, levels))
 }
 
 /// Crossed bootstrap: seed positions resampled once per replicate and shared by all banks; in
 /// each bank one state-index vector shared by all sampled seeds.
-pub fn crossed(banks: &[ArrayView], reps: usize, seed: &SeedSequence, levels: Levels) -> Result<BootstrapSummary> {
+pub fn crossed(
+    banks: &[ArrayView],
+    reps: usize,
+    seed: &SeedSequence,
+    levels: Levels,
+) -> Result<BootstrapSummary, Error> {
     check_reps(reps)?;
     check_banks(banks)?;
     let matrices: Vec<(usize, usize, Vec<f64>)> =
@@ -203,15 +237,18 @@ pub fn crossed(banks: &[ArrayView], reps: usize, seed: &SeedSequence, levels: Le
         return Err(InvalidInput::new(
             "banks",
             format!("every bank needs the same number of seeds: banks[0] has {seeds}, banks[{b}] has {}", m.0),
-        ));
+        )
+        .into());
     }
+    let mut buffers = Buffers::reserve(reps)?;
     let mut program = vec![Segment { n: seeds as u64, count: seeds }];
     program.extend(matrices.iter().map(|m| Segment { n: m.1 as u64, count: m.1 }));
     let mut gen = Generator::from_seed_sequence(seed);
-    let replicates = run_units(
+    run_units(
         &mut gen,
         &program,
         reps,
+        &mut buffers.replicates,
         || (vec![0.0f64; seeds], vec![0.0f64; matrices.len()]),
         |(row_means, bank_means), idx| {
             let (seed_idx, mut rest) = idx.split_at(seeds);
@@ -233,5 +270,5 @@ pub fn crossed(banks: &[ArrayView], reps: usize, seed: &SeedSequence, levels: Le
         },
     );
     let point = mean(&matrices.iter().map(|(_, s, d)| mean(&mean_rows(d, *s))).collect::<Vec<_>>());
-    Ok(summarize(Scheme::Crossed, point, replicates, levels))
+    Ok(summarize(Scheme::Crossed, point, buffers, levels))
 }

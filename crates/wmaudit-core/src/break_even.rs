@@ -9,7 +9,7 @@
 //! `wmaudit.stats.reference.break_even`.
 
 use crate::bootstrap::{self, ArrayView, BootstrapSummary, Levels, Scheme};
-use crate::error::{InvalidInput, Result};
+use crate::error::{reserve, Error, InvalidInput, Result};
 use crate::quantile::quantile_sorted;
 use crate::rng::SeedSequence;
 
@@ -33,14 +33,10 @@ fn run(
     reps: usize,
     seed: &SeedSequence,
     levels: Levels,
-) -> Result<BootstrapSummary> {
+) -> Result<BootstrapSummary, Error> {
     match scheme {
-        Scheme::Clustered => {
-            if banks.len() != 1 {
-                return Err(InvalidInput::new("banks", format!("the state-clustered scheme takes one bank, got {}", banks.len())));
-            }
-            bootstrap::clustered(banks[0], reps, seed, levels)
-        }
+        // One bank: `break_even` checks it before reserving anything.
+        Scheme::Clustered => bootstrap::clustered(banks[0], reps, seed, levels),
         Scheme::Stratified => bootstrap::stratified(banks, reps, seed, levels),
         Scheme::Crossed => bootstrap::crossed(banks, reps, seed, levels),
     }
@@ -55,34 +51,40 @@ pub fn break_even(
     reps: usize,
     seed: &SeedSequence,
     interval: (f64, f64),
-) -> Result<BreakEven> {
+) -> Result<BreakEven, Error> {
     if regret.len() != latency.len() {
         return Err(InvalidInput::new(
             "latency",
             format!("has {} banks, the regret differences have {}", latency.len(), regret.len()),
-        ));
+        )
+        .into());
     }
     for (b, (r, l)) in regret.iter().zip(latency).enumerate() {
         if r.shape != l.shape {
             return Err(InvalidInput::new(
                 "latency",
                 format!("banks[{b}] has shape {:?}, the regret differences {:?}", l.shape, r.shape),
-            ));
+            )
+            .into());
         }
     }
+    if scheme == Scheme::Clustered && regret.len() != 1 {
+        let problem = format!("the state-clustered scheme takes one bank, got {}", regret.len());
+        return Err(InvalidInput::new("banks", problem).into());
+    }
     let levels = Levels::new(interval, 0.05, 1)?;
+    // Each bootstrap reserves its own buffers before its work; these before either.
+    let mut roots = reserve("reps", reps, "the break-even roots")?;
+    let mut sorted = reserve("reps", reps, "the sorted break-even roots")?;
     let regret = run(scheme, regret, reps, seed, levels)?;
     let latency = run(scheme, latency, reps, seed, levels)?;
-    let roots: Vec<f64> = regret
-        .replicates
-        .iter()
-        .zip(&latency.replicates)
-        .map(|(&r, &l)| if l > 0.0 { -r / l } else { f64::NAN })
-        .collect();
+    roots.extend(
+        regret.replicates.iter().zip(&latency.replicates).map(|(&r, &l)| if l > 0.0 { -r / l } else { f64::NAN }),
+    );
     let defined = latency.replicates.iter().filter(|&&l| l > 0.0).count();
     let crossing = regret.replicates.iter().zip(&latency.replicates).filter(|(&r, &l)| l > 0.0 && r < 0.0).count();
     let interval = (defined == reps).then(|| {
-        let mut sorted = roots.clone();
+        sorted.extend_from_slice(&roots);
         sorted.sort_unstable_by(f64::total_cmp);
         (quantile_sorted(&sorted, levels.low), quantile_sorted(&sorted, levels.high))
     });

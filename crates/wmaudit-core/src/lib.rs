@@ -16,4 +16,4 @@ pub mod rng;
 pub mod selection;
 pub mod threshold;
 
-pub use error::{InvalidInput, Result};
+pub use error::{Error, InvalidInput, OutOfMemory, Result};

@@ -11,7 +11,7 @@ use std::sync::Mutex;
 
 use rayon::prelude::*;
 
-use crate::error::{require_finite, require_nonempty, InvalidInput, Result};
+use crate::error::{require_finite, require_nonempty, reserve, Error, InvalidInput, OutOfMemory, Result};
 use crate::reduce::{mean, mean_select};
 use crate::rng::{uses_tail_shuffle, Generator, SeedSequence, RNG_IDENTITY};
 
@@ -38,13 +38,14 @@ impl SeedRows<'_> {
     }
 
     /// The bounded draws the sampler consumes, in order; the ones that decide the chosen
-    /// set are appended to `out`.
+    /// set are appended to `out`, which needs room for `draws_consumed` more.
     fn record_draws(&self, gen: &mut Generator, out: &mut Vec<u32>) {
         let n = self.rows();
         let size = self.count;
         let at = out.len();
-        out.resize(at + self.draws_recorded(), 0);
-        let recorded = &mut out[at..];
+        let kept = at + self.draws_recorded();
+        out.resize(at + self.draws_consumed(), 0);
+        let (recorded, discarded) = out[at..].split_at_mut(kept - at);
         if self.tail_shuffle {
             // Swap targets for positions n-1 down to first, each from [0, i].
             gen.lemire_batch(recorded, |k| (n - k) as u64);
@@ -53,9 +54,19 @@ impl SeedRows<'_> {
             let skip = usize::from(n == size && size > 0);
             gen.lemire_batch(&mut recorded[skip..], |k| (n - size + skip + k + 1) as u64);
             // The final shuffle reorders the sample without changing the chosen set, but
-            // its draws (positions size-1 down to 1) still advance the stream.
-            let mut discarded = vec![0u32; size.saturating_sub(1)];
-            gen.lemire_batch(&mut discarded, |k| (size - k) as u64);
+            // its draws (positions size-1 down to 1) still advance the stream; they are
+            // drawn past the recorded ones and cut off.
+            gen.lemire_batch(discarded, |k| (size - k) as u64);
+        }
+        out.truncate(kept);
+    }
+
+    /// The draws recorded, plus those of Floyd's final shuffle.
+    fn draws_consumed(&self) -> usize {
+        if self.tail_shuffle {
+            self.draws_recorded()
+        } else {
+            self.count + self.count.saturating_sub(1)
         }
     }
 
@@ -82,9 +93,16 @@ struct Scratch {
 }
 
 impl Scratch {
-    fn new(seeds: &[SeedRows]) -> Self {
+    fn new(seeds: &[SeedRows]) -> Result<Self, OutOfMemory> {
         let widest = seeds.iter().map(SeedRows::rows).max().unwrap_or(0);
-        Self { perm: vec![0; widest], epoch: 0, seen: Default::default(), escalate: vec![0; widest] }
+        let floyd = seeds.iter().filter(|s| !s.tail_shuffle).map(|s| s.count).max().unwrap_or(0);
+        let mut perm = reserve("cost_medium", widest, "a worker's permutation")?;
+        perm.resize(widest, 0);
+        let mut escalate = reserve("cost_medium", widest, "a worker's escalation mask")?;
+        escalate.resize(widest, 0);
+        let mut seen = std::collections::HashSet::new();
+        seen.try_reserve(floyd).map_err(|_| OutOfMemory::of::<u32>("counts", floyd, "a worker's sampled rows"))?;
+        Ok(Self { perm, epoch: 0, seen, escalate })
     }
 
     fn next_epoch(&mut self) {
@@ -191,7 +209,7 @@ pub fn matched_count(
     candidate_cost: f64,
     draws: usize,
     seed: &SeedSequence,
-) -> Result<MatchedCountResult> {
+) -> Result<MatchedCountResult, Error> {
     require_nonempty("cost_medium", cost_medium.len())?;
     if cost_full.len() != cost_medium.len() || counts.len() != cost_medium.len() {
         return Err(InvalidInput::new(
@@ -202,13 +220,14 @@ pub fn matched_count(
                 cost_full.len(),
                 counts.len()
             ),
-        ));
+        )
+        .into());
     }
     if draws < 1 {
-        return Err(InvalidInput::new("draws", "must be at least 1"));
+        return Err(InvalidInput::new("draws", "must be at least 1").into());
     }
     if !candidate_cost.is_finite() {
-        return Err(InvalidInput::new("candidate_cost", format!("must be finite, got {candidate_cost}")));
+        return Err(InvalidInput::new("candidate_cost", format!("must be finite, got {candidate_cost}")).into());
     }
     let mut seeds = Vec::with_capacity(counts.len());
     for (r, ((&medium, &full), &count)) in cost_medium.iter().zip(cost_full).zip(counts).enumerate() {
@@ -219,16 +238,18 @@ pub fn matched_count(
             return Err(InvalidInput::new(
                 format!("cost_full[{r}]"),
                 format!("has {} rows but cost_medium[{r}] has {}", full.len(), medium.len()),
-            ));
+            )
+            .into());
         }
         if medium.len() > u32::MAX as usize {
-            return Err(InvalidInput::new(format!("cost_medium[{r}]"), "has more than 2^32 - 1 rows"));
+            return Err(InvalidInput::new(format!("cost_medium[{r}]"), "has more than 2^32 - 1 rows").into());
         }
         if count > medium.len() as u64 {
             return Err(InvalidInput::new(
                 format!("counts[{r}]"),
                 format!("{count} exceeds the {} rows of seed {r}", medium.len()),
-            ));
+            )
+            .into());
         }
         seeds.push(SeedRows {
             medium,
@@ -239,45 +260,55 @@ pub fn matched_count(
     }
 
     let per_draw: usize = seeds.iter().map(SeedRows::draws_recorded).sum();
-    let mut gen = Generator::from_seed_sequence(seed);
-    let mut draw_costs = Vec::with_capacity(draws);
-    let mut next: Option<Vec<u32>> = None;
-    let record_chunk = |gen: &mut Generator, chunk: usize| {
-        let mut recorded = Vec::with_capacity(chunk * per_draw);
+    let longest_chunk = DRAWS_PER_CHUNK.min(draws);
+    // Every buffer of the run, reserved before the first draw: the costs, two chunks of
+    // recorded draws (the one priced, the one recorded meanwhile), and one scratch per part.
+    let mut draw_costs = reserve("draws", draws, "the draw costs")?;
+    let chunk_room = (longest_chunk * per_draw)
+        .saturating_add(seeds.iter().map(|s| s.draws_consumed() - s.draws_recorded()).max().unwrap_or(0));
+    let mut recorded = reserve::<u32>("counts", chunk_room, "a chunk of recorded draws")?;
+    let mut upcoming = reserve::<u32>("counts", chunk_room, "a chunk of recorded draws")?;
+    // More parts than threads, so work stealing evens out the thread that also records.
+    let scratches: Vec<Mutex<Scratch>> = (0..(4 * rayon::current_num_threads().max(1)).min(longest_chunk))
+        .map(|_| Scratch::new(&seeds).map(Mutex::new))
+        .collect::<Result<_, _>>()?;
+    let record_chunk = |gen: &mut Generator, chunk: usize, out: &mut Vec<u32>| {
+        out.clear();
         for _ in 0..chunk {
             for rows in &seeds {
-                rows.record_draws(gen, &mut recorded);
+                rows.record_draws(gen, out);
             }
         }
-        recorded
     };
-    // One scratch per thread, built once: each holds copies of every seed's cost vectors.
-    // More parts than threads, so work stealing evens out the thread that also records.
-    let scratches: Vec<Mutex<Option<Scratch>>> =
-        (0..4 * rayon::current_num_threads().max(1)).map(|_| Mutex::new(None)).collect();
+    let mut gen = Generator::from_seed_sequence(seed);
+    record_chunk(&mut gen, longest_chunk, &mut recorded);
     let mut done = 0;
     while done < draws {
         let chunk = DRAWS_PER_CHUNK.min(draws - done);
-        let recorded = next.take().unwrap_or_else(|| record_chunk(&mut gen, chunk));
         let following = (draws - done - chunk).min(DRAWS_PER_CHUNK);
         // Record the next chunk's draws while the pool prices this one.
-        let (costs, upcoming) = rayon::join(
+        let (costs, ()) = rayon::join(
             || {
                 let parts = scratches.len().min(chunk);
                 (0..parts)
                     .into_par_iter()
                     .map(|p| {
-                        let mut slot = scratches[p].lock().unwrap();
-                        let scratch = slot.get_or_insert_with(|| Scratch::new(&seeds));
-                        price_draws(scratch, &seeds, &recorded, per_draw, p * chunk / parts..(p + 1) * chunk / parts)
+                        let mut scratch = scratches[p].lock().unwrap();
+                        price_draws(
+                            &mut scratch,
+                            &seeds,
+                            &recorded,
+                            per_draw,
+                            p * chunk / parts..(p + 1) * chunk / parts,
+                        )
                     })
                     .collect::<Vec<_>>()
                     .concat()
             },
-            || (following > 0).then(|| record_chunk(&mut gen, following)),
+            || record_chunk(&mut gen, following, &mut upcoming),
         );
         draw_costs.extend(costs);
-        next = upcoming;
+        std::mem::swap(&mut recorded, &mut upcoming);
         done += chunk;
     }
     let at_or_below = draw_costs.iter().filter(|&&c| c <= candidate_cost).count();
@@ -310,10 +341,10 @@ mod tests {
             let mut gen = Generator::from_seed(9);
             let mut draws = Vec::new();
             rows.record_draws(&mut gen, &mut draws);
-            let mut fresh = Scratch::new(std::slice::from_ref(&rows));
+            let mut fresh = Scratch::new(std::slice::from_ref(&rows)).unwrap();
             let want = mask_after(&mut fresh, &rows, &draws);
             assert_eq!(want.iter().filter(|&&m| m == FULL).count(), count);
-            let mut wrapping = Scratch::new(std::slice::from_ref(&rows));
+            let mut wrapping = Scratch::new(std::slice::from_ref(&rows)).unwrap();
             wrapping.epoch = u32::MAX - 1;
             for _ in 0..3 {
                 assert_eq!(mask_after(&mut wrapping, &rows, &draws), want);

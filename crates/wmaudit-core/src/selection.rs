@@ -6,7 +6,7 @@
 //! where `score > threshold` (float32, strict) and the default cost elsewhere; the first
 //! candidate with the lowest cost wins (NumPy's `argmin` convention).
 
-use crate::error::{require_finite, require_nonempty, InvalidInput, Result};
+use crate::error::{require_finite, require_nonempty, reserve, Error, InvalidInput, Result};
 use crate::quantile::quantile_sorted;
 use crate::reduce::mean_select;
 
@@ -19,39 +19,48 @@ pub struct Selection {
     pub escalations: Vec<usize>,
 }
 
-/// `np.linspace(0, 1, k)`: `i * (1 / (k - 1))` with the last level exactly 1.
-fn linspace_levels(k: usize) -> Vec<f64> {
-    match k {
-        0 => vec![],
-        1 => vec![0.0],
-        _ => {
-            let step = 1.0 / (k - 1) as f64;
-            let mut levels: Vec<f64> = (0..k).map(|i| i as f64 * step + 0.0).collect();
-            levels[k - 1] = 1.0;
-            levels
-        }
+/// Level `i` of `np.linspace(0, 1, k)`: `i * (1 / (k - 1))`, the last exactly 1.
+fn linspace_level(i: usize, k: usize) -> f64 {
+    if k == 1 {
+        0.0
+    } else if i == k - 1 {
+        1.0
+    } else {
+        i as f64 * (1.0 / (k - 1) as f64) + 0.0
     }
 }
 
-pub fn select_threshold(scores: &[f32], escalated: &[f64], default: &[f64], quantiles: usize) -> Result<Selection> {
+pub fn select_threshold(
+    scores: &[f32],
+    escalated: &[f64],
+    default: &[f64],
+    quantiles: usize,
+) -> Result<Selection, Error> {
     require_nonempty("scores", scores.len())?;
     if let Some(i) = scores.iter().position(|s| !s.is_finite()) {
-        return Err(InvalidInput::new("scores", format!("contains a non-finite value ({}) at index {i}", scores[i])));
+        let problem = format!("contains a non-finite value ({}) at index {i}", scores[i]);
+        return Err(InvalidInput::new("scores", problem).into());
     }
     for (name, costs) in [("cost_escalated", escalated), ("cost_default", default)] {
         if costs.len() != scores.len() {
-            return Err(InvalidInput::new(name, format!("has {} rows but scores has {}", costs.len(), scores.len())));
+            let problem = format!("has {} rows but scores has {}", costs.len(), scores.len());
+            return Err(InvalidInput::new(name, problem).into());
         }
         require_finite(name, costs)?;
     }
-    let mut sorted: Vec<f64> = scores.iter().map(|&s| f64::from(s)).collect();
-    sorted.sort_unstable_by(f64::total_cmp);
-    let mut candidates = vec![f32::INFINITY, f32::NEG_INFINITY];
-    candidates.extend(linspace_levels(quantiles).into_iter().map(|q| quantile_sorted(&sorted, q) as f32));
+    let rows = scores.len();
+    let candidate_count = quantiles.saturating_add(2);
+    let mut sorted = reserve("scores", rows, "the sorted scores")?;
+    let mut mask = reserve("scores", rows, "the escalation mask")?;
+    let mut candidates = reserve("quantiles", candidate_count, "the candidate thresholds")?;
+    let mut costs = reserve("quantiles", candidate_count, "the candidates' costs")?;
+    let mut escalations = reserve("quantiles", candidate_count, "the candidates' escalations")?;
 
-    let mut mask = vec![0u8; scores.len()];
-    let mut costs = Vec::with_capacity(candidates.len());
-    let mut escalations = Vec::with_capacity(candidates.len());
+    sorted.extend(scores.iter().map(|&s| f64::from(s)));
+    sorted.sort_unstable_by(f64::total_cmp);
+    candidates.extend([f32::INFINITY, f32::NEG_INFINITY]);
+    candidates.extend((0..quantiles).map(|i| quantile_sorted(&sorted, linspace_level(i, quantiles)) as f32));
+    mask.resize(rows, 0u8);
     for &threshold in &candidates {
         let mut count = 0;
         for (m, &s) in mask.iter_mut().zip(scores) {

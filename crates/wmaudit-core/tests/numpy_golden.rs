@@ -59,8 +59,8 @@ fn choice_without_replacement_floyd_then_tail_shuffle() {
     ];
     for (seed, (a, b)) in SEEDS.iter().zip(want) {
         let mut g = Generator::from_seed(*seed);
-        assert_eq!(g.choice_without_replacement(62_400, 5), a, "seed {seed}");
-        assert_eq!(g.choice_without_replacement(20_000, 1000)[..4], b, "seed {seed}");
+        assert_eq!(g.choice_without_replacement(62_400, 5).unwrap(), a, "seed {seed}");
+        assert_eq!(g.choice_without_replacement(20_000, 1000).unwrap()[..4], b, "seed {seed}");
     }
 }
 

@@ -1,25 +1,38 @@
 //! `wmaudit._core`: converts Python/NumPy arguments, releases the GIL, calls wmaudit-core and
-//! maps its errors to Python exceptions. No numerics live here.
+//! maps its errors to Python exceptions (bad input: ValueError; a buffer the allocator
+//! refused: MemoryError; a panic: RuntimeError). No numerics live here.
 
 use std::borrow::Cow;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use wmaudit_core::bootstrap::{self, ArrayView, BootstrapSummary, Levels};
+use wmaudit_core::error::reserve;
 use wmaudit_core::threshold::{self, Thresholds};
-use wmaudit_core::{digest, linalg, matched, quantile, rng, selection, InvalidInput};
+use wmaudit_core::{digest, linalg, matched, quantile, rng, selection, Error, InvalidInput, OutOfMemory};
 
 fn value_error(err: InvalidInput) -> PyErr {
     PyValueError::new_err(err.to_string())
 }
 
+fn memory_error(err: OutOfMemory) -> PyErr {
+    PyMemoryError::new_err(err.to_string())
+}
+
+fn core_error(err: Error) -> PyErr {
+    match err {
+        Error::InvalidInput(err) => value_error(err),
+        Error::OutOfMemory(err) => memory_error(err),
+    }
+}
+
 /// Run core work without the GIL; a panic becomes a RuntimeError instead of unwinding into Python.
-fn detached<T: Send>(py: Python<'_>, work: impl FnOnce() -> Result<T, InvalidInput> + Send) -> PyResult<T> {
+fn detached<T: Send, E: Into<Error> + Send>(py: Python<'_>, work: impl FnOnce() -> Result<T, E> + Send) -> PyResult<T> {
     py.detach(|| catch_unwind(AssertUnwindSafe(work)))
         .map_err(|panic| {
             let what = panic
@@ -29,7 +42,7 @@ fn detached<T: Send>(py: Python<'_>, work: impl FnOnce() -> Result<T, InvalidInp
                 .unwrap_or_else(|| "unknown panic".into());
             PyRuntimeError::new_err(format!("internal error in wmaudit core (please report): {what}"))
         })?
-        .map_err(value_error)
+        .map_err(|err| core_error(err.into()))
 }
 
 fn contiguous<'a, T: numpy::Element>(argument: &str, array: &'a PyReadonlyArrayDyn<'_, T>) -> PyResult<&'a [T]> {
@@ -143,6 +156,7 @@ fn scheme_named(scheme: &str) -> PyResult<bootstrap::Scheme> {
 /// bootstrapped with the same resampled states, and every replicate's root.
 #[pyfunction]
 #[pyo3(signature = (scheme, regret, latency, reps, seed, interval, pool = None))]
+#[allow(clippy::too_many_arguments)]
 fn break_even<'py>(
     py: Python<'py>,
     scheme: &str,
@@ -178,6 +192,7 @@ fn break_even<'py>(
 
 #[pyfunction]
 #[pyo3(signature = (cost_medium, cost_full, counts, candidate_cost, draws, seed, pool = None))]
+#[allow(clippy::too_many_arguments)]
 fn matched_count_benchmark<'py>(
     py: Python<'py>,
     cost_medium: Vec<PyReadonlyArray1<'py, f64>>,
@@ -276,6 +291,8 @@ fn select_threshold<'py>(
     Ok(out)
 }
 
+/// `np.float32(text)` for a string of the threshold grammar (docs/release-format.md), as a
+/// Python float; ValueError for anything else.
 #[pyfunction]
 fn parse_threshold(text: &str) -> PyResult<f32> {
     threshold::parse_threshold(text).map_err(value_error)
@@ -284,12 +301,12 @@ fn parse_threshold(text: &str) -> PyResult<f32> {
 #[pyfunction]
 fn mask_digest(py: Python<'_>, mask: PyReadonlyArrayDyn<'_, bool>) -> PyResult<String> {
     let mask = contiguous("mask", &mask)?;
-    detached(py, || Ok(digest::mask_digest(mask)))
+    detached(py, || Ok::<_, Error>(digest::mask_digest(mask)))
 }
 
 #[pyfunction]
 fn sha256_hex(py: Python<'_>, data: &[u8]) -> PyResult<String> {
-    detached(py, || Ok(digest::sha256_hex(data)))
+    detached(py, || Ok::<_, Error>(digest::sha256_hex(data)))
 }
 
 #[pyfunction]
@@ -321,7 +338,7 @@ fn pusht_rapier_rollouts<'py>(
         return Err(PyValueError::new_err("states/actions: contain NaN or infinite values"));
     }
     let rows: Vec<[f64; 5]> = flat.chunks_exact(5).map(|c| [c[0], c[1], c[2], c[3], c[4]]).collect();
-    let out = detached(py, || Ok(wmaudit_pusht::rollouts(&rows, acts, a_shape[1], a_shape[2])))?;
+    let out = detached(py, || Ok::<_, Error>(wmaudit_pusht::rollouts(&rows, acts, a_shape[1], a_shape[2])))?;
     Ok(PyArray1::from_vec(py, out.into_iter().flatten().collect()))
 }
 
@@ -467,7 +484,8 @@ impl PyGenerator {
         if high == 0 || high > 1 << 63 {
             return Err(PyValueError::new_err(format!("high: must lie in [1, 2**63] for int64 output, got {high}")));
         }
-        let mut out = vec![0u64; size];
+        let mut out = reserve("size", size, "the draws").map_err(memory_error)?;
+        out.resize(size, 0u64);
         self.0.integers_into(high, &mut out);
         Ok(PyArray1::from_vec(py, out.into_iter().map(|v| v as i64).collect()))
     }
@@ -477,7 +495,8 @@ impl PyGenerator {
         if size > population {
             return Err(PyValueError::new_err(format!("size: {size} exceeds population {population}")));
         }
-        Ok(PyArray1::from_vec(py, self.0.choice_without_replacement(population, size)))
+        let sample = self.0.choice_without_replacement(population, size).map_err(memory_error)?;
+        Ok(PyArray1::from_vec(py, sample))
     }
 
     fn next_u64(&mut self) -> u64 {

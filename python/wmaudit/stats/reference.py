@@ -5,6 +5,7 @@ baseline of ``benchmarks/``. Kept deliberately literal; do not optimize.
 from __future__ import annotations
 
 import hashlib
+import re
 from collections.abc import Sequence
 
 import numpy as np
@@ -110,16 +111,44 @@ def matched_count_summary(draw_costs: NDArray[np.float64], candidate_cost: float
     }
 
 
+# threshold = [sign] ( number | "inf" ) (docs/release-format.md). [0-9], not \d: in a str pattern \d
+# matches every script's digits, as float() accepts them (and white space, and "_").
+THRESHOLD = re.compile(r"[+-]?(inf|([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?)")
+
+
+def threshold_float64(text: str, argument: str = "threshold") -> float:
+    """``float(text)`` for a string of the threshold grammar whose float32 value is finite, or
+    ``inf``; anything else is refused with a ValueError naming ``argument``."""
+    match = THRESHOLD.fullmatch(text)
+    if match is None:
+        raise ValueError(f"{argument}: {ascii(text)} is not a threshold (a decimal number or inf, optionally signed)")
+    wide = float(text)
+    with np.errstate(over="ignore"):
+        narrow = np.float32(wide)
+    if np.isinf(narrow) and match.group(1) != "inf":
+        sign = "-" if wide < 0 else ""
+        raise ValueError(f"{argument}: {ascii(text)} overflows float32 (write {sign}inf for an infinite threshold)")
+    return wide
+
+
+def parse_threshold(text: str, argument: str = "threshold") -> np.float32:
+    """``np.float32(text)`` for a string of the threshold grammar (float64 first, then float32)."""
+    return np.float32(threshold_float64(text, argument))
+
+
 def replay_thresholds(scores: NDArray[np.float32], thresholds: str | Sequence[str]) -> NDArray[np.bool_]:
     if isinstance(thresholds, str):
-        return scores > np.float32(thresholds)
-    return scores > np.array([np.float32(t) for t in thresholds], dtype=np.float32)
+        return scores > parse_threshold(thresholds, "thresholds")
+    return scores > np.array([parse_threshold(t, f"thresholds[{i}]") for i, t in enumerate(thresholds)], dtype=np.float32)
 
 
 def replay_divergence(scores: NDArray[np.float32], thresholds: str | Sequence[str]) -> dict[str, int]:
-    texts = [thresholds] * scores.size if isinstance(thresholds, str) else list(thresholds)
-    narrow = np.array([np.float32(t) for t in texts], dtype=np.float32)
-    wide = np.array([float(t) for t in texts], dtype=np.float64)
+    if isinstance(thresholds, str):
+        narrow = np.full(scores.size, parse_threshold(thresholds, "thresholds"), dtype=np.float32)
+        wide = np.full(scores.size, threshold_float64(thresholds, "thresholds"), dtype=np.float64)
+    else:
+        narrow = np.array([parse_threshold(t, f"thresholds[{i}]") for i, t in enumerate(thresholds)], dtype=np.float32)
+        wide = np.array([threshold_float64(t, f"thresholds[{i}]") for i, t in enumerate(thresholds)], dtype=np.float64)
     mask32 = scores > narrow
     mask64 = scores.astype(np.float64) > wide
     return {

@@ -1,7 +1,8 @@
 """Float32 threshold replay and escalation-mask digests.
 
-A threshold is stored as a string; replay parses it exactly as ``np.float32(s)`` does and
-escalates a row when ``score > threshold`` in float32 (strict).
+A threshold is stored as a string of the threshold grammar (docs/release-format.md: an optionally
+signed ASCII decimal number or ``inf``); replay parses it exactly as ``np.float32(s)`` does and
+escalates a row when ``score > threshold`` in float32 (strict). Any other string is refused.
 """
 
 from __future__ import annotations
@@ -80,8 +81,9 @@ def select_threshold(
 def serialize_threshold(value: float | np.floating) -> str:
     """The string to store for a float32 threshold; it replays to exactly the same float32.
 
-    ``repr`` of the widened value is exact in float64, so the float64-then-float32 parse that
-    NumPy performs returns the original float32 bits.
+    ``repr`` of the widened value is a string of the threshold grammar (digits, ``.``, ``e±``,
+    or ``inf``/``-inf`` for the endpoints) and exact in float64, so the float64-then-float32
+    parse returns the original float32 bits (tested over every float32 class).
     """
     narrow = np.float32(value)
     if np.isnan(narrow):

@@ -5,6 +5,7 @@
 use super::kernels;
 use super::pcg64::Pcg64;
 use super::seed_sequence::SeedSequence;
+use crate::error::{reserve, OutOfMemory};
 
 /// The RNG identity recorded in every result computed from this generator.
 pub const RNG_IDENTITY: &str = "numpy-pcg64";
@@ -216,16 +217,20 @@ impl Generator {
     }
 
     /// `choice(population, size, replace=False)` with the default `shuffle=True`.
-    pub fn choice_without_replacement(&mut self, population: u64, size: u64) -> Vec<i64> {
+    pub fn choice_without_replacement(&mut self, population: u64, size: u64) -> Result<Vec<i64>, OutOfMemory> {
         assert!(size <= population, "choice: size exceeds population");
+        let len = |count: u64| usize::try_from(count).unwrap_or(usize::MAX);
         if uses_tail_shuffle(population, size) {
-            let mut idx: Vec<i64> = (0..population as i64).collect();
+            let mut idx = reserve("population", len(population), "the shuffled population")?;
+            idx.extend(0..population as i64);
             let first = population.saturating_sub(size).max(1) as usize;
             self.shuffle_tail(&mut idx, first);
-            idx.split_off((population - size) as usize)
+            idx.drain(..(population - size) as usize);
+            Ok(idx)
         } else {
-            let mut out = Vec::with_capacity(size as usize);
-            let mut seen = std::collections::HashSet::with_capacity(size as usize);
+            let mut out = reserve("size", len(size), "the sample")?;
+            let mut seen = std::collections::HashSet::new();
+            seen.try_reserve(len(size)).map_err(|_| OutOfMemory::of::<u64>("size", len(size), "the sampled set"))?;
             for j in (population - size)..population {
                 let val = self.bounded_inclusive(j);
                 let pick = if seen.insert(val) {
@@ -237,7 +242,7 @@ impl Generator {
                 out.push(pick as i64);
             }
             self.shuffle_tail(&mut out, 1);
-            out
+            Ok(out)
         }
     }
 }

@@ -41,6 +41,7 @@ fn rejections_per_unit(program: &[Segment]) -> f64 {
         .sum()
 }
 
+/// A helper's share of one window: where in the stream it started, and where it ended.
 struct Part<R> {
     start: u64,
     results: Vec<R>,
@@ -58,15 +59,15 @@ impl<T> Worker<T> {
         Self { scratch: init(), draws: vec![0u32; program.iter().map(|s| s.count).sum()] }
     }
 
+    /// Append the results of `units` units drawn from `gen` to `results`; the generator after them.
     fn run<R>(
         &mut self,
         mut gen: Generator,
         program: &[Segment],
         units: usize,
         work: &impl Fn(&mut T, &[u32]) -> R,
-    ) -> Part<R> {
-        let start = gen.taken_u32();
-        let mut results = Vec::with_capacity(units);
+        results: &mut Vec<R>,
+    ) -> Generator {
         for _ in 0..units {
             let mut at = 0;
             for seg in program {
@@ -75,21 +76,25 @@ impl<T> Worker<T> {
             }
             results.push(work(&mut self.scratch, &self.draws));
         }
-        Part { start, results, end: gen }
+        gen
     }
 }
 
 /// Run `units` repetitions of `program` from `gen`, apply `work` to each unit's draws
-/// (concatenated in program order, with a per-thread scratch from `init`), and advance `gen`
-/// exactly as the sequential run would. The thread count is rayon's (`RAYON_NUM_THREADS`).
+/// (concatenated in program order, with a per-thread scratch from `init`), append the results
+/// to `results` in unit order, and advance `gen` exactly as the sequential run would. The
+/// thread count is rayon's (`RAYON_NUM_THREADS`).
+///
+/// Nothing else allocated here grows with `units`: the caller reserves `results` beforehand,
+/// so that a count too large for memory is its error to report, not an abort.
 pub fn run_units<R, T>(
     gen: &mut Generator,
     program: &[Segment],
     units: usize,
+    results: &mut Vec<R>,
     init: impl Fn() -> T + Sync,
     work: impl Fn(&mut T, &[u32]) -> R + Sync,
-) -> Vec<R>
-where
+) where
     R: Send,
 {
     let per_unit = draws_per_unit(program).max(1);
@@ -98,7 +103,7 @@ where
     let by_size = (MAX_DRAWS_PER_WINDOW / per_unit) as f64;
     let window = by_rejections.min(by_size).max(1.0) as usize;
     let parts = threads.min((window as u64 * per_unit / MIN_DRAWS_PER_PART) as usize).max(1);
-    run_windows(gen, program, units, window, parts, init, work)
+    run_windows(gen, program, units, window, parts, results, init, work);
 }
 
 const STOP: usize = usize::MAX;
@@ -141,36 +146,35 @@ fn part_bounds(window_units: usize, parts: usize, p: usize) -> (usize, usize) {
 }
 
 /// `run_units` with explicit window (units per window) and parts per window.
+#[allow(clippy::too_many_arguments)]
 fn run_windows<R, T>(
     gen: &mut Generator,
     program: &[Segment],
     units: usize,
     window: usize,
     parts: usize,
+    results: &mut Vec<R>,
     init: impl Fn() -> T + Sync,
     work: impl Fn(&mut T, &[u32]) -> R + Sync,
-) -> Vec<R>
-where
+) where
     R: Send,
 {
     let mut coordinator = Worker::new(program, &init);
     if parts <= 1 || units <= 1 {
-        let part = coordinator.run(gen.clone(), program, units, &work);
-        *gen = part.end;
-        return part.results;
+        *gen = coordinator.run(gen.clone(), program, units, &work, results);
+        return;
     }
     let per_unit = draws_per_unit(program);
-    let windows: Vec<usize> = (0..units).step_by(window).map(|lo| window.min(units - lo)).collect();
+    let window_size = |w: usize| window.min(units - w * window);
     let board = Board {
         window: AtomicUsize::new(0),
         base: Mutex::new(None),
         slots: (0..parts).map(|_| Mutex::new(None)).collect(),
         finished: (0..parts).map(|_| AtomicUsize::new(0)).collect(),
     };
-    let mut results = Vec::with_capacity(units);
     std::thread::scope(|scope| {
         for h in 1..parts {
-            let (board, windows, init, work) = (&board, &windows, &init, &work);
+            let (board, window_size, init, work) = (&board, &window_size, &init, &work);
             scope.spawn(move || {
                 let mut worker = Worker::new(program, init);
                 let mut seen = 0;
@@ -181,9 +185,13 @@ where
                         return;
                     }
                     let base = board.base.lock().unwrap().clone().expect("window published without a base");
-                    let (lo, hi) = part_bounds(windows[seen - 1], parts, h);
+                    let (lo, hi) = part_bounds(window_size(seen - 1), parts, h);
                     let outcome = catch_unwind(AssertUnwindSafe(|| {
-                        worker.run(base.skip_u32(lo as u64 * per_unit), program, hi - lo, work)
+                        let from = base.skip_u32(lo as u64 * per_unit);
+                        let start = from.taken_u32();
+                        let mut results = Vec::with_capacity(hi - lo);
+                        let end = worker.run(from, program, hi - lo, work, &mut results);
+                        Part { start, results, end }
                     }));
                     *board.slots[h].lock().unwrap() = Some(outcome);
                     board.finished[h].store(seen, Ordering::Release);
@@ -191,32 +199,30 @@ where
             });
         }
         let _stop = StopOnDrop(&board.window);
-        for (w, &size) in windows.iter().enumerate() {
+        for w in 0..units.div_ceil(window) {
+            let size = window_size(w);
             let base = gen.clone();
             *board.base.lock().unwrap() = Some(base.clone());
             board.window.store(w + 1, Ordering::Release);
             let (lo, hi) = part_bounds(size, parts, 0);
-            let mut expected = coordinator.run(base, program, hi - lo, &work);
-            results.extend(std::mem::take(&mut expected.results));
+            let mut end = coordinator.run(base, program, hi - lo, &work, results);
             for h in 1..parts {
                 wait_for(|| board.finished[h].load(Ordering::Acquire) == w + 1);
                 let part = match board.slots[h].lock().unwrap().take().expect("finished part without a result") {
                     Ok(part) => part,
                     Err(panic) => std::panic::resume_unwind(panic),
                 };
-                let part = if part.start == expected.end.taken_u32() {
-                    part
+                end = if part.start == end.taken_u32() {
+                    results.extend(part.results);
+                    part.end
                 } else {
                     let (lo, hi) = part_bounds(size, parts, h);
-                    coordinator.run(expected.end.clone(), program, hi - lo, &work)
+                    coordinator.run(end, program, hi - lo, &work, results)
                 };
-                results.extend(part.results);
-                expected.end = part.end;
             }
-            *gen = expected.end;
+            *gen = end;
         }
     });
-    results
 }
 
 #[cfg(test)]
@@ -247,13 +253,16 @@ mod tests {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             let (want, want_gen) = sequential(42, &program, 5000);
             let mut gen = Generator::from_seed(42);
-            let got = pool.install(|| run_units(&mut gen, &program, 5000, || (), |_, d| d.to_vec()));
+            let mut got = Vec::new();
+            pool.install(|| run_units(&mut gen, &program, 5000, &mut got, || (), |_, d| d.to_vec()));
             assert_eq!(got, want);
             assert_eq!(gen, want_gen);
             // Small windows split across parts: most guessed starts are wrong and get redone.
             let mut gen = Generator::from_seed(42);
-            let got = pool.install(|| run_windows(&mut gen, &program, 5000, 37, 3, || (), |_, d| d.to_vec()));
-            assert_eq!(got, want);
+            let mut got = vec![vec![7]];
+            pool.install(|| run_windows(&mut gen, &program, 5000, 37, 3, &mut got, || (), |_, d| d.to_vec()));
+            assert_eq!(got[0], [7], "appends after what results held");
+            assert_eq!(got[1..], want);
             assert_eq!(gen, want_gen);
         }
     }
