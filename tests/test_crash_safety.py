@@ -1,10 +1,13 @@
 """A run killed with SIGKILL inside any stage resumes: every stage that finished before the kill
 is reused unchanged, the interrupted one is redone from scratch, the run finishes and its release
-verifies, and no half-written file ever stands under a final name."""
+verifies, and no half-written file ever stands under a final name; the staging directories the
+kills left are cleared by the next run (which holds the run directory's lock, released by the
+kernel when its holder was killed)."""
 
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -16,7 +19,7 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("sklearn")
 
-from wmaudit._files import sha256_file  # noqa: E402
+from wmaudit._files import STAGING_NAME, sha256_file  # noqa: E402
 from wmaudit.banks import check_shard  # noqa: E402
 from wmaudit.pipeline.run import run  # noqa: E402
 from wmaudit.release.verify import verify  # noqa: E402
@@ -78,5 +81,8 @@ def test_a_killed_run_resumes_from_its_finished_stages(tmp_path: Path) -> None:
     assert seal is not None and (out / "seal.json").read_bytes() == seal
     log = (out / "run.log").read_text()
     assert log.count("release: done") == 1 and "infer: up to date, skipped" in log
+    for stage in STAGES[:-1]:  # each kill left its stage's staging directory; the next run removed it
+        assert re.search(rf"run: removed {re.escape(str(out / ('.' + stage)))}\.\w+\.staging ", log), stage
+    assert [p for p in out.rglob("*") if STAGING_NAME.match(p.name)] == []
     _nothing_half_written(out)
     assert verify(out / "release").ok

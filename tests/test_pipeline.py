@@ -183,7 +183,8 @@ def test_replayed_masks_match_the_recorded_digests(pusht_run: Path) -> None:
 
 def test_rerun_skips_every_stage(pusht_run: Path) -> None:
     def stamps() -> dict[Path, int]:
-        return {p: p.stat().st_mtime_ns for p in pusht_run.rglob("*") if p.is_file() and p.name != "run.log"}
+        unchanging = (p for p in pusht_run.rglob("*") if p.is_file() and p.name not in ("run.log", ".wmaudit.lock"))
+        return {p: p.stat().st_mtime_ns for p in unchanging}
 
     before = stamps()
     run(TINY, pusht_run, quiet=True)

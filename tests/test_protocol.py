@@ -75,3 +75,45 @@ def test_the_cpu_variant_of_v104e_changes_only_its_declared_training_budget():
     for table, key in (("protocol", "id"), ("protocol", "description"), ("models", "epochs"), ("router", "max_iter")):
         assert full[table].pop(key) != cpu[table].pop(key)
     assert full == cpu
+
+
+def test_deeply_nested_toml_is_one_line_and_exit_2(tmp_path):
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ProtocolError, match="not valid TOML") as info:
+        load_protocol(deep)
+    assert str(info.value).startswith(f"{deep}: ")
+    run = subprocess.run([sys.executable, "-m", "wmaudit.cli", "protocol", "check", str(deep)], capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
+    assert run.stderr.startswith(f"wmaudit: error: {deep}: not valid TOML (nested too deeply")
+
+
+def test_a_protocol_file_above_the_size_limit_is_refused_unread(tmp_path):
+    from wmaudit.protocol import MAX_PROTOCOL_BYTES
+
+    big = tmp_path / "big.toml"
+    big.write_text((AUDIT / "pusht-demo.toml").read_text() + "#" * MAX_PROTOCOL_BYTES + "\n")
+    with pytest.raises(ProtocolError, match=f"larger than the {MAX_PROTOCOL_BYTES}-byte limit") as info:
+        load_protocol(big)
+    assert str(info.value).startswith(f"{big}: ")
+
+
+@pytest.mark.parametrize("kind", ["fifo", "directory"])
+def test_a_protocol_path_that_is_no_regular_file_is_refused_without_blocking(tmp_path, kind):
+    import os
+
+    path = tmp_path / "protocol.toml"
+    if kind == "fifo":
+        os.mkfifo(path)  # a plain open would wait for a writer forever
+    else:
+        path.mkdir()
+    run = subprocess.run([sys.executable, "-m", "wmaudit.cli", "protocol", "check", str(path)], capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 2 and run.stderr == f"wmaudit: error: {path}: cannot read (a {kind.replace('fifo', 'FIFO')}, not a regular file)\n"
+
+
+def test_crlf_protocols_parse_as_before(tmp_path):
+    crlf = tmp_path / "crlf.toml"
+    crlf.write_bytes((AUDIT / "pusht-demo.toml").read_bytes().replace(b"\n", b"\r\n"))
+    assert load_protocol(crlf).summary() == load_protocol(AUDIT / "pusht-demo.toml").summary()

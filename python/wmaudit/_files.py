@@ -7,17 +7,92 @@ a power cut) leaves either the old file, the new file or a hidden staging leftov
 half-written file under its final name. Directories (a stage, a release) are assembled in a
 staging directory the same way and renamed in one step. Files get the usual permissions
 (``0o666`` less the umask), not ``mkstemp``'s private ``0o600``.
+
+A write that fails (disk full, file too large, no permission, read-only file system) is a
+:class:`WriteFailed` naming the file's final path — never the hidden staging name — and why.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import os
+import re
 import shutil
+import stat
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import BinaryIO, NoReturn
+
+from wmaudit.errors import WmauditError
+
+#: A hidden staging name made here: ``.<name>.<random>.staging`` (a file or directory being
+#: written) or ``.<name>.<random>.old`` (a directory moved aside while its replacement goes in).
+STAGING_NAME = re.compile(r"^\.(?P<name>.+)\.[a-z0-9_]+\.(?P<kind>staging|old)$")
+
+#: Errors that say the disk, not the program, refused a write: named as the failure of the
+#: directory being built even when they do not say which file inside it was being written.
+_WRITE_REFUSALS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM})
+
+
+class WriteFailed(WmauditError, OSError):
+    """A file or directory wmaudit could not write; the message names its final path and the
+    reason the system gave (``errno`` is the system's)."""
+
+    def __init__(self, path: str | os.PathLike[str], reason: str, code: int | None = None):
+        super().__init__(f"{path}: cannot write ({reason})")
+        self.path, self.reason = Path(path), reason
+        self.errno = code
+
+    def __reduce__(self) -> tuple[type[WriteFailed], tuple[Path, str, int | None]]:
+        return type(self), (self.path, self.reason, self.errno)
+
+
+def _reason(err: OSError) -> str:
+    if err.strerror:
+        return err.strerror
+    if err.errno:
+        return os.strerror(err.errno)
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def _within(path: str | os.PathLike[str] | None, root: Path) -> Path | None:
+    """``path`` relative to ``root`` when it lies at or under it, else None."""
+    if path is None or isinstance(path, int):
+        return None
+    try:
+        return Path(os.path.abspath(os.fsdecode(path))).relative_to(os.path.abspath(root))
+    except ValueError:
+        return None
+
+
+def _as_write_failure(err: OSError, staging: Path, target: Path, *, unnamed: bool) -> WriteFailed | None:
+    """The failure of writing ``target`` (built under ``staging``) that ``err`` reports, with
+    staging names turned into their final names; None when ``err`` is about some other file.
+    ``unnamed``: whether an error naming no file counts as this write's failure."""
+    if isinstance(err, WriteFailed):
+        inside = _within(err.path, staging)
+        return err if inside is None else WriteFailed(target / inside, err.reason, err.errno)
+    for name in (err.filename2, err.filename):  # shutil.copyfile puts the destination second
+        inside = _within(name, staging)
+        if inside is not None:
+            return WriteFailed(target / inside, _reason(err), err.errno)
+        if name is not None and _within(target, Path(os.fsdecode(name))) is not None:  # target or a folder above
+            return WriteFailed(target, _reason(err), err.errno)
+    if err.filename is None and err.filename2 is None and (
+            unnamed or err.errno in _WRITE_REFUSALS or isinstance(err, PermissionError)):
+        return WriteFailed(target, _reason(err), err.errno)
+    return None
+
+
+def _raise_as_write_failure(err: OSError, staging: Path, target: Path, *, unnamed: bool) -> NoReturn:
+    failure = _as_write_failure(err, staging, target, unnamed=unnamed)
+    if failure is None or failure is err:
+        raise err
+    raise failure from err
 
 
 def sha256_file(path: str | os.PathLike[str]) -> str:
@@ -60,8 +135,11 @@ def write_atomically(path: str | os.PathLike[str], write: Callable[[Path], objec
     """Let ``write(staging_path)`` produce the file under a hidden staging name beside ``path``,
     then fsync it, rename it into place and fsync the directory."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".staging", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".staging", dir=path.parent)
+    except OSError as err:
+        raise WriteFailed(path, _reason(err), err.errno) from err
     os.close(fd)
     staging = Path(name)
     try:
@@ -71,8 +149,13 @@ def write_atomically(path: str | os.PathLike[str], write: Callable[[Path], objec
             os.fsync(handle.fileno())
         os.replace(staging, path)
         fsync_directory(path.parent)
+    except OSError as err:
+        with contextlib.suppress(OSError):
+            staging.unlink(missing_ok=True)
+        _raise_as_write_failure(err, staging, path, unnamed=True)
     except BaseException:
-        staging.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            staging.unlink(missing_ok=True)
         raise
     return path
 
@@ -93,13 +176,30 @@ def staged_directory(target: str | os.PathLike[str]) -> Iterator[Path]:
     and it is renamed to ``target`` (an existing ``target`` is moved aside first and removed
     once the new one is in place); on an error it is removed and ``target`` is left as it was."""
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent))
-    os.chmod(staging, 0o777 & ~_umask())
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".staging", dir=target.parent))
+        os.chmod(staging, 0o777 & ~_umask())
+    except OSError as err:
+        raise WriteFailed(target, _reason(err), err.errno) from err
     try:
         yield staging
+    except OSError as err:
+        # Whatever the body wrote lies under the staging name; name it as it would have stood.
+        # An error naming no file is this write's only when the disk or permissions refused it.
+        shutil.rmtree(staging, ignore_errors=True)
+        _raise_as_write_failure(err, staging, target, unnamed=False)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    try:
         fsync_tree(staging)
         replace_directory(staging, target)
+    except OSError as err:
+        shutil.rmtree(staging, ignore_errors=True)
+        if _as_write_failure(err, staging, target, unnamed=True) is None:  # the set-aside copy beside it
+            raise WriteFailed(target, _reason(err), err.errno) from err
+        _raise_as_write_failure(err, staging, target, unnamed=True)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
@@ -121,3 +221,55 @@ def replace_directory(staging: Path, target: Path) -> None:
         raise
     fsync_directory(target.parent)
     shutil.rmtree(aside, ignore_errors=True)
+
+
+def clear_staging_leftovers(root: str | os.PathLike[str]) -> list[str]:
+    """Tidy what interrupted writes left anywhere below ``root``; only for a directory no other
+    process is writing (a run holds its lock). A staging file or directory is removed; a
+    directory moved aside whose replacement never arrived (killed between the two renames of
+    :func:`replace_directory`) is renamed back, so the previous complete version stands again;
+    one whose replacement is in place is removed. Symbolic links are neither followed nor
+    touched. Returns one line per action, for the log."""
+    done: list[str] = []
+    for folder, dirs, files in os.walk(root, followlinks=False):
+        for name in [*dirs, *files]:
+            match = STAGING_NAME.match(name)
+            path = Path(folder) / name
+            if match is None or path.is_symlink():
+                continue
+            if name in dirs:
+                dirs.remove(name)  # never descend into what is removed or restored
+            original = path.parent / match["name"]
+            if match["kind"] == "old" and path.is_dir() and not original.exists() and not original.is_symlink():
+                os.replace(path, original)
+                fsync_directory(path.parent)
+                done.append(f"restored {original} (set aside by an interrupted replacement)")
+            else:
+                if path.is_dir():
+                    shutil.rmtree(path)
+                else:
+                    path.unlink()
+                done.append(f"removed {path} (left by an interrupted write)")
+    return done
+
+
+class NotARegularFile(WmauditError, OSError):
+    """A path to read that is a FIFO, device, socket or directory (``strerror`` says which)."""
+
+
+def open_regular_file(path: str | os.PathLike[str]) -> BinaryIO:
+    """Open ``path`` for binary reading only if it is a regular file. The open never blocks: a
+    FIFO opened plainly would wait for a writer forever, so it is opened non-blocking, checked
+    and refused."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = ("a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode)
+                    else "a socket" if stat.S_ISSOCK(mode) else "a device")
+            raise NotARegularFile(errno.EINVAL, f"{kind}, not a regular file")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise

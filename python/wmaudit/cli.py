@@ -23,6 +23,7 @@ import numpy as np
 
 from wmaudit._core import __version__
 from wmaudit._files import write_text_atomically
+from wmaudit._text import printable
 from wmaudit.pipeline import STAGES
 from wmaudit.stats.bootstrap import SHORT_NAMES, bootstrap
 
@@ -52,19 +53,11 @@ def emit_json(payload: Any) -> None:
 def load_banks(path: Path) -> list[np.ndarray]:
     """A ``.npy`` holds one array; an ``.npz`` holds one array per bank, taken in the order they
     are stored in the archive (``np.savez(f, *banks)`` and ``np.savez(f, a=..., b=...)`` keep the
-    order they were given in; name order would put ``arr_10`` before ``arr_2``)."""
-    if not path.exists():
-        raise CommandError(f"{path}: no such file")
-    try:
-        loaded = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as err:
-        raise CommandError(f"{path}: not a readable .npy/.npz array file ({err})") from None
-    if isinstance(loaded, np.ndarray):
-        return [loaded]
-    with loaded:
-        if not loaded.files:
-            raise CommandError(f"{path}: the archive holds no arrays")
-        return [loaded[name] for name in loaded.files]
+    order they were given in; name order would put ``arr_10`` before ``arr_2``). Read within
+    bounds, headers first (:func:`wmaudit.arrays_file.load_arrays`)."""
+    from wmaudit.arrays_file import load_arrays
+
+    return load_arrays(path)
 
 
 def run_bootstrap(args: argparse.Namespace) -> dict[str, Any]:
@@ -100,9 +93,9 @@ def run_verify(args: argparse.Namespace) -> int:
         emit_json(report.to_dict())
     else:
         for check in report.checks:
-            print(check.line())
+            print(printable(check.line()))
         for note in [f"recomputed with the {report.engine} engine", *report.notes]:
-            print(f"NOTE  {note}")
+            print(printable(f"NOTE  {note}"))
         failed = sum(not c.ok for c in report.checks)
         print(f"{len(report.checks) - failed} passed, {failed} failed")
     return 0 if report.ok else 1
@@ -378,19 +371,24 @@ def main(argv: list[str] | None = None) -> int:
     except CommandError as err:
         if args.debug:
             raise
-        print(f"wmaudit: error: {err}", file=sys.stderr)
+        print(f"wmaudit: error: {_one_line(err)}", file=sys.stderr)
         return err.status
     except (WmauditError, ValueError, TypeError, OSError) as err:
         if args.debug:
             raise
-        print(f"wmaudit: error: {' '.join(str(err).split()) or type(err).__name__}", file=sys.stderr)
+        print(f"wmaudit: error: {_one_line(err) or type(err).__name__}", file=sys.stderr)
         return 2
     except Exception as err:  # a bug: still one line, with the way to the traceback
         if args.debug:
             raise
-        print(f"wmaudit: internal error: {type(err).__name__}: {' '.join(str(err).split())} "
+        print(f"wmaudit: internal error: {type(err).__name__}: {_one_line(err)} "
               "(run again with --debug for the traceback)", file=sys.stderr)
         return 3
+
+
+def _one_line(err: BaseException) -> str:
+    """An error's message on one line, safe to print (it may quote a release's strings)."""
+    return printable(" ".join(str(err).split()))
 
 
 if __name__ == "__main__":

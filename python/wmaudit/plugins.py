@@ -16,7 +16,7 @@ from typing import Any
 
 from wmaudit.errors import WmauditError
 
-_NAME = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*$")
+_NAME = re.compile(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*")
 
 
 class PluginError(WmauditError, ValueError):
@@ -30,7 +30,7 @@ def is_plugin(name: str) -> bool:
 
 def check_name(name: str, field: str) -> str:
     """``name`` if it is well formed, else a :class:`PluginError` naming ``field``."""
-    if not _NAME.match(name):
+    if not _NAME.fullmatch(name):
         raise PluginError(f"{field}: {name!r} is not a 'module:object' name (e.g. 'mypkg.sim:ADAPTER')")
     return name
 

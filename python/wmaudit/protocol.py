@@ -9,6 +9,7 @@ is a :class:`ProtocolError` naming the file and the key.
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
 from dataclasses import dataclass
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from wmaudit import plugins
+from wmaudit._files import open_regular_file
 from wmaudit._schema import Node
 from wmaudit.errors import WmauditError
 from wmaudit.gates import GATE_KINDS
@@ -32,7 +34,9 @@ ENVIRONMENTS: dict[str, dict[str, Any]] = {
 }
 #: A user's environment (``module:object``): its own task family (a plugin too), one bank.
 PLUGIN_RULES: dict[str, Any] = {"backends": None, "tasks": None, "scheme": CLUSTERED}
-_ID = re.compile(r"^[a-z0-9][a-z0-9.+-]{0,63}$")
+_ID = re.compile(r"[a-z0-9][a-z0-9.+-]{0,63}")
+#: The largest protocol file read: a declared protocol is a few kilobytes of TOML.
+MAX_PROTOCOL_BYTES = 1 << 20
 
 
 class ProtocolError(WmauditError, ValueError):
@@ -173,14 +177,38 @@ class Protocol:
                 f"upper quantile {self.upper_level:.6g}, {len(self.gates)} gate(s)")
 
 
-def load_protocol(path: str | Path) -> Protocol:
+def read_protocol_file(path: str | Path) -> bytes:
+    """A protocol file's bytes: a regular file (a FIFO is refused, never waited on) of at most
+    :data:`MAX_PROTOCOL_BYTES`, which also bounds what is read from a file that grows meanwhile."""
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        with open_regular_file(path) as handle:
+            size = os.fstat(handle.fileno()).st_size
+            data = handle.read(MAX_PROTOCOL_BYTES + 1) if size <= MAX_PROTOCOL_BYTES else b""
     except OSError as err:
         raise ProtocolError(f"{path}: cannot read ({err.strerror or err})") from None
+    if size > MAX_PROTOCOL_BYTES or len(data) > MAX_PROTOCOL_BYTES:
+        raise ProtocolError(f"{path}: larger than the {MAX_PROTOCOL_BYTES}-byte limit on protocol files "
+                            f"({max(size, len(data))} bytes)")
+    return data
+
+
+def load_protocol(path: str | Path) -> Protocol:
+    path = Path(path)
+    return parse_protocol(read_protocol_file(path), path)
+
+
+def parse_protocol(data: bytes, path: str | Path) -> Protocol:
+    """A protocol from the bytes of its file (``path`` names it in errors and is recorded)."""
+    path = Path(path)
+    try:
+        # newlines translated as a text-mode read does (what the protocol was always parsed from)
+        raw = tomllib.loads(data.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ProtocolError(f"{path}: not valid TOML ({err})") from None
+    except (RecursionError, MemoryError):
+        # tomllib parses nested arrays and inline tables recursively
+        raise ProtocolError(f"{path}: not valid TOML (nested too deeply or too large for the parser)") from None
     try:
         return _parse(path, raw)
     except ProtocolError as err:
@@ -255,7 +283,7 @@ def _head(head: Node) -> dict[str, Any]:
     if head["format"].string() != FORMAT:
         raise ProtocolError(f"protocol.format: expected {FORMAT!r}")
     ident = head["id"].string()
-    if not _ID.match(ident):
+    if not _ID.fullmatch(ident):
         raise ProtocolError(f"protocol.id: {ident!r} must be lower-case letters, digits, '.', '+' or '-'")
     out = {"id": ident, "description": head["description"].string(),
            "development_from": head["development_from"].string() if "development_from" in head else None}

@@ -13,6 +13,8 @@ from typing import TypeVar
 
 from tqdm import tqdm
 
+from wmaudit._files import WriteFailed
+
 T = TypeVar("T")
 LOGGER = logging.getLogger("wmaudit")
 
@@ -27,9 +29,12 @@ class Log:
         if not self.quiet:
             LOGGER.info("%s %s", stamp, line)
         if self.path is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            with self.path.open("a", encoding="utf-8") as handle:
-                handle.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {stamp} {line}\n")
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                with self.path.open("a", encoding="utf-8") as handle:
+                    handle.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {stamp} {line}\n")
+            except OSError as err:
+                raise WriteFailed(self.path, err.strerror or str(err), err.errno) from None
 
     def bar(self, items: Iterable[T], description: str, total: int | None = None) -> Iterator[T]:
         disable = self.quiet or not sys.stderr.isatty() or not LOGGER.isEnabledFor(logging.INFO)

@@ -15,16 +15,21 @@ Layout of a run directory::
     run.log                 what was done, with timestamps
 
 Each stage builds in a staging directory and is renamed into place; on rerun a stage is skipped
-when its recorded inputs and outputs still hash the same.
+when its recorded inputs and outputs still hash the same. One run at a time works in a directory:
+``run`` holds an advisory lock on ``DIR/.wmaudit.lock`` throughout (see :func:`run_directory_lock`).
 """
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
 import shutil
-from collections.abc import Callable
+import socket
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +38,8 @@ import polars as pl
 
 from wmaudit._core import RNG_IDENTITY
 from wmaudit._files import (
+    WriteFailed,
+    clear_staging_leftovers,
     sha256_file,
     staged_directory,
     write_bytes_atomically,
@@ -44,7 +51,7 @@ from wmaudit.errors import WmauditError
 from wmaudit.pipeline import STAGES, data
 from wmaudit.pipeline.executor import executor as make_executor
 from wmaudit.pipeline.log import Log
-from wmaudit.protocol import Protocol, check_plugin_family, load_protocol
+from wmaudit.protocol import Protocol, check_plugin_family, load_protocol, read_protocol_file
 from wmaudit.routing.policies import THRESHOLD_POLICIES
 from wmaudit.seal import (
     SealError,
@@ -58,6 +65,94 @@ from wmaudit.seal import (
 
 class RunError(WmauditError, RuntimeError):
     """A run that cannot go on; the message names the file or stage."""
+
+
+class RunDirectoryBusy(RunError):
+    """Another process holds the run directory's lock; the message names the directory and it."""
+
+
+LOCK_FILE = ".wmaudit.lock"
+
+#: Descriptors of the locks this process holds. A forked child closes its copies at once: a
+#: plain close never releases the parent's lock, but a lingering copy in a child that outlives
+#: a killed parent would keep the directory locked for a process that is gone.
+_held_locks: set[int] = set()
+
+
+def _close_inherited_locks() -> None:
+    for fd in _held_locks:
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _held_locks.clear()
+
+
+os.register_at_fork(after_in_child=_close_inherited_locks)
+
+
+def _lock_holder(fd: int) -> dict[str, Any] | None:
+    """Who the lock file says holds it. The holder writes its record just after taking the lock,
+    so an empty record, or one naming a process gone from this host, is read again briefly."""
+    record: dict[str, Any] | None = None
+    for _ in range(20):
+        try:
+            parsed = json.loads(os.pread(fd, 4096, 0))
+            record = parsed if isinstance(parsed, dict) and isinstance(parsed.get("pid"), int) else None
+        except ValueError:
+            record = None
+        if record is not None and (record.get("host") != socket.gethostname() or _alive(record["pid"])):
+            return record
+        time.sleep(0.05)
+    return record
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@contextmanager
+def run_directory_lock(out: str | os.PathLike[str]) -> Iterator[Path]:
+    """Hold the run directory ``out`` (created if missing) for one process: an exclusive
+    non-blocking ``flock`` on ``out/.wmaudit.lock``, whose text records the holder's pid, host
+    and start time. While another process holds it this raises :class:`RunDirectoryBusy` at once
+    and changes nothing. The lock, not the file, is what counts: the kernel releases it when its
+    holder exits or is killed, so a lock file left by a dead run blocks nobody. The file is kept
+    (removing it would let two processes lock two different files of that name)."""
+    directory = Path(out)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / LOCK_FILE
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _lock_holder(fd)
+            who = ("pid unknown" if holder is None else
+                   f"pid {holder['pid']} on {holder.get('host', '?')}, since {holder.get('since', '?')}")
+            raise RunDirectoryBusy(f"{directory}: another wmaudit run ({who}) is using this run directory; "
+                                   "wait for it to finish or choose another --out") from None
+        _held_locks.add(fd)
+        record = json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
+                             "since": time.strftime("%Y-%m-%d %H:%M:%S")}).encode()
+        try:
+            os.pwrite(fd, record, 0)  # written before truncating: a reader never sees it empty
+            os.ftruncate(fd, len(record))
+        except OSError as err:
+            raise WriteFailed(path, err.strerror or str(err), err.errno) from err
+        try:
+            yield path
+        finally:
+            _held_locks.discard(fd)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def _tree_hashes(root: Path) -> dict[str, str]:
@@ -323,7 +418,7 @@ def prepare(protocol_path: Path, out: Path) -> Protocol:
     load_protocol(protocol_path)  # validate before creating anything
     out.mkdir(parents=True, exist_ok=True)
     copy = out / "protocol.toml"
-    text = protocol_path.read_bytes()
+    text = read_protocol_file(protocol_path)
     if copy.exists():
         if copy.read_bytes() != text:
             raise RunError(f"{copy}: this run directory belongs to a different protocol text; use a new --out")
@@ -336,18 +431,25 @@ def run(protocol_path: str | os.PathLike[str], out: str | os.PathLike[str], *, e
         device: str | None = None, workers: int = 1, development_from: str | None = None, until: str = "release",
         quiet: bool = False, ray: str | None = None) -> Path:
     """Run the protocol's stages up to ``until``; returns the run directory. ``ray`` (an address,
-    ``"auto"`` or ``"local"``) runs bank shards and per-checkpoint development as Ray tasks."""
+    ``"auto"`` or ``"local"``) runs bank shards and per-checkpoint development as Ray tasks.
+    The run holds the directory's lock throughout (:class:`RunDirectoryBusy` if another run
+    has it) and first tidies what killed runs left (:func:`wmaudit._files.clear_staging_leftovers`)."""
     if until not in STAGES:
         raise ValueError(f"until: must be one of {', '.join(STAGES)}")
     out_dir = Path(out)
-    protocol = prepare(Path(protocol_path), out_dir)
-    r = Run(protocol, out_dir, Log(out_dir / "run.log", quiet=quiet), Path(encoder_weights) if encoder_weights else None,
-            device, workers, Path(development_from) if development_from else None, ray)
-    r.log(f"run: {protocol.summary()}")
-    try:
-        _stages(r, STAGES[: STAGES.index(until) + 1])
-    finally:
-        r.executor.close()
+    load_protocol(Path(protocol_path))  # validate before creating anything
+    with run_directory_lock(out_dir):
+        protocol = prepare(Path(protocol_path), out_dir)
+        log = Log(out_dir / "run.log", quiet=quiet)
+        for line in clear_staging_leftovers(out_dir):
+            log(f"run: {line}")
+        r = Run(protocol, out_dir, log, Path(encoder_weights) if encoder_weights else None,
+                device, workers, Path(development_from) if development_from else None, ray)
+        r.log(f"run: {protocol.summary()}")
+        try:
+            _stages(r, STAGES[: STAGES.index(until) + 1])
+        finally:
+            r.executor.close()
     return out_dir
 
 

@@ -1,11 +1,14 @@
 """Argument checks shared by the public statistics API.
 
 Everything the Rust core receives is converted here explicitly (never silently narrowed) or
-refused with a message that names the argument.
+refused with a message that names the argument. Sizes are checked before anything is allocated:
+an array from its shape alone, before any conversion or copy (a zero-stride view may declare far
+more elements than it stores), and replicate counts before the core sizes its output by them.
 """
 
 from __future__ import annotations
 
+import math
 import operator
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple, TypeAlias
@@ -13,10 +16,25 @@ from typing import Any, NamedTuple, TypeAlias
 import numpy as np
 from numpy.typing import NDArray
 
+from wmaudit.errors import WmauditError
+
 MAX_SEED = 2**128
+#: The most elements one array argument may hold (2**28 float64 values are 2 GiB).
+MAX_ELEMENTS = 2**28
+#: The most bootstrap replicates (``reps``) or benchmark draws (``draws``) one call may ask for.
+MAX_REPLICATES = 10**8
+_COUNT_MAXIMA = {"reps": MAX_REPLICATES, "draws": MAX_REPLICATES}
 
 #: What every seeded function takes: an integer in ``[0, 2**128)`` or a NumPy ``SeedSequence``.
 Seed: TypeAlias = int | np.random.SeedSequence
+
+
+class ArgumentTooLarge(WmauditError, ValueError):
+    """An array or count beyond what one call may ask for; the message names the argument."""
+
+
+class MaskedArrayRefused(WmauditError, TypeError):
+    """A NumPy masked array, whose mask the statistics would silently drop."""
 
 
 class SeedSpec(NamedTuple):
@@ -30,9 +48,39 @@ class SeedSpec(NamedTuple):
     pool: tuple[int, int, int, int] | None
 
 
+def _check_size(name: str, shape: Any) -> None:
+    """Refuse a declared ``shape`` of more than :data:`MAX_ELEMENTS` elements, or as many entries
+    along its first axis (split into one view per entry, an empty array can still cost memory).
+    Anything that is not a shape is left for ``np.asarray`` to judge."""
+    try:
+        dims = [operator.index(d) for d in shape]
+    except TypeError:
+        return
+    elements = math.prod(dims)
+    if elements > MAX_ELEMENTS:
+        raise ArgumentTooLarge(f"{name}: holds {elements} elements (shape {tuple(dims)}), more than the "
+                               f"{MAX_ELEMENTS} (2**28) an array argument may hold")
+    if dims and dims[0] > MAX_ELEMENTS:
+        raise ArgumentTooLarge(f"{name}: has {dims[0]} entries along its first axis (shape {tuple(dims)}), more "
+                               f"than the {MAX_ELEMENTS} (2**28) an array argument may have")
+
+
+def as_array(name: str, values: Any) -> NDArray[Any]:
+    """``values`` as an ndarray (an ndarray itself, not a copy), refused first if it is a masked
+    array or declares too many elements."""
+    if isinstance(values, np.ma.MaskedArray):
+        raise MaskedArrayRefused(f"{name}: is a numpy masked array, whose mask would be ignored; pass its data "
+                                 "explicitly: .filled(value) to replace the masked entries, or .compressed() to keep "
+                                 "only the unmasked ones")
+    _check_size(name, getattr(values, "shape", None))  # an array-like's own shape, before np.asarray converts it
+    array = np.asarray(values)
+    _check_size(name, array.shape)
+    return array
+
+
 def as_float64(name: str, values: Any) -> NDArray[np.float64]:
     """Real-valued input as a C-contiguous float64 array (ints and float32 widen exactly)."""
-    array = np.asarray(values)
+    array = as_array(name, values)
     if array.dtype == np.bool_ or array.dtype.kind not in "fiu":
         raise TypeError(f"{name}: expected a real numeric array, got dtype {array.dtype}")
     return np.ascontiguousarray(array, dtype=np.float64)
@@ -40,7 +88,7 @@ def as_float64(name: str, values: Any) -> NDArray[np.float64]:
 
 def as_float32_scores(name: str, values: Any) -> NDArray[np.float32]:
     """Router scores must already be float32: rounding them here would change decisions."""
-    array = np.asarray(values)
+    array = as_array(name, values)
     if array.dtype != np.float32:
         raise TypeError(
             f"{name}: must be float32 (got {array.dtype}); round with np.float32(...) first "
@@ -52,7 +100,7 @@ def as_float32_scores(name: str, values: Any) -> NDArray[np.float32]:
 
 
 def as_mask(name: str, values: Any) -> NDArray[np.bool_]:
-    array = np.asarray(values)
+    array = as_array(name, values)
     if array.dtype != np.bool_:
         raise TypeError(f"{name}: must be a boolean array, got dtype {array.dtype}")
     return np.ascontiguousarray(array)
@@ -94,7 +142,9 @@ def as_seed_spec(name: str, seed: Any) -> SeedSpec:
     return SeedSpec(as_seed(name, seed), (), None)
 
 
-def as_count(name: str, value: Any, minimum: int = 1) -> int:
+def as_count(name: str, value: Any, minimum: int = 1, maximum: int | None = None) -> int:
+    """An integer count of at least ``minimum`` and at most ``maximum`` (by default the maximum
+    this argument name has, if any: ``reps`` and ``draws`` at most :data:`MAX_REPLICATES`)."""
     if isinstance(value, bool):
         raise TypeError(f"{name}: must be an integer, got bool")
     try:
@@ -103,6 +153,9 @@ def as_count(name: str, value: Any, minimum: int = 1) -> int:
         raise TypeError(f"{name}: must be an integer, got {type(value).__name__}") from None
     if count < minimum:
         raise ValueError(f"{name}: must be at least {minimum}, got {count}")
+    maximum = _COUNT_MAXIMA.get(name) if maximum is None else maximum
+    if maximum is not None and count > maximum:
+        raise ArgumentTooLarge(f"{name}: must be at most {maximum}, got {count}")
     return count
 
 
@@ -126,6 +179,7 @@ def per_bank(name: str, banks: Any, *, min_ndim: int = 2) -> list[Any]:
     expected = (f"{name}: must be a sequence (list or tuple) or a dict of per-bank arrays, or one array with a "
                 f"leading bank axis and at least {min_ndim} dimensions")
     if isinstance(banks, np.ndarray):
+        banks = as_array(name, banks)  # before it is split into one view per bank
         if banks.ndim < min_ndim:
             raise TypeError(f"{expected}; got one array of shape {banks.shape} (pass [array] for a single bank)")
         return [banks[i] for i in range(banks.shape[0])]
@@ -145,6 +199,7 @@ def as_thresholds(name: str, thresholds: Any, rows: int) -> str | list[str]:
     if isinstance(thresholds, str):
         return thresholds
     if isinstance(thresholds, np.ndarray):
+        thresholds = as_array(name, thresholds)  # before tolist() makes one string per entry
         if thresholds.ndim != 1:
             raise ValueError(f"{name}: must be one string or a 1-D sequence of strings, got shape {thresholds.shape}")
         thresholds = thresholds.tolist()

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wmaudit import _core
-from wmaudit.stats._inputs import Seed, as_count, as_float64, as_seed_spec
+from wmaudit.stats._inputs import Seed, as_array, as_count, as_float64, as_seed_spec
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,7 @@ class MatchedCountResult:
 
 def _per_seed(name: str, arrays: Any) -> list[NDArray[np.float64]]:
     if isinstance(arrays, np.ndarray):
+        arrays = as_array(name, arrays)  # its size, before it is split into one view per seed
         if arrays.ndim != 2:
             raise ValueError(f"{name}: a single array must be 2-D (n_seeds, n_rows), got shape {arrays.shape}")
         arrays = list(arrays)

@@ -174,9 +174,9 @@ def _bank_scheme(
 ) -> BootstrapResult:
     levels = _levels(interval, alpha, family_size)
     spec = as_seed_spec("seed", seed)
+    count = as_count("reps", reps)  # before any array is converted or copied
     raw = _core.bootstrap_banks(
-        scheme, as_bank_list("banks", banks), as_count("reps", reps), _core_seed(spec), *levels, _keep(keep_replicates),
-        spec.pool,
+        scheme, as_bank_list("banks", banks), count, _core_seed(spec), *levels, _keep(keep_replicates), spec.pool,
     )
     return _result(raw, spec, keep_replicates, *levels)
 
@@ -200,9 +200,9 @@ def bootstrap_clustered(
     """
     levels = _levels(interval, alpha, family_size)
     spec = as_seed_spec("seed", seed)
+    count = as_count("reps", reps)  # before the effects are converted or copied
     raw = _core.bootstrap_clustered(
-        as_float64("effects", effects), as_count("reps", reps), _core_seed(spec), *levels, _keep(keep_replicates),
-        spec.pool,
+        as_float64("effects", effects), count, _core_seed(spec), *levels, _keep(keep_replicates), spec.pool,
     )
     return _result(raw, spec, keep_replicates, *levels)
 
