@@ -1,5 +1,6 @@
 """Releases: write, verify from the arrays alone, catch tampering, refuse hostile manifests."""
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -163,7 +164,8 @@ def hostile_cases(release: Path):
         ("missing file", lambda m: (release / "arrays" / "rows.parquet").unlink()),
         ("directory as file", lambda m: ((release / "arrays" / "rows.parquet").unlink(), (release / "arrays" / "rows.parquet").mkdir())),
         ("unreadable parquet", lambda m: ((release / "arrays" / "rows.parquet").write_bytes(b"PAR1garbage"),
-                                          edit_manifest(m, lambda d: d["files"][0].update(bytes=11)))),
+                                          edit_manifest(m, lambda d: d["files"][0].update(
+                                              bytes=11, sha256=hashlib.sha256(b"PAR1garbage").hexdigest())))),
         ("bytes not int", manifest_edit(lambda d: d["files"][0].update(bytes="19")),),
         ("bytes too large", manifest_edit(lambda d: d["files"][0].update(bytes=2**62))),
         ("bad sha", manifest_edit(lambda d: d["files"][0].update(sha256="abc"))),

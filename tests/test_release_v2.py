@@ -180,7 +180,8 @@ def test_a_claimed_giant_design_is_refused_before_any_work(tmp_path: Path) -> No
     assert time.perf_counter() - started < 30
     rewrite(manifest, lambda d: d["design"].update(checkpoints=1, tasks=2, banks=[{"name": "b", "states": 2}]))
     comparison = json.loads(manifest.read_text())["comparisons"][0]
-    rewrite(manifest, lambda d: d.update(comparisons=[dict(comparison, name=f"c{k}", reps=10**7) for k in range(3000)]))
+    rewrite(manifest, lambda d: (d.update(comparisons=[dict(comparison, name=f"c{k}", reps=10**7) for k in range(200)]),
+                                 d["design"].update(banks=[{"name": "b", "states": 100}])))
     run = cli("verify", manifest)
     assert run.returncode == 2 and "verification budget" in run.stderr
 
@@ -207,8 +208,9 @@ def test_a_release_written_by_hand_with_pyarrow(tmp_path: Path) -> None:
             "state": np.concatenate([np.tile(np.repeat(np.arange(n), T), R) for _, n in BANKS]).astype(np.int64),
             "task": np.tile(np.arange(T), R * states).astype(np.int64)}
     lm, lf, d, e = data["regret_medium"], data["regret_full"], data["m.default_ms"], data["m.escalated_ms"]
-    data |= {"fixed-medium.regret": lm, "fixed-medium.latency": d, "fixed-medium.cost": lm + 0.002 * d,
-             "fixed-full.regret": lf, "fixed-full.latency": e, "fixed-full.cost": lf + 0.002 * e}
+    data = {"regret_medium": lm, "regret_full": lf, "m.default_ms": d, "m.escalated_ms": e,  # the columns it names
+            "fixed-medium.regret": lm, "fixed-medium.latency": d, "fixed-medium.cost": lm + 0.002 * d,
+            "fixed-full.regret": lf, "fixed-full.latency": e, "fixed-full.cost": lf + 0.002 * e}
     table = pa.table({**keys, **{k: pa.array(v) for k, v in data.items()}})
     pq.write_table(table, root / "arrays" / "rows.parquet")
     rows_file = root / "arrays" / "rows.parquet"

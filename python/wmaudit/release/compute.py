@@ -1,8 +1,7 @@
-"""What a release's statistics are computed from: the rows table, routed costs, per-bank
-difference arrays and the statistics a gate reads. The writer records these numbers and
-``verify`` recomputes them, both through this module, the shared rules (scheme dispatch in
-:func:`wmaudit.stats.bootstrap`, mask replay in :func:`wmaudit.stats.replay_per_checkpoint`,
-gates in :mod:`wmaudit.gates`) and the Rust core; inference uses the same functions."""
+"""What a release's statistics are computed from: the rows table's canonical key order, value
+columns, per-bank difference arrays, and the checkpoint, bank and profile points and intervals.
+The writer records these numbers and ``verify`` recomputes them through this module
+(:mod:`wmaudit.release.recompute`); inference uses the same functions."""
 
 from __future__ import annotations
 
@@ -13,8 +12,7 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from wmaudit.gates import NEEDS, GateStatistics
-from wmaudit.release.manifest import KEY_COLUMNS, ManifestError
+from wmaudit.release.untrusted import ManifestError
 from wmaudit.release.engines import CORE, Engine
 from wmaudit.stats.bootstrap import CLUSTERED
 
@@ -28,18 +26,6 @@ def expected_keys(banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int
             pl.DataFrame({"bank": [name] * r.size, "checkpoint": r.ravel(), "state": i.ravel(), "task": t.ravel()})
         )
     return pl.concat(frames).with_columns(pl.col("checkpoint", "state", "task").cast(pl.Int64))
-
-
-def check_keys(rows: pl.DataFrame, banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int) -> None:
-    missing = [k for k in KEY_COLUMNS if k not in rows.columns]
-    if missing:
-        raise ManifestError(f"rows: missing key column {missing[0]!r}")
-    want = expected_keys(banks, checkpoints, tasks)
-    if rows.height != want.height:
-        raise ManifestError(f"rows: has {rows.height} rows, the design needs {want.height}")
-    got = rows.select(pl.col("bank").cast(pl.String), *(pl.col(c).cast(pl.Int64, strict=False) for c in KEY_COLUMNS[1:]))
-    if not got.equals(want):
-        raise ManifestError("rows: key columns are not the complete design in canonical order (bank, checkpoint, state, task)")
 
 
 def value_column(rows: pl.DataFrame, name: str, dtype: type) -> NDArray:
@@ -98,24 +84,3 @@ def profile_intervals(scheme: str, banks: list[NDArray[np.float64]], profiles: S
         out.append({"profile": profile, "point": float(np.mean([b[:, :, tasks].mean() for b in banks])),
                     "low": one.low, "high": one.high})
     return out
-
-
-def gate_statistics(kind: str, result: Any, banks: list[NDArray[np.float64]], *, scheme: str, reps: int, seed: int,
-                    interval: tuple[float, float], profiles: Sequence[str] | None = None,
-                    engine: Engine = CORE) -> GateStatistics:
-    """What gate ``kind`` reads of a comparison (its ``point`` and ``upper``, and computing only
-    the rows the kind needs, with the comparison's own replicates, seed and interval)."""
-    needs, settings = NEEDS.get(kind), {"reps": reps, "seed": seed, "interval": interval, "engine": engine}
-    if needs == "checkpoint":
-        return GateStatistics(result.point, result.upper, checkpoint_points(banks))
-    if needs == "bank":
-        rows = bank_intervals(banks, **settings)  # type: ignore[arg-type]
-        return GateStatistics(result.point, result.upper, bank_points=[r["point"] for r in rows],
-                              bank_lows=[r["low"] for r in rows])
-    if needs == "profile":
-        if profiles is None:
-            raise ValueError(f"gate kind {kind}: needs the task profiles (design.profiles)")
-        rows = profile_intervals(scheme, banks, profiles, **settings)  # type: ignore[arg-type]
-        return GateStatistics(result.point, result.upper, profile_points=[r["point"] for r in rows],
-                              profile_lows=[r["low"] for r in rows])
-    return GateStatistics(result.point, result.upper)

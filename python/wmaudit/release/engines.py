@@ -95,18 +95,29 @@ class ReferenceEngine:
         # The core reads every array as its C-contiguous float64 copy; NumPy's reductions follow
         # the memory layout, so the reference is run on the same copy.
         banks = [np.ascontiguousarray(b, dtype=np.float64) for b in banks]
+        point = self._point(scheme, banks)
+        if scheme == "state-clustered":
+            replicates = ref.clustered_replicates(banks[0], reps, seed, chunk=500)
+        elif scheme == "bank-stratified":
+            replicates = ref.stratified_replicates(banks, reps, seed)
+        else:
+            replicates = ref.crossed_replicates(banks, reps, seed)
+        s = ref.summarize(point, replicates, interval, alpha, family_size)
+        return Summary(s["point"], s["low"], s["high"], s["upper"], scheme)
+
+    @staticmethod
+    def _point(scheme: str, banks: Sequence[F64]) -> float:
+        from wmaudit.stats import reference as ref
+
         if scheme == "state-clustered":
             if len(banks) != 1:
                 raise ValueError(f"scheme: state-clustered takes one bank, got {len(banks)}")
-            point, replicates = ref.state_effects(banks[0]).mean(), ref.clustered_replicates(banks[0], reps, seed, chunk=500)
-        elif scheme == "bank-stratified":
-            point, replicates = ref.stratified_point(banks), ref.stratified_replicates(banks, reps, seed)
-        elif scheme == "crossed-seed-state":
-            point, replicates = ref.crossed_point(banks), ref.crossed_replicates(banks, reps, seed)
-        else:
-            raise ValueError(f"scheme: unknown scheme {scheme!r}")
-        s = ref.summarize(point, replicates, interval, alpha, family_size)
-        return Summary(s["point"], s["low"], s["high"], s["upper"], scheme)
+            return float(ref.state_effects(banks[0]).mean())
+        if scheme == "bank-stratified":
+            return ref.stratified_point(banks)
+        if scheme == "crossed-seed-state":
+            return ref.crossed_point(banks)
+        raise ValueError(f"scheme: unknown scheme {scheme!r}")
 
     def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]:
         from wmaudit.stats import reference as ref
@@ -131,9 +142,10 @@ class ReferenceEngine:
         from wmaudit.stats import reference as ref
         from wmaudit.stats.break_even import BreakEven, status
 
+        regret = [np.ascontiguousarray(b, dtype=np.float64) for b in regret]
+        latency = [np.ascontiguousarray(b, dtype=np.float64) for b in latency]
         raw: dict[str, Any] = ref.break_even(scheme, regret, latency, reps, seed, interval)
-        dr = self.bootstrap(scheme, regret, reps=reps, seed=seed, interval=interval).point
-        dl = self.bootstrap(scheme, latency, reps=reps, seed=seed, interval=interval).point
+        dr, dl = self._point(scheme, regret), self._point(scheme, latency)
         verdict = status(dr, dl)
         low, high = raw["interval"] if raw["interval"] is not None else (None, None)
         return BreakEven(dr, dl, verdict, -dr / dl if verdict == "crossing" else None, -dr / dl if dl > 0 else None,

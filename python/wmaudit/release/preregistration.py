@@ -11,65 +11,96 @@ limits, parsed as data only (JSON, TOML).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from wmaudit.release.manifest import Manifest, ManifestError, safe_path
+from wmaudit.release.files import ReleaseFile
+from wmaudit.release.manifest import Manifest
+from wmaudit.release.untrusted import (
+    NAME,
+    SHA256,
+    ManifestError,
+    check_float,
+    check_int,
+    check_list,
+    check_object,
+    check_string,
+    parse_json,
+)
 from wmaudit.stats.bootstrap import CROSSED
 
 if TYPE_CHECKING:
     from wmaudit.release.verify import VerifyReport
 
-MAX_SEAL_BYTES = 16 * 2**20
+MAX_SEAL_BYTES = 4 * 2**20
 MAX_PROTOCOL_BYTES = 2**20
 TASKS = {"pusht-39": 39, "pybullet-81": 81}
 
 
-def _read(m: Manifest, key: str, name: str, limit: int) -> bytes:
-    path = safe_path(m.root, key, name)
-    if not path.is_file() or path.stat().st_size > limit:
-        raise ManifestError(f"{key}: {name!r} is missing or larger than {limit} bytes")
-    return path.read_bytes()
+@dataclass(frozen=True)
+class SealedFacts:
+    """What verify reads of a seal, each field type-checked before it is used."""
+
+    protocol_sha256: str
+    thresholds: dict[tuple[str, int, float], str]
+    audit_banks: tuple[str, ...]
+    audit_states_per_bank: int
+    bootstrap_seed: int
+    bootstrap_reps: int
 
 
-def _seal(m: Manifest) -> tuple[bytes, dict[str, Any]]:
-    assert m.seal is not None
-    data = _read(m, "seal", m.seal, MAX_SEAL_BYTES)
+def read_seal(file: ReleaseFile) -> SealedFacts:
+    """The seal's JSON, strictly parsed; the fields verify compares are type-checked here (the
+    rest of the record is the study's and only hashed)."""
+    where = file.path
     try:
-        record = json.loads(data)
-    except (ValueError, RecursionError) as err:
-        raise ManifestError(f"{m.seal}: not a readable seal ({err})") from None
-    if not isinstance(record, dict) or record.get("format") != "wmaudit-seal/1":
-        raise ManifestError(f"{m.seal}: not a wmaudit-seal/1 record")
-    return data, record
+        seal = check_object("seal", parse_json(file.data, where), {"format", "protocol", "thresholds", "audit_seeds",
+                                                                    "bootstrap"}, strict=False)
+        if seal["format"] != "wmaudit-seal/1":
+            raise ManifestError(f"format: expected 'wmaudit-seal/1', got {str(seal['format'])[:40]!r}")
+        protocol = check_object("protocol", seal["protocol"], {"sha256"}, strict=False)
+        thresholds: dict[tuple[str, int, float], str] = {}
+        for k, raw in enumerate(check_list("thresholds", seal["thresholds"])):
+            t = check_object(f"thresholds[{k}]", raw, {"policy", "checkpoint", "price", "threshold"})
+            key = (check_string(f"thresholds[{k}].policy", t["policy"], NAME),
+                   check_int(f"thresholds[{k}].checkpoint", t["checkpoint"], 0, 2**63),
+                   check_float(f"thresholds[{k}].price", t["price"], 0.0))
+            if key in thresholds:
+                raise ManifestError(f"thresholds[{k}]: seals {key[0]} checkpoint {key[1]} price {key[2]!r} a second time")
+            thresholds[key] = check_string(f"thresholds[{k}].threshold", t["threshold"], longest=64)
+        audit = check_object("audit_seeds", seal["audit_seeds"], {"banks", "shards", "states_per_shard"}, strict=False)
+        banks = tuple(check_string(f"audit_seeds.banks[{k}]", b, NAME)
+                      for k, b in enumerate(check_list("audit_seeds.banks", audit["banks"], 1024)))
+        shards = check_list("audit_seeds.shards", audit["shards"])
+        for k, shard in enumerate(shards):
+            check_int(f"audit_seeds.shards[{k}]", shard, 0, 2**31)
+        per_shard = check_int("audit_seeds.states_per_shard", audit["states_per_shard"], 0, 2**31)
+        bootstrap = check_object("bootstrap", seal["bootstrap"], {"seed", "reps"}, strict=False)
+        return SealedFacts(check_string("protocol.sha256", protocol["sha256"], SHA256), thresholds, banks,
+                           len(shards) * per_shard, check_int("bootstrap.seed", bootstrap["seed"]),
+                           check_int("bootstrap.reps", bootstrap["reps"], 1, 10**8))
+    except ManifestError as err:
+        if str(err).startswith(f"{where}:"):
+            raise
+        raise ManifestError(f"{where}: {err}") from None
 
 
-def _protocol(m: Manifest) -> tuple[bytes, Any]:
-    from wmaudit.protocol import ProtocolError, load_protocol
+def _protocol(m: Manifest, file: ReleaseFile) -> Any:
+    from wmaudit.protocol import ProtocolError, parse_protocol
 
-    assert m.protocol is not None
-    data = _read(m, "protocol", m.protocol, MAX_PROTOCOL_BYTES)
     try:
-        return data, load_protocol(safe_path(m.root, "protocol", m.protocol))
+        return parse_protocol(file.data, m.root / file.path)
     except ProtocolError as err:
         raise ManifestError(f"protocol: {err}") from None
 
 
-def _get(record: Any, *keys: str) -> Any:
-    for key in keys:
-        record = record.get(key) if isinstance(record, dict) else None
-    return record
-
-
-def check_preregistration(m: Manifest, report: VerifyReport) -> None:
-    seal_bytes, seal = _seal(m)
-    protocol_bytes, protocol = _protocol(m)
-    report.add("seal sha256 (study.seal_sha256)", m.study.get("seal_sha256", "not recorded"), hashlib.sha256(seal_bytes).hexdigest())
-    protocol_sha = hashlib.sha256(protocol_bytes).hexdigest()
-    report.add("seal protocol sha256", _get(seal, "protocol", "sha256"), protocol_sha)
-    report.add("study protocol sha256", m.study.get("protocol_sha256", "not recorded"), protocol_sha)
+def check_preregistration(m: Manifest, seal_file: ReleaseFile, protocol_file: ReleaseFile, report: VerifyReport) -> None:
+    seal = read_seal(seal_file)
+    protocol = _protocol(m, protocol_file)
+    report.add("seal sha256 (study.seal_sha256)", m.study.get("seal_sha256", "not recorded"), seal_file.sha256)
+    report.add("seal protocol sha256", seal.protocol_sha256, protocol_file.sha256)
+    report.add("study protocol sha256", m.study.get("protocol_sha256", "not recorded"), protocol_file.sha256)
     report.add("study protocol id", m.study.get("protocol", "not recorded"), protocol.id)
     report.add("primary price", protocol.primary_price, m.price)
     _check_thresholds(m, seal, report)
@@ -78,11 +109,7 @@ def check_preregistration(m: Manifest, report: VerifyReport) -> None:
     _check_gates(m, protocol, report)
 
 
-def _check_thresholds(m: Manifest, seal: dict[str, Any], report: VerifyReport) -> None:
-    sealed = {}
-    for t in seal.get("thresholds") or []:
-        if isinstance(t, dict):
-            sealed[(t.get("policy"), t.get("checkpoint"), t.get("price"))] = t.get("threshold")
+def _check_thresholds(m: Manifest, seal: SealedFacts, report: VerifyReport) -> None:
     seeds = m.checkpoint_seeds
     if seeds is None:
         report.add("thresholds", "design.checkpoint_seeds to match them to the seal", "not recorded", ok=False)
@@ -95,23 +122,21 @@ def _check_thresholds(m: Manifest, seal: dict[str, Any], report: VerifyReport) -
             items = (texts,) * len(seeds) if isinstance(texts, str) else texts
             for seed, text in zip(seeds, items):
                 report.add(f"threshold {p.name} checkpoint {seed} price {price!r} is sealed",
-                           sealed.get((p.name, seed, price), "not sealed"), text)
+                           seal.thresholds.get((p.name, seed, price), "not sealed"), text)
 
 
-def _check_design(m: Manifest, seal: dict[str, Any], protocol: Any, report: VerifyReport) -> None:
-    audit: dict[str, Any] = seal["audit_seeds"] if isinstance(seal.get("audit_seeds"), dict) else {}
-    per_bank = len(audit.get("shards") or []) * (audit.get("states_per_shard") or 0)
-    report.add("design banks (sealed audit manifest)", audit.get("banks"), [name for name, _ in m.banks])
-    report.add("design states per bank (sealed audit manifest)", [per_bank] * len(m.banks), [n for _, n in m.banks])
+def _check_design(m: Manifest, seal: SealedFacts, protocol: Any, report: VerifyReport) -> None:
+    report.add("design banks (sealed audit manifest)", list(seal.audit_banks), [name for name, _ in m.banks])
+    report.add("design states per bank (sealed audit manifest)", [seal.audit_states_per_bank] * len(m.banks),
+               [n for _, n in m.banks])
     report.add("design checkpoint seeds (protocol)", list(protocol.checkpoint_seeds), list(m.checkpoint_seeds or ()))
     report.add("design tasks (protocol task family)", TASKS.get(protocol.task_family, protocol.task_count), m.tasks)
 
 
-def _check_comparisons(m: Manifest, seal: dict[str, Any], protocol: Any, report: VerifyReport) -> None:
+def _check_comparisons(m: Manifest, seal: SealedFacts, protocol: Any, report: VerifyReport) -> None:
     released = {c.name: c for c in m.comparisons}
-    bootstrap: dict[str, Any] = seal["bootstrap"] if isinstance(seal.get("bootstrap"), dict) else {}
-    report.add("bootstrap seed (seal)", bootstrap.get("seed"), protocol.bootstrap_seed)
-    report.add("bootstrap replicates (seal)", bootstrap.get("reps"), protocol.reps)
+    report.add("bootstrap seed (seal)", seal.bootstrap_seed, protocol.bootstrap_seed)
+    report.add("bootstrap replicates (seal)", seal.bootstrap_reps, protocol.reps)
     for c in protocol.comparisons:
         family = protocol.family_size if c.primary else 1
         expected = [(c.name, protocol.scheme)] + ([(f"{c.name}.crossed", CROSSED)] if protocol.crossed_sensitivity else [])

@@ -1,30 +1,41 @@
 """``wmaudit verify``: re-audit a release from its arrays alone.
 
-Every check prints what the manifest records, what was recomputed, and PASS or FAIL. Unusable
-input — a malformed or hostile manifest, a rows table whose row count or key types do not match
-the design, work beyond the release-wide budget, an unreadable file — is a
-:class:`ManifestError` (one line naming the file and field), never a traceback, and nothing
-proportional to the claimed design is allocated before the rows table is known to match it.
+Every check prints what the manifest records, what was recomputed, and PASS or FAIL. The release
+is hostile input and is read that way: the manifest by handle with a size limit, as strict
+JSON; the work it implies scheduled and counted against the budget before any file is read
+(:mod:`wmaudit.release.work`); every listed file opened inside the release as a regular file
+and hashed from the bytes that are then parsed (:mod:`wmaudit.release.files`); files the
+manifest does not list reported by name and never read; the rows table's layout checked from
+its Parquet metadata before it is decoded (:mod:`wmaudit.release.rows`). When a file is not the
+one the manifest hashes, nothing is recomputed from it. Unusable input is a
+:class:`ManifestError` (one line naming the file and field, exit 2), never a traceback.
 """
 
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import polars as pl
 
 from wmaudit._core import RNG_IDENTITY
-from wmaudit._files import sha256_file
-from wmaudit.release import compute
+from wmaudit.release import work
 from wmaudit.release.engines import engine as engine_named
-from wmaudit.release.manifest import KEY_COLUMNS, Manifest, ManifestError, load_manifest, safe_path
-from wmaudit.release.preregistration import check_preregistration
+from wmaudit.release.files import ReleaseDirectory, ReleaseFile
+from wmaudit.release.manifest import Manifest, read_manifest
+from wmaudit.release.preregistration import MAX_PROTOCOL_BYTES, MAX_SEAL_BYTES, check_preregistration
 from wmaudit.release.recompute import Released
+from wmaudit.release.rows import read_rows
+from wmaudit.release.untrusted import ManifestError
+
+SUMS_FILE = "SHA256SUMS"
+MAX_SUMS_BYTES = 64 * 1024
+MAX_ROWS_FILE_BYTES = 8 * 2**30
+_SUM_LINE = re.compile(r"([0-9a-f]{64}) [ *](.+)")
 
 
 @dataclass(frozen=True)
@@ -44,6 +55,10 @@ class VerifyReport:
     checks: list[Check] = field(default_factory=list)
     engine: str = "core"
     notes: list[str] = field(default_factory=list)
+    #: The jobs the release's work schedule lists and the ones that ran (they are the same
+    #: unless verify stopped early).
+    scheduled: list[work.Job] = field(default_factory=list, repr=False)
+    executed: list[work.Job] = field(default_factory=list, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -63,96 +78,119 @@ class VerifyReport:
                 "checks": [{"name": c.name, "expected": c.expected, "recomputed": c.recomputed, "ok": c.ok} for c in self.checks]}
 
 
-def _check_files(m: Manifest, report: VerifyReport) -> None:
-    for k, entry in enumerate(m.files):
-        path = safe_path(m.root, f"files[{k}].path", entry.path)
-        if not path.is_file():
-            raise ManifestError(f"files[{k}].path: {entry.path!r} is not a regular file in the release")
-        size = path.stat().st_size
-        if report.add(f"file {entry.path} bytes", entry.bytes, size):
-            report.add(f"file {entry.path} sha256", entry.sha256, sha256_file(path))
-        else:
-            report.add(f"file {entry.path} sha256", entry.sha256, "not computed (size differs)", ok=False)
-
-
-_KEY_TYPES = {"bank": pl.String, "checkpoint": pl.Int64, "state": pl.Int64, "task": pl.Int64}
-
-
-def _read_rows(m: Manifest) -> pl.DataFrame:
-    """The rows table, after its metadata shows the design's row count and key types."""
-    path = safe_path(m.root, "rows", m.rows)
-    try:
-        schema = pl.read_parquet_schema(path)
-        height = pl.scan_parquet(path).select(pl.len()).collect().item()
-    except Exception as err:  # polars raises several types for corrupt files
-        raise ManifestError(f"rows: {m.rows!r} is not a readable Parquet table ({type(err).__name__})") from None
-    for key in KEY_COLUMNS:
-        if key not in schema:
-            raise ManifestError(f"{m.rows}: missing key column {key!r}")
-        if schema[key] != _KEY_TYPES[key]:
-            raise ManifestError(f"{m.rows}: key column {key!r} is {schema[key]}, the format needs {_KEY_TYPES[key]}")
-    need = m.checkpoints * m.states * m.tasks
-    if height != need:
-        raise ManifestError(f"{m.rows}: has {height} rows, design (banks, checkpoints, tasks) needs {need}")
-    try:
-        return pl.read_parquet(path)
-    except Exception as err:
-        raise ManifestError(f"rows: {m.rows!r} is not a readable Parquet table ({type(err).__name__})") from None
-
-
 def verify(path: str | os.PathLike[str], engine: str = "core") -> VerifyReport:
-    """Recompute every recorded check of the release at ``path`` (its ``manifest.json`` or its
-    directory) with ``engine`` (``"core"``, the Rust core, or ``"reference"``, the plain NumPy
-    scripts). Raises :class:`ManifestError` when the input is unusable."""
-    m = load_manifest(Path(path))
-    report = VerifyReport(m.root / "manifest.json", engine=engine)
+    """Recompute every recorded check of the release at ``path`` (its manifest, or its
+    directory holding ``manifest.json``) with ``engine`` (``"core"``, the Rust core, or
+    ``"reference"``, the plain NumPy scripts). Raises :class:`ManifestError` when the input is
+    unusable."""
+    path = Path(path)
+    root, name = (path, "manifest.json") if path.is_dir() else (path.parent, path.name)
     calculator = engine_named(engine)
-    _check_files(m, report)
-    _check_sums(m, report)
-    rows = _read_rows(m)
-    try:
-        compute.check_keys(rows, m.banks, m.checkpoints, m.tasks)
-    except ManifestError as err:
-        report.add("rows keys", "complete design in canonical order", str(err), ok=False)
-        return report
-    report.add("rows keys", f"{rows.height} rows", f"{rows.height} rows", ok=True)
-    released = Released(m, rows, calculator)
+    with ReleaseDirectory(root) as directory:
+        m, manifest_file = read_manifest(directory, name)
+        plan = work.check_budget(m)
+        report = VerifyReport(root / name, engine=calculator.name, scheduled=plan)
+        _check_entries(m, directory, name)
+        files = _check_files(m, directory, report)
+        intact = all(c.ok for c in report.checks)
+        _check_sums(m, directory, name, manifest_file, files, report)
+        if not intact:
+            report.notes.append("the release's files are not the ones its manifest hashes: nothing was recomputed from them")
+            return report
+        _recompute(m, files, calculator, plan, report)
+        if m.seal is not None and m.protocol is not None:
+            check_preregistration(m, files[m.seal], files[m.protocol], report)
+        else:
+            report.notes.append("no seal and protocol in this release: its arithmetic is checked, its preregistration is not")
+    return report
+
+
+def _recompute(m: Manifest, files: dict[str, ReleaseFile], calculator: Any, plan: list[work.Job],
+               report: VerifyReport) -> None:
+    rows = read_rows(files[m.rows], m)
+    report.add("rows keys", "complete design in canonical order", f"{rows.height} rows in canonical order", ok=True)
+    released = Released(m, rows, calculator, plan)
     usable = _check_policies(m, released, report)
     _check_comparisons(m, released, usable, report)
     _check_gates(m, released, usable, report)
     _attempt(report, "sensitivity", lambda: _check_sensitivity(m, released, report))
     if m.matched_count is not None:
         _attempt(report, "matched count", lambda: _check_matched_count(m, released, report))
-    if m.seal is not None and m.protocol is not None:
-        check_preregistration(m, report)
-    else:
-        report.notes.append("no seal and protocol in this release: its arithmetic is checked, its preregistration is not")
-    return report
+    report.executed = released.executed
 
 
-def _attempt(report: VerifyReport, what: str, work: Callable[[], None]) -> bool:
+def _attempt(report: VerifyReport, what: str, job: Callable[[], None]) -> bool:
     try:
-        work()
+        job()
         return True
     except (ManifestError, ValueError, TypeError) as err:
         report.add(what, "recomputable", str(err), ok=False)
         return False
 
 
-def _check_sums(m: Manifest, report: VerifyReport) -> None:
-    sums = m.root / "SHA256SUMS"
-    if not sums.is_file():
+# --- files -------------------------------------------------------------------------------------------
+
+
+def _limit(m: Manifest, path: str) -> int | None:
+    """How many bytes of a listed file verify holds in memory to parse (None: hashed only)."""
+    return {m.rows: MAX_ROWS_FILE_BYTES, m.seal: MAX_SEAL_BYTES, m.protocol: MAX_PROTOCOL_BYTES}.get(path)
+
+
+def _check_files(m: Manifest, directory: ReleaseDirectory, report: VerifyReport) -> dict[str, ReleaseFile]:
+    """Size and SHA-256 of every listed file; the bytes of those verify parses (rows, seal,
+    protocol), read once. A file of the wrong size is not read at all."""
+    kept = {}
+    for k, entry in enumerate(m.files):
+        where = f"files[{k}].path"
+        size = directory.size(where, entry.path)
+        if not report.add(f"file {entry.path} bytes", entry.bytes, size):
+            report.add(f"file {entry.path} sha256", entry.sha256, "not computed (size differs)", ok=False)
+            continue
+        limit = _limit(m, entry.path)
+        if limit is None:
+            digest = directory.digest(where, entry.path)[1]
+        else:
+            kept[entry.path] = directory.read(where, entry.path, limit)
+            digest = kept[entry.path].sha256
+        report.add(f"file {entry.path} sha256", entry.sha256, digest)
+    return kept
+
+
+def _check_sums(m: Manifest, directory: ReleaseDirectory, name: str, manifest: ReleaseFile,
+                files: dict[str, ReleaseFile], report: VerifyReport) -> None:
+    """``SHA256SUMS`` against the hashes of the files as read (nothing is read again)."""
+    if not directory.has(SUMS_FILE):
+        report.notes.append(f"no {SUMS_FILE} in this release")
         return
-    listed = {}
-    for line in sums.read_text(errors="replace").splitlines()[:MAX_SUM_LINES]:
-        digest, _, name = line.partition("  ")
-        listed[name] = digest
-    for name in [f.path for f in m.files] + ["manifest.json"]:
-        target = safe_path(m.root, "SHA256SUMS", name)
-        report.add(f"SHA256SUMS {name}", listed.get(name, "missing"), sha256_file(target) if target.is_file() else "no file")
+    sums = directory.read(SUMS_FILE, SUMS_FILE, MAX_SUMS_BYTES)
+    listed: dict[str, str] = {}
+    for k, line in enumerate(sums.data.decode("utf-8", errors="replace").splitlines()):
+        match = _SUM_LINE.fullmatch(line)
+        if match is None or match.group(2) in listed:
+            report.add(f"{SUMS_FILE} line {k + 1}", "'<sha256>  <path>', each path once", repr(line[:80]), ok=False)
+            continue
+        listed[match.group(2)] = match.group(1)
+    expected = {entry.path: entry.sha256 for entry in m.files}
+    known = {path: (files[path].sha256 if path in files else expected[path]) for path in expected}
+    known[name] = manifest.sha256
+    for path, digest in known.items():
+        report.add(f"{SUMS_FILE} {path}", listed.get(path, "missing"), digest)
+    report.add(f"{SUMS_FILE} lists only the release's files", [], sorted(set(listed) - set(known)))
 
 
-MAX_SUM_LINES = 128
+def _check_entries(m: Manifest, directory: ReleaseDirectory, name: str) -> None:
+    """A release is exactly its listed files, its manifest and ``SHA256SUMS``, as regular files:
+    anything else — another file, a link, a FIFO, a device — is named and refused, and nothing
+    of the release is read."""
+    extra = directory.irregular({entry.path for entry in m.files} | {name, SUMS_FILE})
+    if extra:
+        shown = ", ".join(extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
+        raise ManifestError(f"{directory.root}: holds {len(extra)} entr{'y' if len(extra) == 1 else 'ies'} that "
+                            f"{'is' if len(extra) == 1 else 'are'} not one of its listed regular files: {shown} "
+                            f"(nothing was read; a release is exactly its listed files, {name} and {SUMS_FILE})")
+
+
+# --- numbers ---------------------------------------------------------------------------------------
 
 
 def _bits(a: np.ndarray, b: np.ndarray) -> str:
@@ -165,17 +203,19 @@ def _bits(a: np.ndarray, b: np.ndarray) -> str:
 def _check_policies(m: Manifest, released: Released, report: VerifyReport) -> set[str]:
     """Replay every router's mask and re-price every policy; returns the policies that could be."""
     usable = set()
-    digests = {}
-    if _attempt(report, "policies", lambda: digests.update(released.policies())):
+    digests: dict[str, dict[str, Any]] = {}
+    if _attempt(report, "policies", lambda: digests.update(released.policy_digests())):
         for p in m.policies:
             if p.name in digests:
                 report.add(f"policy {p.name} mask sha256", p.mask_sha256, digests[p.name]["mask_sha256"])
                 report.add(f"policy {p.name} escalations", p.escalations, digests[p.name]["escalations"])
     for p in m.policies:
         try:
+            primary = work.Pricing(p.name, None, work.FROZEN)
             if p.rule is not None:
                 assert m.price is not None and p.regret and p.latency
-                priced = released.priced(p, m.price)
+                priced = released.pricing(primary)
+                assert not isinstance(priced, np.ndarray)
                 for what, column, values in (("regret", p.regret, priced.regret), ("latency", p.latency, priced.latency),
                                              ("cost", p.cost, priced.cost)):
                     outcome = _bits(values, released.column(column))
@@ -183,10 +223,10 @@ def _check_policies(m: Manifest, released: Released, report: VerifyReport) -> se
                 check = _bits(released.column(p.regret) + m.price * released.column(p.latency), released.column(p.cost))
                 report.add(f"policy {p.name} cost = regret + λ·latency", "identical", check, ok=check == "identical")
             elif p.thresholded:
-                outcome = _bits(released.cost(p), released.column(p.cost))
+                outcome = _bits(released.cost(primary), released.column(p.cost))
                 report.add(f"policy {p.name} cost", f"column {p.cost}", outcome, ok=outcome == "identical")
             else:
-                released.column(p.cost)
+                released.cost(primary)
                 report.notes.append(f"policy {p.name}: cost column {p.cost} is given, not recomputable from the release")
             usable.add(p.name)
         except (ManifestError, ValueError, TypeError) as err:
@@ -202,24 +242,30 @@ def _check_comparisons(m: Manifest, released: Released, usable: set[str], report
         if not report.add(f"comparison {c.name} rng", c.rng, RNG_IDENTITY):
             continue
         try:
-            got = released.comparison(c, bool(c.rows), c.break_even is not None)
+            got = released.primary(c)
+            rows = released.robustness_rows(c)
+            break_even = released.break_even(c) if c.break_even is not None else None
         except (ManifestError, ValueError, TypeError) as err:
             report.add(f"comparison {c.name}", "recomputable", f"comparison {c.name}: {err}", ok=False)
             continue
-        if not report.add(f"comparison {c.name} scheme", c.scheme, got["scheme"]):
+        if not report.add(f"comparison {c.name} scheme", c.scheme, got.scheme):
             continue
         for key in ("point", "low", "high", "upper"):
-            report.same(f"comparison {c.name} {key}", c.recorded[key], got["recorded"][key])
-        for kind, rows in c.rows.items():
-            again = got["rows"].get(kind, [])
-            report.add(f"comparison {c.name} {kind} rows", len(rows), len(again))
-            for row, other in zip(rows, again):
-                label = next(iter(row))
+            report.same(f"comparison {c.name} {key}", c.recorded[key], getattr(got, key))
+        for kind, recorded in c.rows.items():
+            labels = work.row_labels(m, kind)
+            shown = [next(iter(row.values())) for row in recorded]
+            if kind not in rows:
+                report.add(f"comparison {c.name} {kind} rows", shown, labels, ok=False)
+                continue
+            report.add(f"comparison {c.name} {kind} rows", len(recorded), len(labels))
+            for row, again in zip(recorded, rows[kind]):
+                label = next(iter(row.values()))
                 for key in ("point", "low", "high"):
-                    report.same(f"comparison {c.name} {kind} {row[label]} {key}", row[key], other[key])
-        if c.break_even is not None:
+                    report.same(f"comparison {c.name} {kind} {label} {key}", row[key], again[key])
+        if c.break_even is not None and break_even is not None:
             for key, value in c.break_even.items():
-                report.same(f"comparison {c.name} break-even {key}", value, got["break_even"][key])
+                report.same(f"comparison {c.name} break-even {key}", value, break_even[key])
 
 
 def _check_gates(m: Manifest, released: Released, usable: set[str], report: VerifyReport) -> None:
@@ -240,16 +286,18 @@ def _check_gates(m: Manifest, released: Released, usable: set[str], report: Veri
 
 
 def _check_sensitivity(m: Manifest, released: Released, report: VerifyReport) -> None:
-    for pt, got in zip(m.sensitivity, released.sensitivity()):
+    policies, comparisons = work.priced(m), work.sensitivity_comparisons(m)
+    for pt in m.sensitivity:
         where = f"sensitivity λ={pt.price!r} ({pt.thresholds} thresholds)"
-        report.add(f"{where} policies", sorted(pt.costs), sorted(got["costs"]))
+        report.add(f"{where} policies", sorted(pt.costs), sorted(policies))
+        report.add(f"{where} comparisons", sorted(pt.differences), sorted(comparisons))
+        got = released.sensitivity_point(pt)
         for name, value in pt.costs.items():
             if name in got["costs"]:
                 report.same(f"{where} cost {name}", value, got["costs"][name])
-        report.add(f"{where} comparisons", sorted(pt.differences), sorted(got["differences"]))
         for name, d in pt.differences.items():
-            for key in ("point", "low", "high"):
-                if name in got["differences"]:
+            if name in got["differences"]:
+                for key in ("point", "low", "high"):
                     report.same(f"{where} {name} {key}", d[key], got["differences"][name][key])
 
 

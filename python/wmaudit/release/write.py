@@ -23,9 +23,9 @@ from numpy.typing import ArrayLike
 
 from wmaudit._core import __version__
 from wmaudit._files import sha256_file, staged_directory
-from wmaudit.release import compute
+from wmaudit.release import compute, work
 from wmaudit.release.engines import CoreEngine
-from wmaudit.release.manifest import FORMAT, KEY_COLUMNS, ManifestError, load_manifest
+from wmaudit.release.manifest import FORMAT, KEY_COLUMNS, Manifest, ManifestError, load_manifest, validate_manifest
 from wmaudit.release.recompute import Released
 from wmaudit.stats import serialize_threshold
 
@@ -178,8 +178,7 @@ def write_release(
         manifest["matched_count"] = {"candidate": matched_count.candidate, "policy": matched_count.policy,
                                      "draws": matched_count.draws, "seed": matched_count.seed, "counts": [],
                                      "candidate_cost": 0.0, "random_mean": 0.0, "p_bench": 1.0}
-    extras = {c.name: (c.rows, c.break_even) for c in comparisons}
-    return _write_directory(out, rows, manifest, extras, seal, protocol)
+    return _write_directory(out, rows, manifest, {c.name: (c.rows, c.break_even) for c in comparisons}, seal, protocol)
 
 
 def _rows_table(keys: pl.DataFrame, columns: Mapping[str, ArrayLike]) -> pl.DataFrame:
@@ -243,6 +242,37 @@ def _comparison_entry(c: ComparisonSpec) -> dict[str, Any]:
     return entry
 
 
+def _placeholders(draft: dict[str, Any], extras: dict[str, tuple[bool, bool]]) -> None:
+    """Give the draft every recorded field at its final shape, zeros for numbers: the rows,
+    break-even prices, sensitivity costs and differences the release will record. The work
+    schedule of the draft (:func:`wmaudit.release.work.schedule`) is then exactly what fills them
+    in, and what ``verify`` reruns."""
+    m = load_manifest_text(draft)
+    zero = {"point": 0.0, "low": 0.0, "high": 0.0}
+    for entry in draft["comparisons"]:
+        rows, break_even = extras[entry["name"]]
+        if rows:
+            kinds = ["per_checkpoint", "per_bank"] + (["per_profile"] if m.profiles is not None else [])
+            entry["rows"] = {kind: [{work.ROW_KINDS[kind]: label, **zero} for label in work.row_labels(m, kind)]
+                             for kind in kinds}
+        if break_even:
+            entry["break_even"] = {"regret_difference": 0.0, "latency_difference_ms": 0.0, "status": "", "price": None,
+                                   "root": None, "low": None, "high": None, "replicates_slower": 0,
+                                   "replicates_crossing": 0, "reps": 0, "seed": 0, "scheme": ""}
+    policies, comparisons = work.priced(m), work.sensitivity_comparisons(m)
+    for point in draft.get("sensitivity", []):
+        point["costs"] = dict.fromkeys(policies, 0.0)
+        point["differences"] = {name: dict(zero) for name in comparisons}
+
+
+def load_manifest_text(draft: dict[str, Any]) -> Manifest:
+    """A draft manifest validated as a release's would be (what we write must pass our own reader)."""
+    try:
+        return validate_manifest(json.loads(json.dumps(draft)))
+    except ManifestError as err:
+        raise ValueError(f"release: {err}") from None
+
+
 def _write_directory(out: Path, rows: pl.DataFrame, draft: dict[str, Any], extras: dict[str, tuple[bool, bool]],
                      seal: Any, protocol: Any) -> Path:
     """Assemble the release in a staging directory: copy the preregistration in, let the
@@ -259,20 +289,17 @@ def _write_directory(out: Path, rows: pl.DataFrame, draft: dict[str, Any], extra
         draft["files"] = [{"path": p, "bytes": 0, "sha256": "0" * 64} for p in listed]
         if not draft["sensitivity"]:
             draft.pop("sensitivity")
-        (staging / "manifest.json").write_text(json.dumps(draft, indent=2) + "\n")
-        try:
-            manifest = load_manifest(staging / "manifest.json")
-        except ManifestError as err:
-            raise ValueError(f"release: {err}") from None
-        released = Released(manifest, rows, CoreEngine())
+        _placeholders(draft, extras)
+        manifest = load_manifest_text(draft)
+        plan = work.check_budget(manifest)
+        released = Released(manifest, rows, CoreEngine(), plan)
         rows = rows.with_columns(*(pl.Series(name, values) for name, values in released.priced_columns().items()))
-        released = Released(manifest, rows, CoreEngine())
-        recorded = released.record(extras)
+        recorded = Released(manifest, rows, CoreEngine(), plan).record()
         (staging / "arrays").mkdir()
         rows.write_parquet(staging / ROWS_FILE)
         draft["files"] = [{"path": p, "bytes": (staging / p).stat().st_size, "sha256": sha256_file(staging / p)} for p in listed]
         (staging / "manifest.json").write_text(json.dumps(_fill(draft, recorded), indent=2) + "\n")
-        load_manifest(staging / "manifest.json")  # what we write must pass our own schema
+        load_manifest(staging / "manifest.json")  # what we write must pass our own reader
         sums = [f"{sha256_file(staging / p)}  {p}" for p in [*listed, "manifest.json"]]
         (staging / SUMS_FILE).write_text("\n".join(sums) + "\n")
     return out / "manifest.json"

@@ -1,0 +1,289 @@
+"""The work a release asks of ``verify``, scheduled from its manifest before any file is read.
+
+Every recomputation is a :data:`Job` — a policy priced over every row at one price, one
+bootstrap of a comparison's differences (the primary one, a robustness row, a row a gate reads,
+a sensitivity point), a break-even price, the matched-count benchmark — and :func:`schedule`
+lists the jobs a manifest implies, each once: a gate that reads a comparison's bank rows uses
+the same jobs as the recorded per-bank rows. ``verify`` runs exactly these jobs (the executor
+refuses any other), and the writer fills a release's recorded numbers from the same schedule of
+its draft, so the budget below is the work that runs.
+
+Work is counted in units of one resampled index (a bootstrap replicate of ``n`` states costs
+``n``; of ``n`` states and ``R`` seeds in the crossed scheme ``n + R``), one row of a column pass
+(pricing a policy, a difference, a bootstrap's input reduced to states) and one row drawn by the
+matched-count benchmark (``draws × rows``). The memory verify needs is estimated from the same
+manifest: the columns it reads and the per-row arrays it keeps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from wmaudit.gates import NEEDS
+from wmaudit.release.manifest import Comparison, Manifest
+from wmaudit.release.untrusted import ManifestError
+from wmaudit.stats.bootstrap import CLUSTERED, CROSSED
+
+#: Work units ``verify`` may spend on one release: about 1 min (state-clustered) to 4 min
+#: (crossed) on this project's 2-core machine. The largest shipped protocol's release, V104E,
+#: asks for 3.2e10 (docs/release-format.md).
+MAX_WORK_UNITS = 5 * 10**10
+#: Memory verify may need for one release's per-row arrays.
+MAX_MEMORY_BYTES = 8 * 2**30
+FROZEN, RESELECTED = "frozen", "reselected"
+ALL: tuple[str] = ("all",)
+#: How each kind of robustness row selects its part of a comparison's differences.
+ROW_KINDS = {"per_checkpoint": "checkpoint", "per_bank": "bank", "per_profile": "profile"}
+
+
+@dataclass(frozen=True)
+class Pricing:
+    """One policy priced over every row at ``price`` (None: the primary price), masks from the
+    primary thresholds (``frozen``) or the ones selected at ``price`` (``reselected``)."""
+
+    policy: str
+    price: float | None
+    thresholds: str
+
+
+@dataclass(frozen=True)
+class Bootstrap:
+    """One bootstrap of a comparison's differences at ``price`` under ``scheme``: over all rows
+    (``("all",)``) or one checkpoint, bank or task profile (``("bank", k)``, ...)."""
+
+    comparison: str
+    scheme: str
+    part: tuple[str] | tuple[str, int] | tuple[str, str]
+    price: float | None
+    thresholds: str
+    family_size: int
+
+
+@dataclass(frozen=True)
+class BreakEven:
+    comparison: str
+
+
+@dataclass(frozen=True)
+class MatchedCount:
+    candidate: str
+
+
+Job = Pricing | Bootstrap | BreakEven | MatchedCount
+
+
+def profile_names(profiles: Sequence[str] | None) -> list[str]:
+    """Task profiles in first-seen order (the order per-profile rows are recorded in)."""
+    return list(dict.fromkeys(profiles or ()))
+
+
+def row_labels(m: Manifest, kind: str) -> list[int] | list[str]:
+    """The labels a complete ``kind`` robustness row list has, in order."""
+    if kind == "per_checkpoint":
+        return list(range(m.checkpoints))
+    if kind == "per_bank":
+        return [name for name, _ in m.banks]
+    return profile_names(m.profiles)
+
+
+def row_part(kind: str, label: int | str, m: Manifest) -> tuple[str, int] | tuple[str, str]:
+    if kind == "per_bank":
+        return ("bank", [name for name, _ in m.banks].index(str(label)))
+    return (ROW_KINDS[kind], label)  # type: ignore[return-value]
+
+
+def row_scheme(kind: str, comparison_scheme: str) -> str:
+    """Per-bank rows resample states within their bank; the others use the comparison's scheme."""
+    return CLUSTERED if kind == "per_bank" else comparison_scheme
+
+
+def priced(m: Manifest) -> list[str]:
+    """Policies priced from their columns (the ones a sensitivity point re-prices)."""
+    return [p.name for p in m.policies if p.rule is not None]
+
+
+def sensitivity_comparisons(m: Manifest) -> list[str]:
+    """The comparisons a sensitivity point records: both policies priced, any scheme but the
+    crossed one (a sensitivity scheme already)."""
+    names = set(priced(m))
+    return [c.name for c in m.comparisons
+            if c.candidate in names and c.reference in names and c.scheme != CROSSED]
+
+
+def recorded_rows(m: Manifest, c: Comparison) -> list[tuple[str, list[int] | list[str]]]:
+    """The robustness row kinds ``c`` records with exactly the design's labels (a list of other
+    labels is a failed check, not work)."""
+    out = []
+    for kind, rows in c.rows.items():
+        labels = row_labels(m, kind)
+        if kind == "per_profile" and m.profiles is None:
+            continue
+        if [next(iter(row.values())) for row in rows] == labels:
+            out.append((kind, labels))
+    return out
+
+
+def pricing(m: Manifest, policy: str, price: float | None, thresholds: str) -> Pricing:
+    """The pricing job, with the primary price written as None (re-selected thresholds at the
+    primary price are the primary thresholds)."""
+    if price is not None and price == m.price:
+        price = None
+    return Pricing(policy, price, FROZEN if price is None else thresholds)
+
+
+def pricing_needs(m: Manifest, job: Pricing) -> list[Pricing]:
+    """The pricings ``job`` reads: a matched policy follows its rate policy's mask."""
+    by_name = {p.name: p for p in m.policies}
+    p = by_name[job.policy]
+    if p.rule == "matched":
+        return [Pricing(p.rate_of or "", job.price, job.thresholds)]
+    return []
+
+
+def difference_pricings(m: Manifest, comparison: str, price: float | None, thresholds: str) -> list[Pricing]:
+    c = {c.name: c for c in m.comparisons}[comparison]
+    return [pricing(m, name, price, thresholds) for name in (c.candidate, c.reference)]
+
+
+def schedule(m: Manifest) -> list[Job]:
+    """Every job ``verify`` runs for manifest ``m``, each once, in the order it runs them."""
+    jobs: list[Job] = []
+
+    def add(job: Job) -> None:
+        if isinstance(job, Pricing):
+            for need in pricing_needs(m, job):
+                add(need)
+        if job not in seen:
+            seen.add(job)
+            jobs.append(job)
+
+    seen: set[Job] = set()
+    for p in m.policies:
+        add(Pricing(p.name, None, FROZEN))
+    for c in m.comparisons:
+        add(Bootstrap(c.name, c.scheme, ALL, None, FROZEN, c.family_size))
+        for kind, labels in recorded_rows(m, c):
+            for label in labels:
+                add(Bootstrap(c.name, row_scheme(kind, c.scheme), row_part(kind, label, m), None, FROZEN, 1))
+        if c.break_even is not None:
+            add(BreakEven(c.name))
+    for g in m.gates:
+        c = {c.name: c for c in m.comparisons}[g.comparison]
+        gate_rows = {"bank": "per_bank", "profile": "per_profile"}.get(NEEDS.get(g.kind, ""))
+        if gate_rows is not None and not (gate_rows == "per_profile" and m.profiles is None):
+            for label in row_labels(m, gate_rows):
+                add(Bootstrap(c.name, row_scheme(gate_rows, c.scheme), row_part(gate_rows, label, m), None, FROZEN, 1))
+    names, eligible = set(priced(m)), set(sensitivity_comparisons(m))
+    for pt in m.sensitivity:
+        for name in pt.costs:
+            if name in names:
+                add(pricing(m, name, pt.price, pt.thresholds))
+        for name in pt.differences:
+            if name in eligible:
+                c = {c.name: c for c in m.comparisons}[name]
+                for need in difference_pricings(m, name, pt.price, pt.thresholds):
+                    add(need)
+                at = pricing(m, c.candidate, pt.price, pt.thresholds)
+                family = c.family_size if at.price is None else 1  # the primary bootstrap already has point and interval
+                add(Bootstrap(name, c.scheme, ALL, at.price, at.thresholds, family))
+    if m.matched_count is not None:
+        add(MatchedCount(m.matched_count.candidate))
+    return jobs
+
+
+# --- what a job costs ------------------------------------------------------------------------------
+
+
+def rows(m: Manifest) -> int:
+    return m.checkpoints * sum(n for _, n in m.banks) * m.tasks
+
+
+def _part_size(m: Manifest, part: tuple[str, ...] | tuple[str, int] | tuple[str, str]) -> tuple[int, int, int]:
+    """(states resampled, seeds resampled, values read) of a part of the differences."""
+    states = [n for _, n in m.banks]
+    seeds, tasks = m.checkpoints, m.tasks
+    if part[0] == "bank":
+        k = int(part[1])
+        return states[k], seeds, seeds * states[k] * tasks
+    if part[0] == "checkpoint":
+        return sum(states), 1, sum(states) * tasks
+    if part[0] == "profile":
+        width = list(m.profiles or ()).count(str(part[1]))
+        return sum(states), seeds, seeds * sum(states) * width
+    return sum(states), seeds, seeds * sum(states) * tasks
+
+
+def bootstrap_units(m: Manifest, scheme: str, part: tuple[str, ...] | tuple[str, int] | tuple[str, str], reps: int) -> int:
+    """Resampled indices plus values reduced: what the engine is handed."""
+    states, seeds, values = _part_size(m, part)
+    return reps * (states + (seeds if scheme == CROSSED else 0)) + values
+
+
+def cost(m: Manifest, job: Job) -> int:
+    """Work units of ``job``."""
+    by_name = {c.name: c for c in m.comparisons}
+    if isinstance(job, Pricing):
+        return rows(m)
+    if isinstance(job, Bootstrap):
+        return rows(m) + bootstrap_units(m, job.scheme, job.part, by_name[job.comparison].reps)
+    if isinstance(job, BreakEven):
+        c = by_name[job.comparison]
+        return 2 * (rows(m) + bootstrap_units(m, c.scheme, ALL, c.reps))
+    assert m.matched_count is not None
+    return m.matched_count.draws * rows(m) + rows(m)
+
+
+def engine_units(m: Manifest, job: Job) -> int:
+    """The part of :func:`cost` that runs in the engine (what a test can count from the calls)."""
+    by_name = {c.name: c for c in m.comparisons}
+    if isinstance(job, Bootstrap):
+        return bootstrap_units(m, job.scheme, job.part, by_name[job.comparison].reps)
+    if isinstance(job, BreakEven):
+        c = by_name[job.comparison]
+        return 2 * bootstrap_units(m, c.scheme, ALL, c.reps)
+    if isinstance(job, MatchedCount):
+        assert m.matched_count is not None
+        return m.matched_count.draws * rows(m)
+    return 0
+
+
+def work_units(m: Manifest, jobs: Iterable[Job] | None = None) -> int:
+    """The work verify does for ``m`` (every job of its schedule)."""
+    return sum(cost(m, job) for job in (schedule(m) if jobs is None else jobs))
+
+
+def columns_read(m: Manifest) -> set[str]:
+    """The value columns verify reads (keys apart)."""
+    out: set[str] = set(m.regrets.values()) if m.regrets else set()
+    for p in m.policies:
+        out |= {c for c in (p.cost, p.score, p.escalated, p.default, p.regret, p.latency, p.default_ms, p.escalated_ms)
+                if c is not None}
+    return out
+
+
+def memory_bytes(m: Manifest) -> int:
+    """Per-row memory verify needs at most: the columns it reads (8 bytes each, keys 40), the
+    regret, latency and cost it keeps per policy at the primary price and the costs of one
+    sensitivity point, and a few working arrays."""
+    return rows(m) * (40 + 8 * (len(columns_read(m)) + 4 * len(m.policies) + 6))
+
+
+def check_budget(m: Manifest, jobs: Iterable[Job] | None = None) -> list[Job]:
+    """The schedule of ``m``, refused (a :class:`ManifestError` naming what is over) when its work
+    or memory is over the limits."""
+    plan = schedule(m) if jobs is None else list(jobs)
+    work = work_units(m, plan)
+    if work > MAX_WORK_UNITS:
+        raise ManifestError(f"comparisons: the release asks verify for {work:.3g} units of work (resampled indices and row "
+                            f"passes), more than the verification budget of {MAX_WORK_UNITS:.0e} per release")
+    memory = memory_bytes(m)
+    if memory > MAX_MEMORY_BYTES:
+        raise ManifestError(f"design: verifying a release of {rows(m)} rows and {len(m.policies)} policies needs about "
+                            f"{memory / 2**30:.1f} GiB, more than the limit of {MAX_MEMORY_BYTES / 2**30:.0f} GiB")
+    return plan
+
+
+__all__ = ["ALL", "FROZEN", "MAX_MEMORY_BYTES", "MAX_WORK_UNITS", "RESELECTED", "BreakEven", "Bootstrap", "Job",
+           "MatchedCount", "Pricing", "check_budget", "columns_read", "cost", "engine_units", "memory_bytes",
+           "pricing", "profile_names", "row_labels", "schedule", "sensitivity_comparisons", "work_units"]
