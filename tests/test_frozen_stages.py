@@ -17,17 +17,11 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from pathlib import Path
 from typing import Any
 
-import polars as pl
 import pytest
 
-from wmaudit._files import sha256_file
-from wmaudit.pipeline.infer import infer
-from wmaudit.pipeline.publish import write_run_release
-from wmaudit.protocol import load_protocol
 from wmaudit.release.verify import verify
 
 FROZEN = Path(__file__).parent / "fixtures" / "pusht-tiny-frozen"
@@ -58,22 +52,6 @@ def matched_random(results: dict[str, Any]) -> Any:
     names = [c["name"] for c in results["comparisons"] if c["reference"] == "matched-random"]
     return lambda where: (any(where.startswith(prefix) for prefix in comparisons + policies)
                           or "matched-random" in where or any(name in where for name in names))
-
-
-@pytest.fixture(scope="module")
-def frozen_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    run_dir = tmp_path_factory.mktemp("frozen") / "run"
-    shutil.copytree(FROZEN, run_dir, ignore=shutil.ignore_patterns("expected"))
-    protocol = load_protocol(run_dir / "protocol.toml")
-    results = infer(protocol, pl.read_parquet(run_dir / "audit" / "rows.parquet"),
-                    json.loads((run_dir / "audit" / "audit.json").read_text()),
-                    json.loads((run_dir / "develop" / "develop.json").read_text()),
-                    json.loads((run_dir / "develop" / "thresholds.json").read_text()),
-                    sha256_file(run_dir / "protocol.toml"), lambda line: None)
-    (run_dir / "infer").mkdir()
-    (run_dir / "infer" / "results.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
-    write_run_release(protocol, run_dir, run_dir / "release", sha256_file(run_dir / "seal.json"))
-    return run_dir
 
 
 def test_inference_reproduces_the_recorded_results(frozen_run: Path) -> None:

@@ -17,7 +17,6 @@ import resource
 import shutil
 import subprocess
 import sys
-import threading
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -31,7 +30,6 @@ import pytest
 import wmaudit
 from wmaudit._files import sha256_file
 
-FROZEN = Path(__file__).parent / "fixtures" / "pusht-tiny-frozen"
 SECONDS, RSS_BYTES = 15.0, 2**30
 
 
@@ -79,23 +77,9 @@ def run_verify(manifest: Path, engine: str = "core", timeout: float = SECONDS) -
 
 
 @pytest.fixture(scope="module")
-def genuine(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def genuine(frozen_run: Path) -> Path:
     """The release of the tiny PushT protocol's frozen audit (seal and protocol included)."""
-    from wmaudit.pipeline.infer import infer
-    from wmaudit.pipeline.publish import write_run_release
-    from wmaudit.protocol import load_protocol
-
-    run_dir = tmp_path_factory.mktemp("genuine") / "run"
-    shutil.copytree(FROZEN, run_dir, ignore=shutil.ignore_patterns("expected"))
-    protocol = load_protocol(run_dir / "protocol.toml")
-    results = infer(protocol, pl.read_parquet(run_dir / "audit" / "rows.parquet"),
-                    json.loads((run_dir / "audit" / "audit.json").read_text()),
-                    json.loads((run_dir / "develop" / "develop.json").read_text()),
-                    json.loads((run_dir / "develop" / "thresholds.json").read_text()),
-                    sha256_file(run_dir / "protocol.toml"), lambda line: None)
-    (run_dir / "infer").mkdir()
-    (run_dir / "infer" / "results.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
-    return write_run_release(protocol, run_dir, run_dir / "release", sha256_file(run_dir / "seal.json"))
+    return frozen_run / "release" / "manifest.json"
 
 
 # --- how a forger edits a release -------------------------------------------------------------------
