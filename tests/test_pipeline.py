@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -44,8 +46,9 @@ def test_every_stage_writes_its_outputs(pusht_run: Path) -> None:
     assert not list(pusht_run.glob(".*staging*"))
 
 
-def test_the_release_verifies_from_its_arrays_alone(pusht_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    report = wmaudit.verify(pusht_run / "release" / "manifest.json")
+def test_the_release_verifies_from_its_arrays_alone(pusht_run: Path, capsys: pytest.CaptureFixture[str],
+                                                    verify_counting: Callable[..., Any]) -> None:
+    report = verify_counting(pusht_run / "release" / "manifest.json")
     assert report.ok, [c for c in report.checks if not c.ok]
     manifest = json.loads((pusht_run / "release" / "manifest.json").read_text())
     results = json.loads((pusht_run / "infer" / "results.json").read_text())
@@ -306,7 +309,7 @@ def test_prediction_interface_has_the_protocols_width() -> None:
     assert rows.shape == (2 * 39, 65)  # 22 task features + the 43-D Medium-derived block
 
 
-def test_pybullet_end_to_end(tmp_path: Path) -> None:
+def test_pybullet_end_to_end(tmp_path: Path, verify_counting: Callable[..., Any]) -> None:
     pytest.importorskip("pybullet")
     out = tmp_path / "run"
     run(PROTOCOLS / "pybullet-tiny.toml", out, quiet=True)
@@ -324,7 +327,7 @@ def test_pybullet_end_to_end(tmp_path: Path) -> None:
     expected = all(b["point"] < 0 for n in ("prediction-vs-fixed-medium", "prediction-vs-matched-random")
                    for b in by_name[n]["per_bank"])
     assert (gates["six-bank-points-negative"]["verdict"] == "pass") == expected
-    report = wmaudit.verify(out / "release" / "manifest.json")
+    report = verify_counting(out / "release" / "manifest.json", "reference")
     assert report.ok
     assert any(c.name.startswith("gate no-bank-interval-above-zero") for c in report.checks)
 
@@ -344,13 +347,14 @@ def test_confirmation_reuses_the_frozen_development(pusht_run: Path, tmp_path: P
     assert wmaudit.verify(out / "release" / "manifest.json").ok
 
 
-def test_demo_runs_the_packaged_protocol_and_verifies_its_release(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_demo_runs_the_packaged_protocol_and_verifies_its_release(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                                  verify_counting: Callable[..., Any]) -> None:
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "report:" in printed and "checks pass" in printed
-    core = wmaudit.verify(out / "release" / "manifest.json")
-    reference = wmaudit.verify(out / "release" / "manifest.json", engine="reference")
+    core = verify_counting(out / "release" / "manifest.json")
+    reference = verify_counting(out / "release" / "manifest.json", "reference")
     assert core.ok and [(c.name, c.recomputed) for c in core.checks] == [(c.name, c.recomputed) for c in reference.checks]
     packaged = Path(wmaudit.__file__).parent / "protocols" / "pusht-demo.toml"
     assert (out / "protocol.toml").read_bytes() == packaged.read_bytes()

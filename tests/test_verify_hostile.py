@@ -18,7 +18,6 @@ import shutil
 import subprocess
 import sys
 import time
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -410,37 +409,6 @@ def test_the_genuine_release_verifies_under_both_engines_alike(genuine: Path) ->
 # --- the work model ------------------------------------------------------------------------------------
 
 
-class CountingEngine:
-    """An engine that counts the work it is handed: resampled indices and values reduced, as
-    :func:`wmaudit.release.work.engine_units` counts them."""
-
-    def __init__(self, inner: object):
-        self.inner, self.units = inner, 0
-        self.name = getattr(inner, "name")
-
-    @staticmethod
-    def _bootstrap_units(scheme: str, banks: list[np.ndarray], reps: int) -> int:
-        states = sum(b.shape[1] for b in banks)
-        seeds = banks[0].shape[0] if scheme == "crossed-seed-state" else 0
-        return reps * (states + seeds) + sum(b.size for b in banks)
-
-    def bootstrap(self, scheme: str, banks: list[np.ndarray], *, reps: int, **kw: object) -> object:
-        self.units += self._bootstrap_units(scheme, banks, reps)
-        return self.inner.bootstrap(scheme, banks, reps=reps, **kw)  # type: ignore[attr-defined]
-
-    def break_even(self, scheme: str, regret: list[np.ndarray], latency: list[np.ndarray], *, reps: int, **kw: object) -> object:
-        self.units += self._bootstrap_units(scheme, regret, reps) + self._bootstrap_units(scheme, latency, reps)
-        return self.inner.break_even(scheme, regret, latency, reps=reps, **kw)  # type: ignore[attr-defined]
-
-    def matched_count(self, medium: list[np.ndarray], full: list[np.ndarray], counts: list[int], cost: float, draws: int,
-                      seed: int) -> object:
-        self.units += draws * sum(m.size for m in medium)
-        return self.inner.matched_count(medium, full, counts, cost, draws, seed)  # type: ignore[attr-defined]
-
-    def __getattr__(self, name: str) -> object:
-        return getattr(self.inner, name)
-
-
 WORK_CASES: dict[str, Damage | None] = {"genuine": None, "32 extra gates": many_gates, "sensitivity with nothing recorded":
                                         empty_sensitivity, "robustness rows missing": missing_rows,
                                         "a forged cost column": forged_cost_column}
@@ -448,19 +416,13 @@ WORK_CASES: dict[str, Damage | None] = {"genuine": None, "32 extra gates": many_
 
 @pytest.mark.parametrize("case", sorted(WORK_CASES))
 @pytest.mark.parametrize("engine", ["core", "reference"])
-def test_counted_work_is_the_work_that_runs(genuine: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, case: str,
-                                            engine: str) -> None:
-    from wmaudit.release import engines, work
+def test_counted_work_is_the_work_that_runs(genuine: Path, tmp_path: Path, verify_counting: Callable[..., object],
+                                            case: str, engine: str) -> None:
+    from wmaudit.release import work
 
     manifest = _copy(genuine, tmp_path)
     damage = WORK_CASES[case]
     if damage is not None:
         damage(manifest)
-    counting = CountingEngine(engines.engine(engine))
-    monkeypatch.setitem(engines.ENGINES, engine, counting)
-    report = wmaudit.verify(manifest, engine=engine)
-    m = wmaudit.release.load_manifest(manifest)
-    assert report.scheduled == work.schedule(m)
-    assert Counter(report.executed) == Counter(report.scheduled) and len(set(report.executed)) == len(report.executed)
-    assert counting.units == sum(work.engine_units(m, job) for job in report.scheduled)
-    assert work.work_units(m) <= work.MAX_WORK_UNITS
+    verify_counting(manifest, engine)  # asserts counted == executed
+    assert work.work_units(wmaudit.release.load_manifest(manifest)) <= work.MAX_WORK_UNITS

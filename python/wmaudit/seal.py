@@ -20,6 +20,7 @@ from typing import Any
 
 from wmaudit._core import __version__
 from wmaudit._files import sha256_file, write_text_atomically
+from wmaudit._json import loads_strict
 from wmaudit.errors import WmauditError
 
 FORMAT = "wmaudit-seal/1"
@@ -105,7 +106,7 @@ def check_seal(seal_path: str | os.PathLike[str], *, thresholds: Sequence[Thresh
     seal_path = Path(seal_path)
     try:
         text = seal_path.read_text()
-        record = json.loads(text)
+        record = loads_strict(text)
     except (OSError, ValueError) as err:
         raise SealError(f"{seal_path}: cannot read the seal ({err})") from None
     if not isinstance(record, dict) or record.get("format") != FORMAT:

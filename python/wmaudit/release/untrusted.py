@@ -1,8 +1,7 @@
 """Reading JSON that someone else wrote: a release's manifest and the seal it carries.
 
-The parser is strict where Python's ``json`` is lenient — a key twice in one object, ``NaN``,
-``Infinity`` and numbers that overflow to infinity are refused, nesting is bounded (Python's
-recursion limit, caught) and integers have at most 4,300 digits (Python's limit) — and the
+The parser is strict where Python's ``json`` is lenient (:mod:`wmaudit._json`: a key twice in
+one object, ``NaN``, ``Infinity`` and numbers that overflow to infinity are refused) and the
 field readers type-check a value before anything computes with it: a string where an integer
 belongs is refused by name, never multiplied or measured. Every failure is a
 :class:`ManifestError` whose message starts with the field (``files[0].bytes: must be an
@@ -11,12 +10,12 @@ integer, got str``).
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from collections.abc import Collection
 from typing import Any
 
+from wmaudit._json import loads_strict
 from wmaudit.errors import WmauditError
 
 #: Names of banks, policies, comparisons, gates, columns and profiles (matched whole: no newline).
@@ -34,32 +33,12 @@ def fail(where: str, problem: str) -> ManifestError:
     return ManifestError(f"{where}: {problem}")
 
 
-def _pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise ValueError(f"the key {key[:80]!r} appears twice in one object")
-        out[key] = value
-    return out
-
-
-def _constant(name: str) -> None:
-    raise ValueError(f"{name} is not a JSON number")
-
-
-def _float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise ValueError(f"the number {text[:40]} overflows a float64")
-    return value
-
-
 def parse_json(data: bytes, where: str) -> Any:
-    """``data`` as strict JSON (UTF-8); ``where`` names the file in the error."""
+    """``data`` as strict JSON (:func:`wmaudit._json.loads_strict`); ``where`` names the file in the error."""
     try:
-        return json.loads(data.decode("utf-8"), object_pairs_hook=_pairs, parse_constant=_constant, parse_float=_float)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, ValueError) as err:
-        raise ManifestError(f"{where}: not valid JSON data ({' '.join(str(err).split())[:200]})") from None
+        return loads_strict(data)
+    except ValueError as err:
+        raise ManifestError(f"{where}: not valid JSON data ({err})") from None
 
 
 def check_object(where: str, value: Any, required: Collection[str], optional: Collection[str] = frozenset(), *,
