@@ -28,7 +28,7 @@ def test_demo_checks_itself_and_writes_json(tmp_path, capsys):
 def test_demo_keeps_a_verifiable_release(tmp_path, capsys):
     release = tmp_path / "release"
     assert main(["selfcheck", "--states", "40", "--reps", "200", "--draws", "20", "--release", str(release)]) == 0
-    assert "verified: 23 checks passed, 0 failed" in capsys.readouterr().out
+    assert "verified: 34 checks passed, 0 failed" in capsys.readouterr().out
     assert main(["verify", str(release / "manifest.json")]) == 0
     assert main(["selfcheck", "--states", "40", "--reps", "200", "--draws", "20", "--release", str(release)]) == 2
 

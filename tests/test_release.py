@@ -11,9 +11,10 @@ import polars as pl
 import pytest
 
 import wmaudit
-from wmaudit.release import ComparisonSpec, FixedPolicy, GateSpec, ManifestError, ThresholdPolicy, write_release
+from wmaudit.release import ComparisonSpec, GateSpec, ManifestError, PricedPolicy, write_release
 
 R, T = 3, 4
+SEEDS = [11, 22, 33]
 
 
 def make_release(root: Path, banks=(("pusht", 40),), scheme="state-clustered") -> Path:
@@ -22,14 +23,16 @@ def make_release(root: Path, banks=(("pusht", 40),), scheme="state-clustered") -
     medium = rng.gamma(2.0, 0.05, n)
     full = medium * rng.uniform(0.6, 1.1, n) + 0.002
     score = (medium - full + rng.normal(0, 0.01, n)).astype(np.float32)
+    paths = {"default_ms": "no.latency", "escalated_ms": "no.latency"}
     return write_release(
         root / "release",
-        banks=list(banks), checkpoints=R, tasks=T,
-        columns={"medium.cost": medium, "full.cost": full, "router.score": score},
+        banks=list(banks), checkpoints=SEEDS, tasks=T, price=0.0,
+        columns={"regret_medium": medium, "regret_full": full, "no.latency": np.zeros(n), "router.score": score},
         policies=[
-            FixedPolicy("fixed-medium", "medium.cost"),
-            FixedPolicy("fixed-full", "full.cost"),
-            ThresholdPolicy("router", "router.score", wmaudit.serialize_threshold(0.0), "full.cost", "medium.cost"),
+            PricedPolicy("fixed-medium", "medium", **paths),
+            PricedPolicy("fixed-full", "full", **paths),
+            PricedPolicy("router", "threshold", score="router.score", threshold=[wmaudit.serialize_threshold(0.0)] * R,
+                         **paths),
         ],
         comparisons=[
             ComparisonSpec("router-vs-full", "router", "fixed-full", scheme, seed=7, reps=800, family_size=2),
@@ -75,7 +78,7 @@ def failing(manifest: Path) -> list[str]:
 
 def test_changed_threshold_string_is_caught(tmp_path):
     manifest = make_release(tmp_path)
-    edit_manifest(manifest, lambda m: m["policies"][2].update(threshold="0.001"))
+    edit_manifest(manifest, lambda m: m["policies"][2].update(threshold=["0.001"] * R))
     lines = failing(manifest)
     assert any("policy router mask sha256" in line for line in lines)
     assert any("policy router cost" in line for line in lines)
@@ -111,7 +114,7 @@ def test_rewritten_costs_with_fresh_hash_are_caught(tmp_path):
     manifest = make_release(tmp_path)
     rows_path = manifest.parent / "arrays" / "rows.parquet"
     rows = pl.read_parquet(rows_path)
-    rows = rows.with_columns((pl.col("full.cost") * 1.0001).alias("full.cost"))
+    rows = rows.with_columns((pl.col("regret_full") * 1.0001).alias("regret_full"))
     rows.write_parquet(rows_path)
     from wmaudit._files import sha256_file
 
@@ -126,7 +129,8 @@ def test_writer_refuses_existing_directory_and_leaves_no_staging(tmp_path):
     with pytest.raises(FileExistsError):
         make_release(tmp_path)
     with pytest.raises(ValueError, match=r"columns\['x'\]: needs one value per row"):
-        write_release(tmp_path / "other", banks=[("b", 2)], checkpoints=1, tasks=1, columns={"x": [1.0]}, policies=[], comparisons=[])
+        write_release(tmp_path / "other", banks=[("b", 2)], checkpoints=[1], tasks=1, columns={"x": [1.0]}, policies=[],
+                      comparisons=[], price=0.0)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["release"]
 
 
@@ -176,7 +180,8 @@ def hostile_cases(release: Path):
         ("bool reps", manifest_edit(lambda d: d["comparisons"][0].update(reps=True))),
         ("huge reps", manifest_edit(lambda d: d["comparisons"][0].update(reps=10**12))),
         ("work budget", manifest_edit(lambda d: (d["comparisons"][0].update(reps=10**7), d["design"]["banks"][0].update(states=10**4)))),
-        ("long threshold", manifest_edit(lambda d: d["policies"][2].update(threshold="0" * 100))),
+        ("long threshold", manifest_edit(lambda d: d["policies"][2].update(threshold=["0" * 100] * 3))),
+        ("one threshold string", manifest_edit(lambda d: d["policies"][2].update(threshold="0.0"))),
         ("threshold list too long", manifest_edit(lambda d: d["policies"][2].update(threshold=["0.0"] * (d["design"]["checkpoints"] + 1)))),
         ("threshold list of numbers", manifest_edit(lambda d: d["policies"][2].update(threshold=[0.0] * d["design"]["checkpoints"]))),
         ("empty threshold list", manifest_edit(lambda d: d["policies"][2].update(threshold=[]))),
@@ -262,11 +267,12 @@ def test_per_checkpoint_thresholds_replay_on_their_own_rows(tmp_path):
     medium, full = rng.gamma(2.0, 0.05, n), rng.gamma(2.0, 0.05, n)
     score = rng.normal(0, 1, n).astype(np.float32)
     thresholds = [wmaudit.serialize_threshold(np.float32(v)) for v in np.linspace(-0.5, 0.5, R)]
+    paths = {"default_ms": "no.latency", "escalated_ms": "no.latency"}
     manifest = write_release(
-        tmp_path / "release", banks=[("pusht", 30)], checkpoints=R, tasks=T,
-        columns={"medium.cost": medium, "full.cost": full, "router.score": score},
-        policies=[FixedPolicy("fixed-full", "full.cost"),
-                  ThresholdPolicy("router", "router.score", thresholds, "full.cost", "medium.cost")],
+        tmp_path / "release", banks=[("pusht", 30)], checkpoints=SEEDS, tasks=T, price=0.0,
+        columns={"regret_medium": medium, "regret_full": full, "no.latency": np.zeros(n), "router.score": score},
+        policies=[PricedPolicy("fixed-full", "full", **paths),
+                  PricedPolicy("router", "threshold", score="router.score", threshold=thresholds, **paths)],
         comparisons=[ComparisonSpec("router-vs-full", "router", "fixed-full", "state-clustered", seed=1, reps=100)],
     )
     recorded = json.loads(manifest.read_text())["policies"][1]

@@ -1,4 +1,4 @@
-"""Releases whose policies are priced from their own columns (``wmaudit-release/2``): every
+"""Releases whose policies are priced from their own columns (``wmaudit-release/3``): every
 reported number recomputed, by two independent engines, within a release-wide budget; schema,
 SHA256SUMS, and a release written by hand with pyarrow."""
 
@@ -47,8 +47,8 @@ def make_release(root: Path, name: str = "release") -> Path:
     thresholds = {p: [wmaudit.serialize_threshold(np.float32(0.01 * k + p)) for k in range(R)] for p in PRICES}
     fixed = dict(default_ms="m.default_ms", escalated_ms="m.escalated_ms")
     return write_release(
-        root / name, banks=list(BANKS), checkpoints=R, tasks=T, columns=columns(), price=0.002, profiles=PROFILES,
-        checkpoint_seeds=[92002, 2026, 314159],
+        root / name, banks=list(BANKS), checkpoints=[92002, 2026, 314159], tasks=T, columns=columns(), price=0.002,
+        profiles=PROFILES,
         policies=[PricedPolicy("fixed-medium", "medium", **fixed), PricedPolicy("fixed-full", "full", **fixed),
                   PricedPolicy("router", "threshold", "router.default_ms", "router.escalated_ms", score="score.router",
                                threshold=thresholds[0.002], thresholds_by_price={p: thresholds[p] for p in PRICES if p != 0.002}),
@@ -102,7 +102,7 @@ def test_every_recorded_number_is_recomputed(release: Path) -> None:
     assert "matched count p_bench" in names
     assert any(n.startswith("gate profiles.router-vs-medium") for n in names)
     manifest = json.loads(release.read_text())
-    assert manifest["format"] == "wmaudit-release/2"
+    assert manifest["format"] == "wmaudit-release/3"
     assert [s["thresholds"] for s in manifest["sensitivity"]] == ["frozen"] * 3 + ["reselected"] * 3
 
 
@@ -168,10 +168,10 @@ def test_schema_and_reader_both_refuse(release: Path, tmp_path: Path, case: str,
 
 
 def test_a_claimed_giant_design_is_refused_before_any_work(tmp_path: Path) -> None:
-    from wmaudit.release import FixedPolicy
-
-    manifest = write_release(tmp_path / "r", banks=[("b", 2)], checkpoints=1, tasks=2, columns={"c": np.zeros(4)},
-                             policies=[FixedPolicy("p", "c"), FixedPolicy("q", "c")],
+    paths = {"default_ms": "c", "escalated_ms": "c"}
+    manifest = write_release(tmp_path / "r", banks=[("b", 2)], checkpoints=[7], tasks=2, price=0.0,
+                             columns={"c": np.zeros(4), "regret_medium": np.zeros(4), "regret_full": np.zeros(4)},
+                             policies=[PricedPolicy("p", "medium", **paths), PricedPolicy("q", "full", **paths)],
                              comparisons=[ComparisonSpec("p-vs-q", "p", "q", "state-clustered", seed=1, reps=10)])
     rewrite(manifest, lambda d: d["design"].update(checkpoints=1000, tasks=100000, banks=[{"name": "b", "states": 2**31}]))
     started = time.perf_counter()
@@ -218,16 +218,17 @@ def test_a_release_written_by_hand_with_pyarrow(tmp_path: Path) -> None:
                                 "cost": f"{name}.cost", "default_ms": "m.default_ms", "escalated_ms": "m.escalated_ms"}
     zero = {"point": 0.0, "low": 0.0, "high": 0.0}
     manifest = {
-        "format": "wmaudit-release/2", "rows": "arrays/rows.parquet", "price": 0.002,
+        "format": "wmaudit-release/3", "rows": "arrays/rows.parquet", "price": 0.002,
         "files": [{"path": "arrays/rows.parquet", "bytes": rows_file.stat().st_size,
                    "sha256": hashlib.sha256(rows_file.read_bytes()).hexdigest()}],
         "regrets": {"medium": "regret_medium", "full": "regret_full"},
-        "design": {"checkpoints": R, "tasks": T, "banks": [{"name": b, "states": n} for b, n in BANKS], "profiles": PROFILES},
+        "design": {"checkpoints": R, "tasks": T, "banks": [{"name": b, "states": n} for b, n in BANKS], "profiles": PROFILES,
+                   "checkpoint_seeds": [5, 6, 7]},
         "policies": [fixed("fixed-medium", "medium"), fixed("fixed-full", "full")],
         "comparisons": [{"name": "full-vs-medium", "candidate": "fixed-full", "reference": "fixed-medium", "scheme": "bank-stratified",
                          "seed": 3, "reps": 200, "interval": [0.025, 0.975], "alpha": 0.05, "family_size": 1, "rng": "numpy-pcg64",
                          "recorded": {**zero, "upper": 0.0},
-                         "rows": {"per_checkpoint": [{"checkpoint": r, **zero} for r in range(R)],
+                         "rows": {"per_checkpoint": [{"checkpoint": seed, **zero} for seed in (5, 6, 7)],
                                   "per_bank": [{"bank": b, **zero} for b, _ in BANKS]}}],
         "gates": [{"name": "g", "comparison": "full-vs-medium", "kind": "no_bank_interval_above", "bound": 0.0, "verdict": "pass"}],
         "sensitivity": [{"price": 0.01, "thresholds": "frozen", "costs": {}, "differences": {"full-vs-medium": zero}}],

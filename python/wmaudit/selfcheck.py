@@ -15,7 +15,7 @@ import numpy as np
 
 from wmaudit._core import RNG_IDENTITY, __version__
 from wmaudit.release.verify import verify
-from wmaudit.release.write import ComparisonSpec, FixedPolicy, GateSpec, ThresholdPolicy, write_release
+from wmaudit.release.write import ComparisonSpec, GateSpec, PricedPolicy, write_release
 from wmaudit.stats import (
     bootstrap_clustered,
     bootstrap_crossed,
@@ -86,18 +86,21 @@ def run_selfcheck(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def selfcheck_release(args: argparse.Namespace, data: dict[str, Any], threshold: str) -> dict[str, Any]:
-    """Write the synthetic audit as a wmaudit-release/1 directory and verify it."""
+    """Write the synthetic audit as a release and verify it: its two costs are the capacities'
+    regrets, priced with no latency (price 0), so each policy's cost is its regret."""
 
     keep = args.release is not None
     parent = None if keep else Path(tempfile.mkdtemp(prefix="wmaudit-selfcheck-"))
     target: Path = args.release if parent is None else parent / "release"
     try:
+        medium = np.concatenate(data["medium"])
+        paths = {"default_ms": "no.latency", "escalated_ms": "no.latency"}
         manifest = write_release(
-            target, banks=[("synthetic", args.states)], checkpoints=3, tasks=39,
-            columns={"medium.cost": np.concatenate(data["medium"]), "full.cost": np.concatenate(data["full"]),
+            target, banks=[("synthetic", args.states)], checkpoints=[0, 1, 2], tasks=39, price=0.0,
+            columns={"regret_medium": medium, "regret_full": np.concatenate(data["full"]), "no.latency": np.zeros(medium.size),
                      "router.score": data["scores"]},
-            policies=[FixedPolicy("fixed-medium", "medium.cost"), FixedPolicy("fixed-full", "full.cost"),
-                      ThresholdPolicy("router", "router.score", threshold, "full.cost", "medium.cost")],
+            policies=[PricedPolicy("fixed-medium", "medium", **paths), PricedPolicy("fixed-full", "full", **paths),
+                      PricedPolicy("router", "threshold", score="router.score", threshold=[threshold] * 3, **paths)],
             comparisons=[ComparisonSpec("router-vs-full", "router", "fixed-full", "state-clustered",
                                         seed=args.seed, reps=args.reps, family_size=2),
                          ComparisonSpec("router-vs-medium", "router", "fixed-medium", "state-clustered",

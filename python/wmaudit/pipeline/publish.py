@@ -17,49 +17,46 @@ from typing import Any
 import polars as pl
 
 from wmaudit._files import sha256_file
-from wmaudit.pipeline.audit_rows import AuditRows, PricedPolicies
-from wmaudit.pipeline.infer import compared_policies
+from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
 from wmaudit.protocol import Protocol
 from wmaudit.release.write import ComparisonSpec, GateSpec, MatchedCountSpec, PricedPolicy, SensitivitySpec, write_release
-from wmaudit.routing.policies import POLICIES
 from wmaudit.stats.bootstrap import CROSSED
 
 
 def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256: str) -> Path:
     rows = pl.read_parquet(run_dir / "audit" / "rows.parquet")
-    audit = AuditRows.read(protocol, rows, json.loads((run_dir / "audit" / "audit.json").read_text()))
     develop = json.loads((run_dir / "develop" / "develop.json").read_text())
-    thresholds = json.loads((run_dir / "develop" / "thresholds.json").read_text())
-    price = protocol.primary_price
-    by_key = {(t["policy"], int(t["checkpoint"]), float(t["price"])): t["threshold"] for t in thresholds}
+    thresholds = threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text()))
     policies = compared_policies(protocol)
-    priced = PricedPolicies(audit, price, by_key, develop["latency"], policies, protocol.router_candidate)
-    columns: dict[str, Any] = {"regret_medium": audit.lm, "regret_full": audit.lf}
+    design = audit_design(protocol, rows, json.loads((run_dir / "audit" / "audit.json").read_text()), develop["latency"],
+                          thresholds, policies)
+    price = protocol.primary_price
+    columns: dict[str, Any] = {"regret_medium": design.regret_medium, "regret_full": design.regret_full}
     released = []
     for name in policies:
-        rule = POLICIES[name].rule
-        columns[f"{name}.default_ms"], columns[f"{name}.escalated_ms"] = priced.default_ms[name], priced.escalated_ms[name]
+        p = design.policies[name]
+        columns[f"{name}.default_ms"], columns[f"{name}.escalated_ms"] = p.default_ms, p.escalated_ms
         options: dict[str, Any] = {}
-        if rule == "threshold":
-            columns[f"score.{name}"] = audit.score(name)
-            options = {"score": f"score.{name}", "threshold": [by_key[(name, s, price)] for s in audit.seeds],
-                       "thresholds_by_price": {p: [by_key[(name, s, p)] for s in audit.seeds]
-                                               for p in protocol.price_grid if p != price}}
-        elif rule == "matched":
-            options = {"rate_of": protocol.router_candidate}
-        released.append(PricedPolicy(name, rule, f"{name}.default_ms", f"{name}.escalated_ms", **options))
+        if p.rule == "threshold":
+            assert p.score is not None
+            columns[f"score.{name}"] = p.score
+            options = {"score": f"score.{name}", "threshold": list(p.thresholds[price]),
+                       "thresholds_by_price": {at: list(texts) for at, texts in p.thresholds.items() if at != price}}
+        elif p.rule == "matched":
+            options = {"rate_of": p.rate_of}
+        released.append(PricedPolicy(name, p.rule, f"{name}.default_ms", f"{name}.escalated_ms", **options))
     return write_release(
-        out, banks=audit.banks, checkpoints=len(audit.seeds), tasks=audit.tasks, columns=columns, policies=released,
+        out, banks=design.banks, checkpoints=design.checkpoints, tasks=design.tasks, columns=columns, policies=released,
         comparisons=_comparisons(protocol), gates=[GateSpec(f"{g.name}.{name}", name, g.kind, g.bound)
                                                    for g in protocol.gates for name in g.comparisons],
         study={"protocol": protocol.id, "protocol_sha256": sha256_file(run_dir / "protocol.toml"), "seal_sha256": seal_sha256,
                "price": repr(price), "results_sha256": sha256_file(run_dir / "infer" / "results.json")},
-        profiles=rows["profile"].to_list()[:audit.tasks], price=price,
+        profiles=design.profiles, price=price,
         sensitivity=[SensitivitySpec(p, mode) for mode in ("reselected", "frozen") for p in protocol.price_grid],
         matched_count=(MatchedCountSpec(protocol.router_candidate, "matched-random", protocol.matched_count_draws,
                                         protocol.bootstrap_seed) if "matched-random" in policies and protocol.matched_count_draws
                        else None),
-        checkpoint_seeds=list(audit.seeds), seal=run_dir / "seal.json", protocol=run_dir / "protocol.toml",
+        seal=run_dir / "seal.json", protocol=run_dir / "protocol.toml",
     )
 
 

@@ -36,8 +36,7 @@ from wmaudit.routing.policies import RULES
 from wmaudit.stats.bootstrap import SCHEMES
 from wmaudit.stats.reference import parse_threshold
 
-FORMAT = "wmaudit-release/2"
-FORMATS = ("wmaudit-release/1", FORMAT)
+FORMAT = "wmaudit-release/3"
 MAX_MANIFEST_BYTES = 4 * 2**20
 MAX_FILES = 64
 MAX_FILE_BYTES = 8 * 2**30
@@ -60,26 +59,24 @@ class FileEntry:
 
 @dataclass(frozen=True)
 class Policy:
-    """A released policy. ``rule`` None: a ``/1``-style policy — a given ``cost`` column, or a
-    threshold router whose cost is ``where(score > float32(threshold), escalated, default)``.
-    Otherwise the policy is priced from the release's own columns (regrets of both capacities,
-    its two paths' latencies, its mask or rate) and ``regret``, ``latency`` and ``cost`` are its
-    released columns at the primary price."""
+    """A released policy, priced from the release's own columns: both capacities' regrets, its
+    two paths' latencies (``default_ms``, ``escalated_ms``) and, by its ``rule``, its mask
+    (``threshold``: its float32 ``score`` column against one threshold string per checkpoint
+    pair) or rate (``matched``: that of the threshold policy ``rate_of``). ``regret``,
+    ``latency`` and ``cost`` are its released columns at the primary price."""
 
     name: str
+    rule: str
     cost: str
+    regret: str
+    latency: str
+    default_ms: str
+    escalated_ms: str
     score: str | None = None
-    #: One threshold for every row, or one per checkpoint (applied to that checkpoint's rows).
-    threshold: str | tuple[str, ...] | None = None
-    escalated: str | None = None
-    default: str | None = None
+    #: One threshold string per checkpoint pair, at the primary price.
+    threshold: tuple[str, ...] | None = None
     mask_sha256: str | None = None
     escalations: int | None = None
-    rule: str | None = None
-    regret: str | None = None
-    latency: str | None = None
-    default_ms: str | None = None
-    escalated_ms: str | None = None
     rate_of: str | None = None
     #: Per-checkpoint thresholds at other declared prices (the re-selected sensitivity).
     thresholds_by_price: dict[float, tuple[str, ...]] = field(default_factory=dict)
@@ -150,11 +147,13 @@ class Manifest:
     gates: tuple[Gate, ...]
     study: dict[str, str]
     created_by: dict[str, str]
-    #: Each task's weight profile, when the release records them (per-profile gates need them).
+    #: The checkpoint pairs' seeds: how rows, thresholds and the seal name them.
+    checkpoint_seeds: tuple[int, ...]
+    #: The primary compute price (per ms), and the columns of Medium's and Full's regrets.
+    price: float
+    regrets: dict[str, str]
+    #: Each task's weight profile, when the release records them (per-profile rows and gates need them).
     profiles: tuple[str, ...] | None = None
-    checkpoint_seeds: tuple[int, ...] | None = None
-    price: float | None = None
-    regrets: dict[str, str] | None = None
     sensitivity: tuple[Sensitivity, ...] = ()
     matched_count: MatchedCount | None = None
     seal: str | None = None
@@ -191,17 +190,12 @@ def load_manifest(path: str | Path) -> Manifest:
         return read_manifest(directory, name)[0]
 
 
-_V2_KEYS = {"price", "regrets", "sensitivity", "matched_count", "seal", "protocol"}
-
-
 def _validate(root: Path, raw: Any) -> Manifest:
-    top = check_object("manifest", raw, {"format", "files", "rows", "design", "policies", "comparisons", "gates"},
-                  {"study", "created_by"} | _V2_KEYS)
-    fmt = top["format"]
-    if fmt not in FORMATS:
-        raise fail("format", f"expected one of {', '.join(FORMATS)}, got {str(fmt)[:40]!r}")
-    if fmt != FORMAT and _V2_KEYS & top.keys():
-        raise fail(sorted(_V2_KEYS & top.keys())[0], f"is not part of {fmt}")
+    top = check_object("manifest", raw, {"format", "files", "rows", "design", "policies", "comparisons", "gates", "price",
+                                         "regrets"},
+                       {"study", "created_by", "sensitivity", "matched_count", "seal", "protocol"})
+    if top["format"] != FORMAT:
+        raise fail("format", f"expected {FORMAT}, got {str(top['format'])[:40]!r}")
     files = _files(top["files"])
     listed = [f.path for f in files]
     rows = check_string("rows", top["rows"])
@@ -213,17 +207,18 @@ def _validate(root: Path, raw: Any) -> Manifest:
     if len(set(names)) != len(names):
         raise fail("policies", "names a policy twice")
     _check_policy_links(policies, design["checkpoints"])
-    comparisons = [_comparison(k, c, set(names)) for k, c in enumerate(check_list("comparisons", top["comparisons"], MAX_COMPARISONS))]
+    comparisons = [_comparison(k, c, set(names), design["checkpoint_seeds"])
+                   for k, c in enumerate(check_list("comparisons", top["comparisons"], MAX_COMPARISONS))]
     compared = [c.name for c in comparisons]
     if len(set(compared)) != len(compared):
         raise fail("comparisons", "names a comparison twice")
     gates = [_gate(k, g, set(compared)) for k, g in enumerate(check_list("gates", top["gates"], MAX_GATES))]
-    extra = _version_2(top, listed, set(names), set(compared), policies)
-    if any(p.rule is not None for p in policies) and extra["price"] is None:
-        raise fail("price", "missing: policies priced from their columns need the primary price")
-    return Manifest(root=root.resolve(), format=fmt, files=tuple(files), rows=rows, policies=tuple(policies),
+    regrets = check_object("regrets", top["regrets"], {"medium", "full"})
+    return Manifest(root=root.resolve(), format=FORMAT, files=tuple(files), rows=rows, policies=tuple(policies),
                     comparisons=tuple(comparisons), gates=tuple(gates), study=_study(top.get("study", {})),
-                    created_by=_created_by(top.get("created_by", {})), **design, **extra)
+                    created_by=_created_by(top.get("created_by", {})), price=check_float("price", top["price"], 0.0),
+                    regrets={k: _column(f"regrets.{k}", regrets[k]) for k in ("medium", "full")},
+                    **design, **_optional_parts(top, listed, set(names), set(compared)))
 
 
 def _files(raw: Any) -> list[FileEntry]:
@@ -240,7 +235,7 @@ def _files(raw: Any) -> list[FileEntry]:
 
 
 def _design(raw: Any) -> dict[str, Any]:
-    design = check_object("design", raw, {"checkpoints", "tasks", "banks"}, {"profiles", "checkpoint_seeds"})
+    design = check_object("design", raw, {"checkpoints", "tasks", "banks", "checkpoint_seeds"}, {"profiles"})
     banks = []
     for k, bank in enumerate(check_list("design.banks", design["banks"], 1024)):
         bank = check_object(f"design.banks[{k}]", bank, {"name", "states"})
@@ -261,12 +256,12 @@ def _design(raw: Any) -> dict[str, Any]:
         if len(entries) != tasks:
             raise fail("design.profiles", f"lists {len(entries)} profiles for {tasks} tasks")
         profiles = tuple(check_string(f"design.profiles[{k}]", v, NAME) for k, v in enumerate(entries))
-    seeds = None
-    if "checkpoint_seeds" in design:
-        entries = check_list("design.checkpoint_seeds", design["checkpoint_seeds"], 1024)
-        if len(entries) != checkpoints:
-            raise fail("design.checkpoint_seeds", f"lists {len(entries)} seeds for {checkpoints} checkpoints")
-        seeds = tuple(check_int(f"design.checkpoint_seeds[{k}]", v, 0, 2**63) for k, v in enumerate(entries))
+    entries = check_list("design.checkpoint_seeds", design["checkpoint_seeds"], 1024)
+    if len(entries) != checkpoints:
+        raise fail("design.checkpoint_seeds", f"lists {len(entries)} seeds for {checkpoints} checkpoints")
+    seeds = tuple(check_int(f"design.checkpoint_seeds[{k}]", v, 0, 2**63) for k, v in enumerate(entries))
+    if len(set(seeds)) != len(seeds):
+        raise fail("design.checkpoint_seeds", "names a seed twice")
     return {"banks": tuple(banks), "checkpoints": checkpoints, "tasks": tasks, "profiles": profiles, "checkpoint_seeds": seeds}
 
 
@@ -287,54 +282,28 @@ def _threshold_text(where: str, value: Any) -> str:
     return text
 
 
-def _threshold(where: str, value: Any) -> str | tuple[str, ...]:
-    if isinstance(value, list):
-        items = check_list(where, value, 1024)
-        if not items:
-            raise fail(where, "a per-checkpoint threshold list needs at least one entry")
-        return tuple(_threshold_text(f"{where}[{k}]", v) for k, v in enumerate(items))
-    return _threshold_text(where, value)
+def _thresholds(where: str, value: Any) -> tuple[str, ...]:
+    """One threshold string per checkpoint pair."""
+    items = check_list(where, value, 1024)
+    if not items:
+        raise fail(where, "needs one threshold string per checkpoint pair")
+    return tuple(_threshold_text(f"{where}[{k}]", v) for k, v in enumerate(items))
 
 
-_ROUTED = {"score", "threshold", "escalated", "default", "mask_sha256", "escalations"}
-_PRICED = {"rule", "regret", "latency", "default_ms", "escalated_ms"}
-_PRICED_ROUTER = {"score", "threshold", "mask_sha256", "escalations"}
+_PRICED = {"name", "rule", "cost", "regret", "latency", "default_ms", "escalated_ms"}
+_ROUTER = {"score", "threshold", "mask_sha256", "escalations"}
 
 
 def _policy(k: int, raw: Any) -> Policy:
     where = f"policies[{k}]"
-    if isinstance(raw, dict) and "rule" in raw:
-        return _priced_policy(where, raw)
-    p = check_object(where, raw, {"name", "cost"}, _ROUTED)
-    present = _ROUTED & p.keys()
-    if present and present != _ROUTED:
-        raise fail(where, f"a threshold policy needs all of {sorted(_ROUTED)}; missing {sorted(_ROUTED - present)[0]!r}")
-    if not present:
-        return Policy(check_string(f"{where}.name", p["name"], NAME), _column(f"{where}.cost", p["cost"]))
-    return Policy(
-        name=check_string(f"{where}.name", p["name"], NAME),
-        cost=_column(f"{where}.cost", p["cost"]),
-        score=_column(f"{where}.score", p["score"]),
-        threshold=_threshold(f"{where}.threshold", p["threshold"]),
-        escalated=_column(f"{where}.escalated", p["escalated"]),
-        default=_column(f"{where}.default", p["default"]),
-        mask_sha256=check_string(f"{where}.mask_sha256", p["mask_sha256"], SHA256),
-        escalations=check_int(f"{where}.escalations", p["escalations"], 0, 2**63),
-    )
-
-
-def _priced_policy(where: str, raw: dict[str, Any]) -> Policy:
-    rule = raw.get("rule")
+    rule = raw.get("rule") if isinstance(raw, dict) else None
     if rule not in RULES:
         raise fail(f"{where}.rule", f"must be one of {', '.join(RULES)}, got {str(rule)[:40]!r}")
-    required = {"name", "cost"} | _PRICED | (_PRICED_ROUTER if rule == "threshold" else set())
-    required |= {"rate_of"} if rule == "matched" else set()
-    optional = {"thresholds_by_price"} if rule == "threshold" else set()
-    p = check_object(where, raw, required, optional)
+    router = rule == "threshold"
+    required = _PRICED | (_ROUTER if router else set()) | ({"rate_of"} if rule == "matched" else set())
+    p = check_object(where, raw, required, {"thresholds_by_price"} if router else set())
     by_price: dict[float, tuple[str, ...]] = {}
-    raw_by_price = p.get("thresholds_by_price", {})
-    if not isinstance(raw_by_price, dict):
-        raise fail(f"{where}.thresholds_by_price", f"must be an object, got {type(raw_by_price).__name__}")
+    raw_by_price = check_object(f"{where}.thresholds_by_price", p.get("thresholds_by_price", {}), set(), strict=False)
     if len(raw_by_price) > 64:
         raise fail(f"{where}.thresholds_by_price", "lists more than 64 prices")
     for key, value in raw_by_price.items():
@@ -343,15 +312,13 @@ def _priced_policy(where: str, raw: dict[str, Any]) -> Policy:
         price = float(key)
         if price in by_price:
             raise fail(f"{where}.thresholds_by_price", f"key {key[:32]!r} names a price listed already")
-        texts = _threshold(f"{where}.thresholds_by_price[{key!r}]", value)
-        by_price[price] = texts if isinstance(texts, tuple) else (texts,)
-    router = rule == "threshold"
+        by_price[price] = _thresholds(f"{where}.thresholds_by_price[{key!r}]", value)
     return Policy(
-        name=check_string(f"{where}.name", p["name"], NAME), cost=_column(f"{where}.cost", p["cost"]), rule=rule,
+        name=check_string(f"{where}.name", p["name"], NAME), rule=rule, cost=_column(f"{where}.cost", p["cost"]),
         regret=_column(f"{where}.regret", p["regret"]), latency=_column(f"{where}.latency", p["latency"]),
         default_ms=_column(f"{where}.default_ms", p["default_ms"]), escalated_ms=_column(f"{where}.escalated_ms", p["escalated_ms"]),
         score=_column(f"{where}.score", p["score"]) if router else None,
-        threshold=_threshold(f"{where}.threshold", p["threshold"]) if router else None,
+        threshold=_thresholds(f"{where}.threshold", p["threshold"]) if router else None,
         mask_sha256=check_string(f"{where}.mask_sha256", p["mask_sha256"], SHA256) if router else None,
         escalations=check_int(f"{where}.escalations", p["escalations"], 0, 2**63) if router else None,
         rate_of=check_string(f"{where}.rate_of", p["rate_of"], NAME) if rule == "matched" else None,
@@ -364,7 +331,7 @@ def _check_policy_links(policies: list[Policy], checkpoints: int) -> None:
     for k, p in enumerate(policies):
         for where, value in ((f"policies[{k}].threshold", p.threshold),
                              *((f"policies[{k}].thresholds_by_price", v) for v in p.thresholds_by_price.values())):
-            if isinstance(value, tuple) and len(value) != checkpoints:
+            if value is not None and len(value) != checkpoints:
                 raise fail(where, f"lists {len(value)} thresholds for {checkpoints} checkpoints")
         if p.rule == "matched":
             target = by_name.get(p.rate_of or "")
@@ -372,7 +339,7 @@ def _check_policy_links(policies: list[Policy], checkpoints: int) -> None:
                 raise fail(f"policies[{k}].rate_of", f"{str(p.rate_of)[:80]!r} is not a released threshold policy")
 
 
-def _recorded_rows(where: str, raw: Any) -> dict[str, tuple[dict[str, Any], ...]]:
+def _recorded_rows(where: str, raw: Any, seeds: tuple[int, ...]) -> dict[str, tuple[dict[str, Any], ...]]:
     rows = check_object(where, raw, set(), {"per_checkpoint", "per_bank", "per_profile"})
     out = {}
     for key, label in (("per_checkpoint", "checkpoint"), ("per_bank", "bank"), ("per_profile", "profile")):
@@ -381,7 +348,7 @@ def _recorded_rows(where: str, raw: Any) -> dict[str, tuple[dict[str, Any], ...]
         entries = []
         for j, row in enumerate(check_list(f"{where}.{key}", rows[key], 100_000)):
             row = check_object(f"{where}.{key}[{j}]", row, {label, "point", "low", "high"})
-            value = check_int(f"{where}.{key}[{j}].{label}", row[label], 0, 1023) if label == "checkpoint" \
+            value = check_int(f"{where}.{key}[{j}].{label}", row[label], 0, 2**63) if label == "checkpoint" \
                 else check_string(f"{where}.{key}[{j}].{label}", row[label], NAME)
             entries.append({label: value, **{s: check_float(f"{where}.{key}[{j}].{s}", row[s]) for s in ("point", "low", "high")}})
         out[key] = tuple(entries)
@@ -404,7 +371,7 @@ def _break_even(where: str, raw: Any) -> dict[str, Any] | None:
     return out
 
 
-def _comparison(k: int, raw: Any, policies: set[str]) -> Comparison:
+def _comparison(k: int, raw: Any, policies: set[str], seeds: tuple[int, ...]) -> Comparison:
     where = f"comparisons[{k}]"
     c = check_object(where, raw, {"name", "candidate", "reference", "scheme", "seed", "reps", "interval", "alpha", "family_size", "rng",
                              "recorded"}, {"rows", "break_even"})
@@ -435,7 +402,7 @@ def _comparison(k: int, raw: Any, policies: set[str]) -> Comparison:
         family_size=check_int(f"{where}.family_size", c["family_size"], 1, 100_000),
         rng=check_string(f"{where}.rng", c["rng"], NAME),
         recorded={key: check_float(f"{where}.recorded.{key}", recorded[key]) for key in ("point", "low", "high", "upper")},
-        rows=_recorded_rows(f"{where}.rows", c.get("rows", {})),
+        rows=_recorded_rows(f"{where}.rows", c.get("rows", {}), seeds),
         break_even=_break_even(f"{where}.break_even", c.get("break_even")),
     )
 
@@ -452,18 +419,9 @@ def _gate(k: int, raw: Any, comparisons: set[str]) -> Gate:
     return Gate(check_string(f"{where}.name", g["name"], NAME), g["comparison"], g["kind"], check_float(f"{where}.bound", g["bound"]), g["verdict"])
 
 
-def _version_2(top: dict[str, Any], listed: list[str], policies: set[str], comparisons: set[str],
-               released: list[Policy]) -> dict[str, Any]:
-    out: dict[str, Any] = {"price": None, "regrets": None, "sensitivity": (), "matched_count": None, "seal": None, "protocol": None}
-    if "price" in top:
-        out["price"] = check_float("price", top["price"])
-        if out["price"] < 0:
-            raise fail("price", "must be >= 0")
-    if "regrets" in top:
-        regrets = check_object("regrets", top["regrets"], {"medium", "full"})
-        out["regrets"] = {k: _column(f"regrets.{k}", regrets[k]) for k in ("medium", "full")}
-    elif any(p.rule is not None for p in released):
-        raise fail("regrets", "missing: policies priced from their columns need both capacities' regret columns")
+def _optional_parts(top: dict[str, Any], listed: list[str], policies: set[str], comparisons: set[str]) -> dict[str, Any]:
+    """The seal and protocol the release carries, its sensitivity points and its benchmark."""
+    out: dict[str, Any] = {"sensitivity": (), "matched_count": None, "seal": None, "protocol": None}
     for key in ("seal", "protocol"):
         if key in top:
             out[key] = check_string(key, top[key])

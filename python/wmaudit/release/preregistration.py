@@ -35,7 +35,6 @@ if TYPE_CHECKING:
 
 MAX_SEAL_BYTES = 4 * 2**20
 MAX_PROTOCOL_BYTES = 2**20
-TASKS = {"pusht-39": 39, "pybullet-81": 81}
 
 
 @dataclass(frozen=True)
@@ -130,7 +129,7 @@ def _check_design(m: Manifest, seal: SealedFacts, protocol: Any, report: VerifyR
     report.add("design states per bank (sealed audit manifest)", [seal.audit_states_per_bank] * len(m.banks),
                [n for _, n in m.banks])
     report.add("design checkpoint seeds (protocol)", list(protocol.checkpoint_seeds), list(m.checkpoint_seeds or ()))
-    report.add("design tasks (protocol task family)", TASKS.get(protocol.task_family, protocol.task_count), m.tasks)
+    report.add("design tasks (protocol task family)", protocol.task_count, m.tasks)  # the registry's, or declared
 
 
 def _check_comparisons(m: Manifest, seal: SealedFacts, protocol: Any, report: VerifyReport) -> None:

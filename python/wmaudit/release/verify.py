@@ -22,13 +22,17 @@ from typing import Any
 
 import numpy as np
 
+from wmaudit import gates as gate_rules
 from wmaudit._core import RNG_IDENTITY
+from wmaudit.analysis.compute import Analysis
+from wmaudit.analysis.engines import Engine
+from wmaudit.analysis.engines import engine as engine_named
+from wmaudit.analysis.jobs import Job
 from wmaudit.release import work
-from wmaudit.release.engines import engine as engine_named
 from wmaudit.release.files import ReleaseDirectory, ReleaseFile
 from wmaudit.release.manifest import Manifest, read_manifest
 from wmaudit.release.preregistration import MAX_PROTOCOL_BYTES, MAX_SEAL_BYTES, check_preregistration
-from wmaudit.release.recompute import Released
+from wmaudit.release.recompute import release_analysis, robustness_rows, sensitivity_point, value_column
 from wmaudit.release.rows import read_rows
 from wmaudit.release.untrusted import ManifestError
 
@@ -57,8 +61,8 @@ class VerifyReport:
     notes: list[str] = field(default_factory=list)
     #: The jobs the release's work schedule lists and the ones that ran (they are the same
     #: unless verify stopped early).
-    scheduled: list[work.Job] = field(default_factory=list, repr=False)
-    executed: list[work.Job] = field(default_factory=list, repr=False)
+    scheduled: list[Job] = field(default_factory=list, repr=False)
+    executed: list[Job] = field(default_factory=list, repr=False)
 
     @property
     def ok(self) -> bool:
@@ -105,18 +109,21 @@ def verify(path: str | os.PathLike[str], engine: str = "core") -> VerifyReport:
     return report
 
 
-def _recompute(m: Manifest, files: dict[str, ReleaseFile], calculator: Any, plan: list[work.Job],
-               report: VerifyReport) -> None:
+def _recompute(m: Manifest, files: dict[str, ReleaseFile], calculator: Engine, plan: list[Job], report: VerifyReport) -> None:
     rows = read_rows(files[m.rows], m)
     report.add("rows keys", "complete design in canonical order", f"{rows.height} rows in canonical order", ok=True)
-    released = Released(m, rows, calculator, plan)
-    usable = _check_policies(m, released, report)
-    _check_comparisons(m, released, usable, report)
-    _check_gates(m, released, usable, report)
-    _attempt(report, "sensitivity", lambda: _check_sensitivity(m, released, report))
+    try:
+        analysis = release_analysis(m, rows, calculator, plan)
+    except (ManifestError, ValueError, TypeError) as err:
+        report.add("design", "recomputable", str(err), ok=False)
+        return
+    usable = _check_policies(m, rows, analysis, report)
+    _check_comparisons(m, analysis, usable, report)
+    _check_gates(m, analysis, usable, report)
+    _attempt(report, "sensitivity", lambda: _check_sensitivity(m, analysis, report))
     if m.matched_count is not None:
-        _attempt(report, "matched count", lambda: _check_matched_count(m, released, report))
-    report.executed = released.executed
+        _attempt(report, "matched count", lambda: _check_matched_count(m, analysis, report))
+    report.executed = analysis.executed
 
 
 def _attempt(report: VerifyReport, what: str, job: Callable[[], None]) -> bool:
@@ -200,41 +207,29 @@ def _bits(a: np.ndarray, b: np.ndarray) -> str:
     return "identical" if differing == 0 else f"{differing} rows differ"
 
 
-def _check_policies(m: Manifest, released: Released, report: VerifyReport) -> set[str]:
+def _check_policies(m: Manifest, rows: Any, analysis: Analysis, report: VerifyReport) -> set[str]:
     """Replay every router's mask and re-price every policy; returns the policies that could be."""
     usable = set()
-    digests: dict[str, dict[str, Any]] = {}
-    if _attempt(report, "policies", lambda: digests.update(released.policy_digests())):
-        for p in m.policies:
-            if p.name in digests:
-                report.add(f"policy {p.name} mask sha256", p.mask_sha256, digests[p.name]["mask_sha256"])
-                report.add(f"policy {p.name} escalations", p.escalations, digests[p.name]["escalations"])
     for p in m.policies:
         try:
-            primary = work.Pricing(p.name, None, work.FROZEN)
-            if p.rule is not None:
-                assert m.price is not None and p.regret and p.latency
-                priced = released.pricing(primary)
-                assert not isinstance(priced, np.ndarray)
-                for what, column, values in (("regret", p.regret, priced.regret), ("latency", p.latency, priced.latency),
-                                             ("cost", p.cost, priced.cost)):
-                    outcome = _bits(values, released.column(column))
-                    report.add(f"policy {p.name} {what}", f"column {column}", outcome, ok=outcome == "identical")
-                check = _bits(released.column(p.regret) + m.price * released.column(p.latency), released.column(p.cost))
-                report.add(f"policy {p.name} cost = regret + λ·latency", "identical", check, ok=check == "identical")
-            elif p.thresholded:
-                outcome = _bits(released.cost(primary), released.column(p.cost))
-                report.add(f"policy {p.name} cost", f"column {p.cost}", outcome, ok=outcome == "identical")
-            else:
-                released.cost(primary)
-                report.notes.append(f"policy {p.name}: cost column {p.cost} is given, not recomputable from the release")
+            if p.thresholded:
+                digest = analysis.digest(p.name)
+                report.add(f"policy {p.name} mask sha256", p.mask_sha256, digest["mask_sha256"])
+                report.add(f"policy {p.name} escalations", p.escalations, digest["escalations"])
+            priced = analysis.primary_pricing(p.name)
+            for what, column, values in (("regret", p.regret, priced.regret), ("latency", p.latency, priced.latency),
+                                         ("cost", p.cost, priced.cost)):
+                outcome = _bits(values, value_column(rows, column))
+                report.add(f"policy {p.name} {what}", f"column {column}", outcome, ok=outcome == "identical")
+            check = _bits(value_column(rows, p.regret) + m.price * value_column(rows, p.latency), value_column(rows, p.cost))
+            report.add(f"policy {p.name} cost = regret + λ·latency", "identical", check, ok=check == "identical")
             usable.add(p.name)
         except (ManifestError, ValueError, TypeError) as err:
             report.add(f"policy {p.name}", "recomputable", str(err), ok=False)
     return usable
 
 
-def _check_comparisons(m: Manifest, released: Released, usable: set[str], report: VerifyReport) -> None:
+def _check_comparisons(m: Manifest, analysis: Analysis, usable: set[str], report: VerifyReport) -> None:
     for c in m.comparisons:
         if c.candidate not in usable or c.reference not in usable:
             report.add(f"comparison {c.name}", "recomputable", "a policy it compares failed", ok=False)
@@ -242,9 +237,9 @@ def _check_comparisons(m: Manifest, released: Released, usable: set[str], report
         if not report.add(f"comparison {c.name} rng", c.rng, RNG_IDENTITY):
             continue
         try:
-            got = released.primary(c)
-            rows = released.robustness_rows(c)
-            break_even = released.break_even(c) if c.break_even is not None else None
+            got = analysis.primary(c)
+            rows = robustness_rows(m, analysis, c)
+            break_even = analysis.break_even(c) if c.break_even is not None else None
         except (ManifestError, ValueError, TypeError) as err:
             report.add(f"comparison {c.name}", "recomputable", f"comparison {c.name}: {err}", ok=False)
             continue
@@ -253,24 +248,21 @@ def _check_comparisons(m: Manifest, released: Released, usable: set[str], report
         for key in ("point", "low", "high", "upper"):
             report.same(f"comparison {c.name} {key}", c.recorded[key], getattr(got, key))
         for kind, recorded in c.rows.items():
-            labels = work.row_labels(m, kind)
-            shown = [next(iter(row.values())) for row in recorded]
+            label_key = kind.removeprefix("per_")
+            shown = [row[label_key] for row in recorded]
             if kind not in rows:
-                report.add(f"comparison {c.name} {kind} rows", shown, labels, ok=False)
+                report.add(f"comparison {c.name} {kind} rows", shown, work.row_labels(m, kind), ok=False)
                 continue
-            report.add(f"comparison {c.name} {kind} rows", len(recorded), len(labels))
+            report.add(f"comparison {c.name} {kind} rows", len(recorded), len(rows[kind]))
             for row, again in zip(recorded, rows[kind]):
-                label = next(iter(row.values()))
                 for key in ("point", "low", "high"):
-                    report.same(f"comparison {c.name} {kind} {label} {key}", row[key], again[key])
+                    report.same(f"comparison {c.name} {kind} {row[label_key]} {key}", row[key], again[key])
         if c.break_even is not None and break_even is not None:
             for key, value in c.break_even.items():
                 report.same(f"comparison {c.name} break-even {key}", value, break_even[key])
 
 
-def _check_gates(m: Manifest, released: Released, usable: set[str], report: VerifyReport) -> None:
-    from wmaudit.gates import passes
-
+def _check_gates(m: Manifest, analysis: Analysis, usable: set[str], report: VerifyReport) -> None:
     by_name = {c.name: c for c in m.comparisons}
     for g in m.gates:
         c = by_name[g.comparison]
@@ -278,20 +270,20 @@ def _check_gates(m: Manifest, released: Released, usable: set[str], report: Veri
             report.add(f"gate {g.name}", g.verdict, "not recomputable (its comparison failed)", ok=False)
             continue
         try:
-            ok = passes(g.kind, g.bound, released.gate_statistics(c, g.kind))
+            ok = gate_rules.passes(g.kind, g.bound, analysis.gate_statistics(c, g.kind))
         except (ManifestError, ValueError, TypeError) as err:
             report.add(f"gate {g.name}", g.verdict, f"not recomputable ({err})", ok=False)
             continue
         report.add(f"gate {g.name} ({g.kind} {g.bound!r})", g.verdict, "pass" if ok else "fail")
 
 
-def _check_sensitivity(m: Manifest, released: Released, report: VerifyReport) -> None:
+def _check_sensitivity(m: Manifest, analysis: Analysis, report: VerifyReport) -> None:
     policies, comparisons = work.priced(m), work.sensitivity_comparisons(m)
-    for pt in m.sensitivity:
+    for k, pt in enumerate(m.sensitivity):
         where = f"sensitivity λ={pt.price!r} ({pt.thresholds} thresholds)"
         report.add(f"{where} policies", sorted(pt.costs), sorted(policies))
         report.add(f"{where} comparisons", sorted(pt.differences), sorted(comparisons))
-        got = released.sensitivity_point(pt)
+        got = sensitivity_point(m, analysis, k)
         for name, value in pt.costs.items():
             if name in got["costs"]:
                 report.same(f"{where} cost {name}", value, got["costs"][name])
@@ -301,10 +293,10 @@ def _check_sensitivity(m: Manifest, released: Released, report: VerifyReport) ->
                     report.same(f"{where} {name} {key}", d[key], got["differences"][name][key])
 
 
-def _check_matched_count(m: Manifest, released: Released, report: VerifyReport) -> None:
+def _check_matched_count(m: Manifest, analysis: Analysis, report: VerifyReport) -> None:
     mc = m.matched_count
     assert mc is not None
-    got = released.matched_count()
+    got = analysis.matched_count(mc.candidate, mc.policy, mc.draws, mc.seed)
     report.add("matched count counts", list(mc.counts), got["counts"])
     for key in ("candidate_cost", "random_mean", "p_bench"):
         report.same(f"matched count {key}", getattr(mc, key), got[key])

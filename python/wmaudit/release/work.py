@@ -17,98 +17,56 @@ manifest: the columns it reads and the per-row arrays it keeps.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable
 
+from wmaudit.analysis.design import profile_names
+from wmaudit.analysis.jobs import (
+    ALL,
+    FROZEN,
+    Bootstrap,
+    BreakEven,
+    Job,
+    MatchedCount,
+    Part,
+    Pricing,
+    pricing,
+    row_job,
+    sensitivity_job,
+)
 from wmaudit.gates import NEEDS
 from wmaudit.release.manifest import Comparison, Manifest
 from wmaudit.release.untrusted import ManifestError
-from wmaudit.stats.bootstrap import CLUSTERED, CROSSED
+from wmaudit.stats.bootstrap import CROSSED
 
 #: Work units ``verify`` may spend on one release: about 1 min (state-clustered) to 4 min
-#: (crossed) on this project's 2-core machine. The largest shipped protocol's release, V104E,
-#: asks for 3.2e10 (docs/release-format.md).
+#: (crossed) on this project's 2-core machine (docs/release-format.md).
 MAX_WORK_UNITS = 5 * 10**10
 #: Memory verify may need for one release's per-row arrays.
 MAX_MEMORY_BYTES = 8 * 2**30
-FROZEN, RESELECTED = "frozen", "reselected"
-ALL: tuple[str] = ("all",)
-#: How each kind of robustness row selects its part of a comparison's differences.
-ROW_KINDS = {"per_checkpoint": "checkpoint", "per_bank": "bank", "per_profile": "profile"}
-
-
-@dataclass(frozen=True)
-class Pricing:
-    """One policy priced over every row at ``price`` (None: the primary price), masks from the
-    primary thresholds (``frozen``) or the ones selected at ``price`` (``reselected``)."""
-
-    policy: str
-    price: float | None
-    thresholds: str
-
-
-@dataclass(frozen=True)
-class Bootstrap:
-    """One bootstrap of a comparison's differences at ``price`` under ``scheme``: over all rows
-    (``("all",)``) or one checkpoint, bank or task profile (``("bank", k)``, ...)."""
-
-    comparison: str
-    scheme: str
-    part: tuple[str] | tuple[str, int] | tuple[str, str]
-    price: float | None
-    thresholds: str
-    family_size: int
-
-
-@dataclass(frozen=True)
-class BreakEven:
-    comparison: str
-
-
-@dataclass(frozen=True)
-class MatchedCount:
-    candidate: str
-
-
-Job = Pricing | Bootstrap | BreakEven | MatchedCount
-
-
-def profile_names(profiles: Sequence[str] | None) -> list[str]:
-    """Task profiles in first-seen order (the order per-profile rows are recorded in)."""
-    return list(dict.fromkeys(profiles or ()))
 
 
 def row_labels(m: Manifest, kind: str) -> list[int] | list[str]:
-    """The labels a complete ``kind`` robustness row list has, in order."""
+    """The labels a complete ``kind`` robustness row list has, in order: every checkpoint pair's
+    seed, every bank, every task profile in first-seen order."""
     if kind == "per_checkpoint":
-        return list(range(m.checkpoints))
+        return list(m.checkpoint_seeds)
     if kind == "per_bank":
         return [name for name, _ in m.banks]
     return profile_names(m.profiles)
 
 
-def row_part(kind: str, label: int | str, m: Manifest) -> tuple[str, int] | tuple[str, str]:
-    if kind == "per_bank":
-        return ("bank", [name for name, _ in m.banks].index(str(label)))
-    return (ROW_KINDS[kind], label)  # type: ignore[return-value]
-
-
-def row_scheme(kind: str, comparison_scheme: str) -> str:
-    """Per-bank rows resample states within their bank; the others use the comparison's scheme."""
-    return CLUSTERED if kind == "per_bank" else comparison_scheme
+def _row_job(m: Manifest, c: Comparison, kind: str, label: int | str) -> Bootstrap:
+    return row_job(c.name, c.scheme, kind, label, [name for name, _ in m.banks], m.checkpoint_seeds)
 
 
 def priced(m: Manifest) -> list[str]:
-    """Policies priced from their columns (the ones a sensitivity point re-prices)."""
-    return [p.name for p in m.policies if p.rule is not None]
+    """Every released policy (all are priced from their columns; a sensitivity point re-prices them)."""
+    return [p.name for p in m.policies]
 
 
 def sensitivity_comparisons(m: Manifest) -> list[str]:
-    """The comparisons a sensitivity point records: both policies priced, any scheme but the
-    crossed one (a sensitivity scheme already)."""
-    names = set(priced(m))
-    return [c.name for c in m.comparisons
-            if c.candidate in names and c.reference in names and c.scheme != CROSSED]
+    """The comparisons a sensitivity point records: every one but the crossed sensitivity's."""
+    return [c.name for c in m.comparisons if c.scheme != CROSSED]
 
 
 def recorded_rows(m: Manifest, c: Comparison) -> list[tuple[str, list[int] | list[str]]]:
@@ -116,39 +74,29 @@ def recorded_rows(m: Manifest, c: Comparison) -> list[tuple[str, list[int] | lis
     labels is a failed check, not work)."""
     out = []
     for kind, rows in c.rows.items():
-        labels = row_labels(m, kind)
         if kind == "per_profile" and m.profiles is None:
             continue
-        if [next(iter(row.values())) for row in rows] == labels:
+        labels = row_labels(m, kind)
+        if [row[kind.removeprefix("per_")] for row in rows] == labels:
             out.append((kind, labels))
     return out
 
 
-def pricing(m: Manifest, policy: str, price: float | None, thresholds: str) -> Pricing:
-    """The pricing job, with the primary price written as None (re-selected thresholds at the
-    primary price are the primary thresholds)."""
-    if price is not None and price == m.price:
-        price = None
-    return Pricing(policy, price, FROZEN if price is None else thresholds)
+def _pricing(m: Manifest, policy: str, price: float | None, thresholds: str) -> Pricing:
+    return pricing(policy, price, thresholds, m.price)
 
 
 def pricing_needs(m: Manifest, job: Pricing) -> list[Pricing]:
     """The pricings ``job`` reads: a matched policy follows its rate policy's mask."""
-    by_name = {p.name: p for p in m.policies}
-    p = by_name[job.policy]
-    if p.rule == "matched":
-        return [Pricing(p.rate_of or "", job.price, job.thresholds)]
-    return []
-
-
-def difference_pricings(m: Manifest, comparison: str, price: float | None, thresholds: str) -> list[Pricing]:
-    c = {c.name: c for c in m.comparisons}[comparison]
-    return [pricing(m, name, price, thresholds) for name in (c.candidate, c.reference)]
+    p = {p.name: p for p in m.policies}[job.policy]
+    return [Pricing(p.rate_of or "", job.price, job.thresholds)] if p.rule == "matched" else []
 
 
 def schedule(m: Manifest) -> list[Job]:
     """Every job ``verify`` runs for manifest ``m``, each once, in the order it runs them."""
     jobs: list[Job] = []
+    seen: set[Job] = set()
+    by_name = {c.name: c for c in m.comparisons}
 
     def add(job: Job) -> None:
         if isinstance(job, Pricing):
@@ -158,35 +106,32 @@ def schedule(m: Manifest) -> list[Job]:
             seen.add(job)
             jobs.append(job)
 
-    seen: set[Job] = set()
     for p in m.policies:
         add(Pricing(p.name, None, FROZEN))
     for c in m.comparisons:
         add(Bootstrap(c.name, c.scheme, ALL, None, FROZEN, c.family_size))
         for kind, labels in recorded_rows(m, c):
             for label in labels:
-                add(Bootstrap(c.name, row_scheme(kind, c.scheme), row_part(kind, label, m), None, FROZEN, 1))
+                add(_row_job(m, c, kind, label))
         if c.break_even is not None:
             add(BreakEven(c.name))
     for g in m.gates:
-        c = {c.name: c for c in m.comparisons}[g.comparison]
+        c = by_name[g.comparison]
         gate_rows = {"bank": "per_bank", "profile": "per_profile"}.get(NEEDS.get(g.kind, ""))
         if gate_rows is not None and not (gate_rows == "per_profile" and m.profiles is None):
             for label in row_labels(m, gate_rows):
-                add(Bootstrap(c.name, row_scheme(gate_rows, c.scheme), row_part(gate_rows, label, m), None, FROZEN, 1))
+                add(_row_job(m, c, gate_rows, label))
     names, eligible = set(priced(m)), set(sensitivity_comparisons(m))
     for pt in m.sensitivity:
         for name in pt.costs:
             if name in names:
-                add(pricing(m, name, pt.price, pt.thresholds))
+                add(_pricing(m, name, pt.price, pt.thresholds))
         for name in pt.differences:
             if name in eligible:
-                c = {c.name: c for c in m.comparisons}[name]
-                for need in difference_pricings(m, name, pt.price, pt.thresholds):
-                    add(need)
-                at = pricing(m, c.candidate, pt.price, pt.thresholds)
-                family = c.family_size if at.price is None else 1  # the primary bootstrap already has point and interval
-                add(Bootstrap(name, c.scheme, ALL, at.price, at.thresholds, family))
+                c = by_name[name]
+                for policy in (c.candidate, c.reference):
+                    add(_pricing(m, policy, pt.price, pt.thresholds))
+                add(sensitivity_job(name, c.scheme, c.family_size, _pricing(m, c.candidate, pt.price, pt.thresholds)))
     if m.matched_count is not None:
         add(MatchedCount(m.matched_count.candidate))
     return jobs
@@ -199,22 +144,22 @@ def rows(m: Manifest) -> int:
     return m.checkpoints * sum(n for _, n in m.banks) * m.tasks
 
 
-def _part_size(m: Manifest, part: tuple[str, ...] | tuple[str, int] | tuple[str, str]) -> tuple[int, int, int]:
+def _part_size(m: Manifest, part: Part) -> tuple[int, int, int]:
     """(states resampled, seeds resampled, values read) of a part of the differences."""
     states = [n for _, n in m.banks]
     seeds, tasks = m.checkpoints, m.tasks
     if part[0] == "bank":
-        k = int(part[1])
+        k = int(part[-1])
         return states[k], seeds, seeds * states[k] * tasks
     if part[0] == "checkpoint":
         return sum(states), 1, sum(states) * tasks
     if part[0] == "profile":
-        width = list(m.profiles or ()).count(str(part[1]))
+        width = list(m.profiles or ()).count(str(part[-1]))
         return sum(states), seeds, seeds * sum(states) * width
     return sum(states), seeds, seeds * sum(states) * tasks
 
 
-def bootstrap_units(m: Manifest, scheme: str, part: tuple[str, ...] | tuple[str, int] | tuple[str, str], reps: int) -> int:
+def bootstrap_units(m: Manifest, scheme: str, part: Part, reps: int) -> int:
     """Resampled indices plus values reduced: what the engine is handed."""
     states, seeds, values = _part_size(m, part)
     return reps * (states + (seeds if scheme == CROSSED else 0)) + values
@@ -255,10 +200,9 @@ def work_units(m: Manifest, jobs: Iterable[Job] | None = None) -> int:
 
 def columns_read(m: Manifest) -> set[str]:
     """The value columns verify reads (keys apart)."""
-    out: set[str] = set(m.regrets.values()) if m.regrets else set()
+    out = set(m.regrets.values())
     for p in m.policies:
-        out |= {c for c in (p.cost, p.score, p.escalated, p.default, p.regret, p.latency, p.default_ms, p.escalated_ms)
-                if c is not None}
+        out |= {c for c in (p.cost, p.score, p.regret, p.latency, p.default_ms, p.escalated_ms) if c is not None}
     return out
 
 
@@ -284,6 +228,5 @@ def check_budget(m: Manifest, jobs: Iterable[Job] | None = None) -> list[Job]:
     return plan
 
 
-__all__ = ["ALL", "FROZEN", "MAX_MEMORY_BYTES", "MAX_WORK_UNITS", "RESELECTED", "BreakEven", "Bootstrap", "Job",
-           "MatchedCount", "Pricing", "check_budget", "columns_read", "cost", "engine_units", "memory_bytes",
-           "pricing", "profile_names", "row_labels", "schedule", "sensitivity_comparisons", "work_units"]
+__all__ = ["MAX_MEMORY_BYTES", "MAX_WORK_UNITS", "check_budget", "columns_read", "cost", "engine_units", "memory_bytes",
+           "priced", "recorded_rows", "row_labels", "schedule", "sensitivity_comparisons", "work_units"]

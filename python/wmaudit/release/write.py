@@ -1,10 +1,10 @@
-"""Write a ``wmaudit-release/2`` directory: one Parquet rows table, ``manifest.json``, the
+"""Write a ``wmaudit-release/3`` directory: one Parquet rows table, ``manifest.json``, the
 study's ``seal.json`` and ``protocol.toml`` when given, and ``SHA256SUMS``.
 
-Every number the manifest records is computed here through the same functions ``verify``
-recomputes it with (:mod:`wmaudit.release.recompute`). The directory is assembled in a staging
-directory beside the target and renamed into place, so a reader never sees a half-written
-release.
+Every number the manifest records is computed here by the analysis ``verify`` recomputes it
+with (:mod:`wmaudit.release.recompute`), under the work schedule of the draft manifest. The
+directory is assembled in a staging directory beside the target and renamed into place, so a
+reader never sees a half-written release.
 """
 
 from __future__ import annotations
@@ -23,41 +23,16 @@ from numpy.typing import ArrayLike
 
 from wmaudit._core import __version__
 from wmaudit._files import sha256_file, staged_directory
-from wmaudit.release import compute, work
-from wmaudit.release.engines import CoreEngine
+from wmaudit.analysis.engines import CORE
+from wmaudit.release import work
 from wmaudit.release.manifest import FORMAT, KEY_COLUMNS, Manifest, ManifestError, load_manifest, validate_manifest
-from wmaudit.release.recompute import Released
+from wmaudit.release.recompute import priced_columns, record, release_analysis
 from wmaudit.stats import serialize_threshold
 
 ROWS_FILE = "arrays/rows.parquet"
 SEAL_FILE = "seal.json"
 PROTOCOL_FILE = "protocol.toml"
 SUMS_FILE = "SHA256SUMS"
-
-
-@dataclass(frozen=True)
-class FixedPolicy:
-    """A policy whose per-row cost is given (``wmaudit-release/1`` style; nothing to re-price)."""
-
-    name: str
-    cost: str
-
-
-@dataclass(frozen=True)
-class ThresholdPolicy:
-    """A router that escalates a row when ``score > float32(threshold)``; its cost is the
-    ``escalated`` column there and the ``default`` column elsewhere (``/1`` style)."""
-
-    name: str
-    score: str
-    #: One serialized threshold, or one per checkpoint.
-    threshold: str | Sequence[str]
-    escalated: str
-    default: str
-
-    @property
-    def cost(self) -> str:
-        return f"{self.name}.cost"
 
 
 @dataclass(frozen=True)
@@ -75,7 +50,8 @@ class PricedPolicy:
     default_ms: str
     escalated_ms: str
     score: str | None = None
-    threshold: str | Sequence[str] | None = None
+    #: One threshold string per checkpoint pair (or float32 values, serialized here).
+    threshold: Sequence[str] | None = None
     thresholds_by_price: Mapping[float, Sequence[str]] = field(default_factory=dict)
     rate_of: str | None = None
 
@@ -128,57 +104,62 @@ def write_release(
     out_dir: str | os.PathLike[str],
     *,
     banks: Sequence[tuple[str, int]],
-    checkpoints: int,
+    checkpoints: Sequence[int],
     tasks: int,
     columns: Mapping[str, ArrayLike],
-    policies: Sequence[FixedPolicy | ThresholdPolicy | PricedPolicy],
+    policies: Sequence[PricedPolicy],
     comparisons: Sequence[ComparisonSpec],
+    price: float,
     gates: Sequence[GateSpec] = (),
     study: Mapping[str, str] | None = None,
     profiles: Sequence[str] | None = None,
-    price: float | None = None,
     regrets: tuple[str, str] = ("regret_medium", "regret_full"),
     sensitivity: Sequence[SensitivitySpec] = (),
     matched_count: MatchedCountSpec | None = None,
-    checkpoint_seeds: Sequence[int] | None = None,
     seal: str | os.PathLike[str] | None = None,
     protocol: str | os.PathLike[str] | None = None,
 ) -> Path:
     """Compute every recorded statistic from ``columns`` (one value per row, rows in the
-    canonical order bank, checkpoint, state, task) and write the release; returns the manifest
-    path. ``price`` is the primary compute price (needed by :class:`PricedPolicy`); ``profiles``
-    names each task's weight profile; ``seal`` and ``protocol`` are copied in so that ``verify``
-    can check the release against its preregistration. ``out_dir`` must not exist yet."""
+    canonical order bank, checkpoint pair, state, task) and write the release; returns the
+    manifest path. ``checkpoints`` are the checkpoint pairs' seeds (how rows and thresholds
+    name them); ``price`` is the primary compute price; ``profiles`` names each task's weight
+    profile; ``seal`` and ``protocol`` are copied in so that ``verify`` can check the release
+    against its preregistration. ``out_dir`` must not exist yet."""
     out = Path(out_dir)
     if out.exists():
         raise FileExistsError(f"{out}: already exists; a release is written once")
     if profiles is not None and len(profiles) != tasks:
         raise ValueError(f"profiles: {len(profiles)} names for {tasks} tasks")
-    rows = _rows_table(compute.expected_keys(banks, checkpoints, tasks), columns)
-    entries = [_policy_entry(p, checkpoints) for p in policies]
-    priced = any(isinstance(p, PricedPolicy) for p in policies)
-    if priced and price is None:
-        raise ValueError("price: policies priced from columns need the primary price")
+    rows = _rows_table(expected_keys(banks, len(checkpoints), tasks), columns)
     manifest: dict[str, Any] = {
         "format": FORMAT,
         "created_by": {"package": "wmaudit", "version": __version__},
         "study": dict(study or {}),
         "files": [],
         "rows": ROWS_FILE,
-        "design": _design(banks, checkpoints, tasks, profiles, checkpoint_seeds),
-        "policies": entries,
+        "design": _design(banks, checkpoints, tasks, profiles),
+        "policies": [_policy_entry(p, len(checkpoints)) for p in policies],
         "comparisons": [_comparison_entry(c) for c in comparisons],
         "gates": [{"name": g.name, "comparison": g.comparison, "kind": g.kind, "bound": g.bound, "verdict": "pass"}
                   for g in gates],
+        "price": price,
+        "regrets": {"medium": regrets[0], "full": regrets[1]},
     }
-    if priced:
-        manifest |= {"price": price, "regrets": {"medium": regrets[0], "full": regrets[1]}}
     manifest["sensitivity"] = [{"price": s.price, "thresholds": s.thresholds, "costs": {}, "differences": {}} for s in sensitivity]
     if matched_count is not None:
         manifest["matched_count"] = {"candidate": matched_count.candidate, "policy": matched_count.policy,
                                      "draws": matched_count.draws, "seed": matched_count.seed, "counts": [],
                                      "candidate_cost": 0.0, "random_mean": 0.0, "p_bench": 1.0}
     return _write_directory(out, rows, manifest, {c.name: (c.rows, c.break_even) for c in comparisons}, seal, protocol)
+
+
+def expected_keys(banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int) -> pl.DataFrame:
+    """The canonical row order: bank (in order), checkpoint pair, state, task."""
+    frames = []
+    for name, states in banks:
+        r, i, t = np.meshgrid(np.arange(checkpoints), np.arange(states), np.arange(tasks), indexing="ij")
+        frames.append(pl.DataFrame({"bank": [name] * r.size, "checkpoint": r.ravel(), "state": i.ravel(), "task": t.ravel()}))
+    return pl.concat(frames).with_columns(pl.col("checkpoint", "state", "task").cast(pl.Int64))
 
 
 def _rows_table(keys: pl.DataFrame, columns: Mapping[str, ArrayLike]) -> pl.DataFrame:
@@ -193,32 +174,25 @@ def _rows_table(keys: pl.DataFrame, columns: Mapping[str, ArrayLike]) -> pl.Data
     return rows
 
 
-def _design(banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int, profiles: Sequence[str] | None,
-            seeds: Sequence[int] | None) -> dict[str, Any]:
-    design: dict[str, Any] = {"checkpoints": checkpoints, "tasks": tasks, "banks": [{"name": n, "states": s} for n, s in banks]}
+def _design(banks: Sequence[tuple[str, int]], seeds: Sequence[int], tasks: int, profiles: Sequence[str] | None) -> dict[str, Any]:
+    design: dict[str, Any] = {"checkpoints": len(seeds), "tasks": tasks, "banks": [{"name": n, "states": s} for n, s in banks]}
     if profiles is not None:
         design["profiles"] = list(profiles)
-    if seeds is not None:
-        design["checkpoint_seeds"] = [int(s) for s in seeds]
+    design["checkpoint_seeds"] = [int(s) for s in seeds]
     return design
 
 
-def _thresholds(name: str, value: str | Sequence[str], checkpoints: int) -> str | list[str]:
+def _thresholds(name: str, value: Sequence[str], checkpoints: int) -> list[str]:
     if isinstance(value, str):
-        return value
+        raise ValueError(f"policy {name}: give one threshold string per checkpoint pair, not one string")
     texts = [t if isinstance(t, str) else serialize_threshold(t) for t in value]
     if len(texts) != checkpoints:
         raise ValueError(f"policy {name}: {len(texts)} thresholds for {checkpoints} checkpoints")
     return texts
 
 
-def _policy_entry(p: FixedPolicy | ThresholdPolicy | PricedPolicy, checkpoints: int) -> dict[str, Any]:
+def _policy_entry(p: PricedPolicy, checkpoints: int) -> dict[str, Any]:
     """The manifest entry, with placeholders for what the recomputation fills in."""
-    if isinstance(p, FixedPolicy):
-        return {"name": p.name, "cost": p.cost}
-    if isinstance(p, ThresholdPolicy):
-        return {"name": p.name, "cost": p.cost, "score": p.score, "threshold": _thresholds(p.name, p.threshold, checkpoints),
-                "escalated": p.escalated, "default": p.default, "mask_sha256": "0" * 64, "escalations": 0}
     entry: dict[str, Any] = {"name": p.name, "rule": p.rule, "regret": f"{p.name}.regret", "latency": f"{p.name}.latency",
                              "cost": f"{p.name}.cost", "default_ms": p.default_ms, "escalated_ms": p.escalated_ms}
     if p.rule == "threshold":
@@ -253,7 +227,7 @@ def _placeholders(draft: dict[str, Any], extras: dict[str, tuple[bool, bool]]) -
         rows, break_even = extras[entry["name"]]
         if rows:
             kinds = ["per_checkpoint", "per_bank"] + (["per_profile"] if m.profiles is not None else [])
-            entry["rows"] = {kind: [{work.ROW_KINDS[kind]: label, **zero} for label in work.row_labels(m, kind)]
+            entry["rows"] = {kind: [{kind.removeprefix("per_"): label, **zero} for label in work.row_labels(m, kind)]
                              for kind in kinds}
         if break_even:
             entry["break_even"] = {"regret_difference": 0.0, "latency_difference_ms": 0.0, "status": "", "price": None,
@@ -292,9 +266,9 @@ def _write_directory(out: Path, rows: pl.DataFrame, draft: dict[str, Any], extra
         _placeholders(draft, extras)
         manifest = load_manifest_text(draft)
         plan = work.check_budget(manifest)
-        released = Released(manifest, rows, CoreEngine(), plan)
-        rows = rows.with_columns(*(pl.Series(name, values) for name, values in released.priced_columns().items()))
-        recorded = Released(manifest, rows, CoreEngine(), plan).record()
+        added = priced_columns(manifest, release_analysis(manifest, rows, CORE, plan))
+        rows = rows.with_columns(*(pl.Series(name, values) for name, values in added.items()))
+        recorded = record(manifest, release_analysis(manifest, rows, CORE, plan))
         (staging / "arrays").mkdir()
         rows.write_parquet(staging / ROWS_FILE)
         draft["files"] = [{"path": p, "bytes": (staging / p).stat().st_size, "sha256": sha256_file(staging / p)} for p in listed]
@@ -321,5 +295,5 @@ def _fill(draft: dict[str, Any], recorded: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-__all__ = ["ComparisonSpec", "FixedPolicy", "GateSpec", "ManifestError", "MatchedCountSpec", "PricedPolicy",
-           "SensitivitySpec", "ThresholdPolicy", "write_release"]
+__all__ = ["ComparisonSpec", "GateSpec", "ManifestError", "MatchedCountSpec", "PricedPolicy", "SensitivitySpec",
+           "expected_keys", "write_release"]
