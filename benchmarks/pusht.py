@@ -15,7 +15,7 @@ import numpy as np
 
 
 def queries(count: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    from wmaudit.envs.pusht_pymunk import PushTPymunk
+    from wmaudit.world.pusht.pymunk_backend import PushTPymunk
 
     env = PushTPymunk()
     out = []
@@ -39,7 +39,7 @@ def gym_pusht(work: list[tuple[np.ndarray, np.ndarray]]) -> float:
 
 
 def ours(work: list[tuple[np.ndarray, np.ndarray]]) -> float:
-    from wmaudit.envs.pusht_pymunk import PushTPymunk
+    from wmaudit.world.pusht.pymunk_backend import PushTPymunk
 
     env = PushTPymunk()
     start = time.perf_counter()
@@ -49,7 +49,7 @@ def ours(work: list[tuple[np.ndarray, np.ndarray]]) -> float:
 
 
 def _chunk(work: list[tuple[np.ndarray, np.ndarray]]) -> int:
-    from wmaudit.envs.pusht_pymunk import PushTPymunk
+    from wmaudit.world.pusht.pymunk_backend import PushTPymunk
 
     env = PushTPymunk()
     for state, actions in work:

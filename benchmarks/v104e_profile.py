@@ -28,32 +28,33 @@ import numpy as np
 def _bank(protocol: Any, states: int, out: Path) -> tuple[dict[str, float], Any]:
     from dataclasses import replace
 
+    from wmaudit.adapters import EnvFactory
     from wmaudit.banks import generate_bank
-    from wmaudit.pipeline.data import EnvFactory, bank_config
+    from wmaudit.evaluation.bank_data import bank_config, bank_names
 
     per_regime = {}
-    for regime in protocol.regimes:
+    for name, regime in bank_names(protocol):
         config = replace(bank_config(protocol, regime), states_per_shard=states)
         start = time.perf_counter()
-        generate_bank(EnvFactory(protocol.environment, protocol.backend, regime), config,
-                      out / regime.replace("+", "-"), (0,), workers=1)
+        generate_bank(EnvFactory(protocol.environment, protocol.backend, regime), config, out / name, (0,), workers=1)
         per_regime[regime] = (time.perf_counter() - start) / states
-    return per_regime, out / protocol.regimes[-1].replace("+", "-")
+    return per_regime, out / name
 
 
 def _frames(protocol: Any, adapter: Any, bank_dir: Path) -> tuple[dict[int, float], Any]:
     """Seconds per frame rendering one shard's base and outcome frames, on 1 and 2 processes."""
     from wmaudit.banks import read_shard
-    from wmaudit.pipeline.data import EnvFactory, _images, _matrix
+    from wmaudit.adapters import EnvFactory
+    from wmaudit.evaluation.bank_data import column_matrix, render_frames
 
     _, table = read_shard(bank_dir, 0)
-    base = _matrix(table["base_state"])
-    outcomes = _matrix(table["outcomes"]).reshape(base.shape[0], protocol.candidates, -1)
+    base = column_matrix(table["base_state"])
+    outcomes = column_matrix(table["outcomes"]).reshape(base.shape[0], protocol.candidates, -1)
     factory = EnvFactory(protocol.environment, protocol.backend, protocol.regimes[-1])
     seconds = {}
     for workers in (1, 2):
         start = time.perf_counter()
-        images = _images(adapter, factory, base, outcomes, workers)
+        images = render_frames(adapter, factory, base, outcomes, workers)
         seconds[workers] = (time.perf_counter() - start) / images.shape[0]
     return seconds, images
 

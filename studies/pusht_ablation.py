@@ -2,7 +2,7 @@
 feature, early-stopped predictors, a strongly regularised calibrator) was chosen.
 
 Reproduces, with the repository's own pipeline code (:mod:`wmaudit.pipeline.develop` /
-:mod:`wmaudit.pipeline.evaluate`, :func:`wmaudit.models.predictors.train_predictor`,
+:mod:`wmaudit.evaluation.model_views`, :func:`wmaudit.models.predictors.train_predictor`,
 :class:`wmaudit.linalg.PCA` / :class:`~wmaudit.linalg.Ridge`), the key rows of the ablation that
 led to the current PushT design (``/work/scratch/sci/REPORT.md``):
 
@@ -26,7 +26,7 @@ arguments (checked against the family's own loss at the current scales).
 
 Development data only. It reads ``RUN_DIR/protocol.toml`` and the development banks
 ``RUN_DIR/banks/<bank>/`` with their cached features (loaded with
-:func:`wmaudit.pipeline.data.load_bank` as ``Run.banks("development")`` does; a missing cache is
+:func:`wmaudit.evaluation.bank_data.load_bank` as ``Run.banks("development")`` does; a missing cache is
 refused rather than written, and the bank folders are checked unchanged afterwards), never the
 audit banks. The splits are the protocol's (``load_protocol(...).splits``): PCA on the training
 states, predictors on predictor training with epoch selection on predictor validation,
@@ -59,14 +59,23 @@ from numpy.typing import NDArray
 from wmaudit.adapters import Adapter
 from wmaudit.adapters import adapter as make_adapter
 from wmaudit.linalg import PCA, Ridge
-from wmaudit.pipeline import data
-from wmaudit.pipeline.develop import CAPACITIES, _transitions, predictor_spec
-from wmaudit.pipeline.evaluate import Latents, ModelView, calibrator_inputs, latents, model_view, predicted_latents
+from wmaudit.evaluation import bank_data as data
+from wmaudit.evaluation.model_views import (
+    Latents,
+    ModelView,
+    calibrator_inputs,
+    latents,
+    model_view,
+    predicted_latents,
+    predictor_data,
+)
+from wmaudit.evaluation.quality import r_squared, random_candidate_regret
+from wmaudit.pipeline.develop import CAPACITIES, predictor_spec
 from wmaudit.pipeline.log import Log
-from wmaudit.pipeline.quality import r_squared, random_candidate_regret
 from wmaudit.protocol import Protocol, load_protocol
-from wmaudit.tasks import pusht39
 from wmaudit.tasks.family import TaskFamily
+from wmaudit.world.pusht import tasks as pusht39
+from wmaudit.world.registry import load_world
 
 F64 = NDArray[np.float64]
 BASE_ALPHA = 10.0
@@ -96,7 +105,7 @@ def push_features(actions: F64, base: F64) -> F64:
 # --- loss units (local reimplementation of the pusht-39 loss, scales as arguments) ---------------
 
 def pusht_loss_in_units(position_scale: float, angle_scale: float) -> Callable[[F64, F64], F64]:
-    """``wmaudit.tasks.pusht39._loss`` with its POSITION_SCALE / ANGLE_SCALE as arguments."""
+    """``wmaudit.world.pusht.tasks._loss`` with its POSITION_SCALE / ANGLE_SCALE as arguments."""
 
     def loss(outcomes: F64, states: F64) -> F64:
         base = states[..., 2:5]
@@ -124,7 +133,7 @@ def unit_systems(adapter: Adapter, bank: data.BankArrays) -> dict[str, Adapter]:
         raise SystemExit(f"task family {fam.name!r}: this study is for pusht-39")
     mine = family_in_units(fam, fam.position_scale, fam.angle_scale).losses(bank.outcomes, bank.base)
     if not np.allclose(mine, fam.losses(bank.outcomes, bank.base), rtol=1e-12, atol=0.0):
-        raise SystemExit("the local pusht-39 loss does not reproduce wmaudit.tasks.pusht39 at its own scales")
+        raise SystemExit("the local pusht-39 loss does not reproduce wmaudit.world.pusht.tasks at its own scales")
     old = dataclasses.replace(adapter, family=family_in_units(fam, *OLD_UNITS))
     return {"current": adapter, "old": old}
 
@@ -210,7 +219,7 @@ def train_all(protocol: Protocol, adapter: Adapter, lat: list[Latents], config: 
     from wmaudit.models.predictors import train_predictor
 
     s, setup = protocol.splits, protocol.training
-    train_rows, val_rows = _transitions(lat, s.predictor_training), _transitions(lat, s.predictor_validation)
+    train_rows, val_rows = predictor_data(lat, s.predictor_training), predictor_data(lat, s.predictor_validation)
     out = {}
     for capacity in CAPACITIES:
         for seed in seeds:
@@ -333,7 +342,7 @@ def check_push_feature(adapter: Adapter, banks: list[data.BankArrays]) -> None:
 
 def run_study(args: argparse.Namespace) -> tuple[list[Row], dict[str, Any]]:
     protocol, adapter, banks = load_development(args.run_dir, args.device, args.encoder_weights)
-    if protocol.environment != "pusht":
+    if load_world(protocol.environment).name != "pusht":
         raise SystemExit(f"{args.run_dir}: environment {protocol.environment!r}; this study is for PushT")
     check_push_feature(adapter, banks)
     s = protocol.splits

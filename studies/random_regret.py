@@ -17,8 +17,8 @@ import numpy as np
 
 from wmaudit.adapters import adapter
 from wmaudit.banks import read_shard
-from wmaudit.pipeline.data import _matrix, bank_names
-from wmaudit.pipeline.quality import random_candidate_regret
+from wmaudit.evaluation.bank_data import bank_names, column_matrix
+from wmaudit.evaluation.quality import random_candidate_regret
 from wmaudit.protocol import load_protocol
 
 
@@ -33,8 +33,8 @@ def main() -> None:
         losses = []
         for shard in protocol.development_shards:
             _, table = read_shard(args.run_dir / "banks" / name, shard)
-            base = _matrix(table["base_state"])
-            outcomes = _matrix(table["outcomes"]).reshape(base.shape[0], protocol.candidates, -1)
+            base = column_matrix(table["base_state"])
+            outcomes = column_matrix(table["outcomes"]).reshape(base.shape[0], protocol.candidates, -1)
             losses.append(family.losses(outcomes, base))  # (states, candidates, tasks)
         loss = np.concatenate(losses)
         random_regret = random_candidate_regret([loss])

@@ -14,16 +14,9 @@ from gymnasium import spaces  # noqa: E402
 
 from wmaudit.banks import BankConfig, generate_bank, read_shard  # noqa: E402
 from wmaudit.envs import ExactResetEnv  # noqa: E402
-from wmaudit.envs.gymnasium import (  # noqa: E402
-    PUSHT_OUTCOME_FIELDS,
-    ExactnessError,
-    check_exact,
-    from_gymnasium,
-    pusht_outcome,
-    pusht_reset_angle_first,
-    to_gymnasium,
-)
+from wmaudit.envs.gymnasium import ExactnessError, check_exact, from_gymnasium, to_gymnasium  # noqa: E402
 from wmaudit.envs.kinematic import KinematicPush  # noqa: E402
+from wmaudit.world.pusht.gym_pusht import PUSHT_OUTCOME_FIELDS, pusht_outcome, pusht_reset_angle_first  # noqa: E402
 
 
 def shard_tables(out, shards):
@@ -163,7 +156,7 @@ def pusht_bridge(reset):
     pytest.importorskip("gym_pusht")
     import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
 
-    from wmaudit.envs import pusht_geometry as geometry
+    from wmaudit.world.pusht import geometry
 
     return from_gymnasium("gym_pusht/PushT-v0", reset=reset, sample_state=geometry.sample_state,
                           candidates=geometry.candidates, outcome=pusht_outcome, outcome_fields=PUSHT_OUTCOME_FIELDS,
@@ -174,7 +167,7 @@ def pusht_bridge(reset):
 def pymunk_bank(tmp_path_factory):
     pytest.importorskip("pymunk")
     pytest.importorskip("gym_pusht")
-    from wmaudit.envs.pusht_pymunk import PushTPymunk
+    from wmaudit.world.pusht.pymunk_backend import PushTPymunk
 
     out = tmp_path_factory.mktemp("pymunk")
     quiet(PushTPymunk)(PUSHT_CONFIG, out, [0, 1])

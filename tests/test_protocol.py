@@ -37,7 +37,7 @@ BAD = [
     ("grid unsorted", lambda t: t.replace("grid = [0.0, 0.002", "grid = [0.002, 0.0"), "prices.grid: must be increasing"),
     ("audit overlaps development", lambda t: t.replace("audit = [5, 6]", "audit = [4, 5]"), "shards.audit: shard 4 is also a development shard"),
     ("too many development states", lambda t: t.replace("training_states = 380", "training_states = 900"), "shards.training_states"),
-    ("regimes for pusht", lambda t: t.replace("horizon = 30", 'horizon = 30\nregimes = ["in-distribution"]'), "environment.regimes: PushT has no regimes"),
+    ("regimes for pusht", lambda t: t.replace("horizon = 30", 'horizon = 30\nregimes = ["in-distribution"]'), "environment.regimes: pusht has no regimes"),
     ("wrong scheme", lambda t: t.replace('scheme = "state-clustered"', 'scheme = "bank-stratified"'), "inference.scheme"),
     ("interval reversed", lambda t: t.replace("interval = [0.025, 0.975]", "interval = [0.975, 0.025]"), "inference.interval"),
     ("unknown policy", lambda t: t.replace('reference = "fixed-medium"', 'reference = "oracle"'), "comparisons[0].reference: 'oracle' is not one of"),
@@ -111,6 +111,35 @@ def test_a_protocol_path_that_is_no_regular_file_is_refused_without_blocking(tmp
     run = subprocess.run([sys.executable, "-m", "wmaudit.cli", "protocol", "check", str(path)], capture_output=True,
                          text=True, timeout=120)
     assert run.returncode == 2 and run.stderr == f"wmaudit: error: {path}: cannot read (a {kind.replace('fifo', 'FIFO')}, not a regular file)\n"
+
+
+def test_a_built_in_environment_is_named_by_its_short_name_or_its_registry_entry(tmp_path):
+    text = (AUDIT / "pusht-demo.toml").read_text()
+    path = tmp_path / "long.toml"
+    path.write_text(text.replace('name = "pusht"', 'name = "wmaudit.world.pusht:WORLD"', 1))
+    short, long = load_protocol(AUDIT / "pusht-demo.toml"), load_protocol(path)
+    assert long.environment == "wmaudit.world.pusht:WORLD" and short.environment == "pusht"
+    assert (long.task_count, long.scheme, long.regimes) == (short.task_count, short.scheme, short.regimes) == (39, "state-clustered", ())
+    assert load_protocol(AUDIT / "pybullet-v104e.toml").task_count == 81
+
+
+def test_a_users_environment_may_declare_regimes_and_the_stratified_scheme(tmp_path):
+    byo = Path(__file__).parent / "protocols" / "byo-regimes.toml"
+    protocol = load_protocol(byo)
+    assert protocol.regimes == ("low-drag", "high-drag") and protocol.scheme == "bank-stratified" and protocol.task_count == 16
+    bad = tmp_path / "bad.toml"
+    bad.write_text(byo.read_text().replace('"high-drag"]', '"High Drag"]'))
+    with pytest.raises(ProtocolError, match="environment.regimes: 'High Drag' must be lower-case"):
+        load_protocol(bad)
+
+
+def test_a_pybullet_protocol_names_its_regimes(tmp_path):
+    path = tmp_path / "bad.toml"
+    text = (AUDIT / "pybullet-v104e.toml").read_text()
+    start = text.index("regimes = [")
+    path.write_text(text[:start] + text[text.index("]", start) + 2:])
+    with pytest.raises(ProtocolError, match="environment.regimes: a pybullet protocol names its regimes"):
+        load_protocol(path)
 
 
 def test_crlf_protocols_parse_as_before(tmp_path):

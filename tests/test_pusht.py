@@ -9,9 +9,9 @@ pytest.importorskip("gym_pusht")
 
 from wmaudit.banks import BankConfig, generate_bank, read_shard  # noqa: E402
 from wmaudit.envs import ExactResetEnv  # noqa: E402
-from wmaudit.envs.pusht_pymunk import PushTPymunk  # noqa: E402
 from wmaudit.tasks import decisions, regret  # noqa: E402
-from wmaudit.tasks.pusht39 import FAMILY, TARGETS  # noqa: E402
+from wmaudit.world.pusht.pymunk_backend import PushTPymunk  # noqa: E402
+from wmaudit.world.pusht.tasks import FAMILY, TARGETS  # noqa: E402
 
 
 def test_world_facts_of_the_installed_package():
@@ -42,7 +42,7 @@ def test_requested_pose_is_the_pose_obtained_and_replay_is_exact():
 def test_coverage_matches_gym_pusht_definition():
     from gym_pusht.envs.pusht import PushTEnv, pymunk_to_shapely
 
-    from wmaudit.envs import pusht_geometry as geometry
+    from wmaudit.world.pusht import geometry
 
     env = PushTPymunk()
     for seed in range(4):

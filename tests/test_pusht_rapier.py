@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from wmaudit.envs import ExactResetEnv
-from wmaudit.envs.pusht_rapier import PushTRapier
+from wmaudit.world.pusht.rapier_backend import PushTRapier
 
 
 def queries(n, seed=0):
@@ -33,7 +33,7 @@ def test_replay_and_batching_are_exact():
 def test_identical_bits_for_any_thread_count():
     script = (
         "import hashlib, numpy as np\n"
-        "from wmaudit.envs.pusht_rapier import PushTRapier\n"
+        "from wmaudit.world.pusht.rapier_backend import PushTRapier\n"
         "e = PushTRapier(); s = np.stack([e.sample_state(i) for i in range(8)])\n"
         "a = np.stack([e.candidates(x, i, 5, 30) for i, x in enumerate(s)])\n"
         "print(hashlib.sha256(e.rollouts(s, a).tobytes()).hexdigest())\n"
@@ -59,7 +59,7 @@ def test_bad_batches_are_refused():
 
 def test_fidelity_to_pymunk():
     pytest.importorskip("gym_pusht")
-    from wmaudit.envs.fidelity import compare_pusht_backends
+    from wmaudit.world.pusht.fidelity import compare_pusht_backends
 
     f = compare_pusht_backends(queries=40, seed=3)
     assert np.median(f.position_error) < 5.0 and np.median(f.angle_error) < 5.0

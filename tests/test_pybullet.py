@@ -9,9 +9,10 @@ pytest.importorskip("pybullet")
 
 from wmaudit.banks import BankConfig, check_shard, generate_bank, read_shard, state_seed  # noqa: E402
 from wmaudit.envs import ExactResetEnv  # noqa: E402
-from wmaudit.envs.pybullet_push import REGIMES, PyBulletPush  # noqa: E402
 from wmaudit.tasks import decisions, regret  # noqa: E402
-from wmaudit.tasks.pybullet81 import FAMILY, GEOMETRIES  # noqa: E402
+from wmaudit.world.pybullet.pybullet_backend import PyBulletPush  # noqa: E402
+from wmaudit.world.pybullet.regimes import REGIMES  # noqa: E402
+from wmaudit.world.pybullet.tasks import FAMILY, GEOMETRIES  # noqa: E402
 
 
 def quiet(_line):

@@ -29,6 +29,7 @@ import polars as pl
 from wmaudit._files import sha256_file, write_bytes_atomically, write_text_atomically
 from wmaudit.envs.base import ExactResetEnv
 from wmaudit.errors import WmauditError
+from wmaudit.seeding import state_seed as state_seed  # a bank's state seeds, also wmaudit.seeding's
 
 FORMAT = "wmaudit-bank-shard/1"
 EnvFactory = Callable[[], ExactResetEnv]
@@ -46,13 +47,6 @@ class BankConfig:
     candidates: int
     horizon: int
     duplicate_replay: bool = True
-
-
-def state_seed(bank_seed: int, shard: int, index: int) -> int:
-    """The 64-bit seed of state ``index`` of ``shard``: NumPy SeedSequence with spawn key
-    ``(shard, index)`` under the bank seed."""
-    words = np.random.SeedSequence(bank_seed, spawn_key=(shard, index)).generate_state(2, np.uint32)
-    return int(words[0]) | (int(words[1]) << 32)
 
 
 def shard_name(shard: int) -> str:

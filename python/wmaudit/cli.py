@@ -69,10 +69,7 @@ def run_bootstrap(args: argparse.Namespace) -> dict[str, Any]:
                            family_size=args.family_size)
     except (ValueError, TypeError) as err:
         raise CommandError(f"{args.path}: {err}") from None
-    record = result.to_dict()
-    record.pop("bootstrap_distribution", None)
-    record.pop("replicates", None)
-    return {"input": str(args.path), **record}
+    return {"input": str(args.path), **result.to_dict()}
 
 
 def run_bootstrap_command(args: argparse.Namespace) -> int:
@@ -101,36 +98,37 @@ def run_verify(args: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
-def _factory(args: argparse.Namespace) -> tuple[Any, int]:
-    import functools
+#: ``wmaudit bank``'s one environment outside the registry: the minimal reference world, which
+#: has no task family and so cannot be audited.
+KINEMATIC = "kinematic"
 
-    from wmaudit.envs.kinematic import KinematicPush
 
-    if args.environment == "pybullet":
-        try:
-            from wmaudit.envs.pybullet_push import REGIMES, PyBulletPush
-        except ImportError:
-            raise CommandError("the pybullet environment needs the extra: pip install 'wmaudit[pybullet]'") from None
-        if args.regime not in REGIMES:
-            raise CommandError(f"--regime: {args.regime!r} is not one of {', '.join(REGIMES)}")
-        return functools.partial(PyBulletPush, regime=args.regime), args.horizon or REGIMES[args.regime].horizon
-    if args.environment == "pusht" and args.backend == "rapier":
-        from wmaudit.envs.pusht_rapier import PushTRapier
+def _factory(args: argparse.Namespace) -> tuple[Any, int, str | None]:
+    """The environment factory, the horizon and the pip extra the backend needs: for a registry
+    entry (built-in or ``module:object``) its ``make_env(backend, regime)``."""
+    from wmaudit.adapters import EnvFactory
+    from wmaudit.world.registry import WorldError, load_world
 
-        return PushTRapier, args.horizon or 30
-    if args.environment == "pusht":
-        try:
-            from wmaudit.envs.pusht_pymunk import PushTPymunk
-        except ImportError:
-            raise CommandError("the pymunk PushT backend needs the extra: pip install 'wmaudit[pusht]'") from None
-        return PushTPymunk, args.horizon or 30
-    return KinematicPush, args.horizon or 30
+    if args.environment == KINEMATIC:
+        from wmaudit.envs.kinematic import KinematicPush
+
+        return KinematicPush, args.horizon or 30, None
+    world = load_world(args.environment)
+    backend = args.backend or (world.backends[0] if world.backends else "default")
+    if world.backends is not None and backend not in world.backends:
+        raise CommandError(f"--backend: {backend!r} is not a backend of {world.name} (one of {', '.join(world.backends)})")
+    regime = args.regime or (world.regimes[0].name if world.regimes else None)
+    try:
+        horizon = args.horizon or world.bank_horizon(regime, world.horizon)
+    except WorldError as err:
+        raise CommandError(f"--regime: {str(err).partition(': ')[2]}") from None
+    return EnvFactory(args.environment, backend, regime), horizon, world.extras.get(backend)
 
 
 def run_bank(args: argparse.Namespace) -> int:
     from wmaudit.banks import BankConfig, BankError, generate_bank
 
-    factory, horizon = _factory(args)
+    factory, horizon, extra = _factory(args)
     for name, value in (("states", args.states), ("shards", args.shards), ("candidates", args.candidates),
                         ("horizon", horizon), ("workers", args.workers)):
         if value < 1:
@@ -141,6 +139,11 @@ def run_bank(args: argparse.Namespace) -> int:
         manifests = generate_bank(factory, config, args.out, range(args.shards), workers=args.workers, executor=args.executor)
     except BankError as err:
         raise CommandError(str(err), status=1) from None
+    except ModuleNotFoundError as err:
+        if extra is None or err.name is None or err.name.split(".")[0] == "wmaudit":
+            raise
+        raise CommandError(f"{err.name} is not installed; {args.environment} needs the extra: "
+                           f"pip install 'wmaudit[{extra}]'") from None
     checked = sum(m["duplicate_replay"]["checked"] for m in manifests)
     resets = sorted({m["bank"]["reset"] for m in manifests})
     seconds = time.perf_counter() - started
@@ -156,7 +159,7 @@ def run_bank(args: argparse.Namespace) -> int:
 
 def run_fidelity(args: argparse.Namespace) -> int:
     try:
-        from wmaudit.envs.fidelity import compare_pusht_backends
+        from wmaudit.world.pusht.fidelity import compare_pusht_backends
     except ImportError:
         raise CommandError("the fidelity check needs the pymunk backend: pip install 'wmaudit[pusht]'") from None
     if args.queries < 1:
@@ -312,14 +315,16 @@ def _add_statistics_commands(commands: Any) -> None:
 
 def _add_simulation_commands(commands: Any) -> None:
     bank = _parser(commands, "bank", "generate a candidate-complete exact-reset bank (Parquet shards)")
-    bank.add_argument("environment", choices=["kinematic", "pybullet", "pusht"], help="environment")
-    bank.add_argument("--backend", choices=["rapier", "pymunk"], default="rapier", help="PushT backend")
-    bank.add_argument("--regime", default="in-distribution", help="PyBullet regime (one bank per regime)")
+    bank.add_argument("environment", help="a registered environment (pusht, pybullet), a user's 'module:object', "
+                                           "or kinematic (the minimal reference world)")
+    bank.add_argument("--backend", help="simulator backend (default: the environment's first; PushT: rapier or pymunk)")
+    bank.add_argument("--regime", help="regime, for an environment with regimes (one bank per regime; default: its "
+                                       "first, PyBullet's in-distribution)")
     bank.add_argument("--states", type=int, required=True, help="states per shard")
     bank.add_argument("--shards", type=int, required=True, help="shards to generate (0 .. shards-1)")
     bank.add_argument("--seed", type=int, required=True, help="bank seed (every state's seed derives from it)")
     bank.add_argument("--candidates", type=int, default=5, help="candidate action sequences per state")
-    bank.add_argument("--horizon", type=int, help="control steps (default: 30, or the PyBullet regime's)")
+    bank.add_argument("--horizon", type=int, help="control steps (default: the regime's, else the environment's: 30 for PushT)")
     bank.add_argument("--workers", type=int, default=1, help="worker processes (or Ray tasks at a time)")
     bank.add_argument("--executor", choices=["local", "ray"], default="local", help="local process pool or Ray (extra 'ray')")
     bank.add_argument("--out", type=Path, required=True, help="bank directory (a rerun skips complete shards)")

@@ -22,18 +22,12 @@ from wmaudit._schema import Node
 from wmaudit.errors import WmauditError
 from wmaudit.gates import GATE_KINDS
 from wmaudit.routing import policies
-from wmaudit.stats.bootstrap import CLUSTERED, STRATIFIED
+from wmaudit.stats.bootstrap import PRIMARY_SCHEMES
+from wmaudit.world.registry import World, WorldError, builtin_names, builtin_world
 
 FORMAT = "wmaudit-protocol/1"
 POLICIES = tuple(policies.POLICIES)
 ROUTERS = tuple(policies.SCORE_ROUTERS)
-PYBULLET_REGIMES = ("in-distribution", "longer-horizon", "faster-pusher", "more-obstacles", "horizon+velocity", "all-three")
-ENVIRONMENTS: dict[str, dict[str, Any]] = {
-    "pusht": {"backends": ("rapier", "pymunk"), "tasks": "pusht-39", "scheme": CLUSTERED},
-    "pybullet": {"backends": ("pybullet",), "tasks": "pybullet-81", "scheme": STRATIFIED},
-}
-#: A user's environment (``module:object``): its own task family (a plugin too), one bank.
-PLUGIN_RULES: dict[str, Any] = {"backends": None, "tasks": None, "scheme": CLUSTERED}
 _ID = re.compile(r"[a-z0-9][a-z0-9.+-]{0,63}")
 #: The largest protocol file read: a declared protocol is a few kilobytes of TOML.
 MAX_PROTOCOL_BYTES = 1 << 20
@@ -104,9 +98,10 @@ class Protocol:
     predictor_training_states: int
     predictor_validation_states: int
     task_family: str
-    #: A plugin family's declared task count (``[tasks] count``) and loss scales, which the run
-    #: checks against the family it imports; verification reads them without importing it.
-    task_count: int | None
+    #: The family's task count: a built-in family's from the registry, a plugin family's as declared
+    #: (``[tasks] count``); a plugin's loss scales as declared. The run checks both against the
+    #: family it imports; verification reads them without importing it.
+    task_count: int
     task_scales: tuple[float | None, float | None]
     encoder: str
     pca_dim: int
@@ -218,16 +213,17 @@ def parse_protocol(data: bytes, path: str | Path) -> Protocol:
 def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     top = Node(raw, label="protocol file", error=ProtocolError).object()
     head = _head(top["protocol"].object())
-    environment = _environment(top["environment"].object())
+    env = top["environment"].object()
+    world = builtin_world(env["name"].string())  # None for a user's environment: not imported here
+    environment = _environment(env, world)
     shards = _shards(top["shards"].object(), developing=head["development_from"] is None)
-    rules = ENVIRONMENTS.get(environment["environment"], PLUGIN_RULES)
-    tasks = _tasks(top["tasks"].object(), rules["tasks"])
+    tasks = _tasks(top["tasks"].object(), world)
     encoder = _encoder(top["encoder"].object())
     models = _models(top["models"].object())
     router = _router(top["router"].object())
     prices = _prices(top["prices"].object())
     latency = _latency(top["latency"].object())
-    inference = _inference(top["inference"].object(), rules["scheme"])
+    inference = _inference(top["inference"].object(), world.schemes if world is not None else PRIMARY_SCHEMES)
     comparisons = _comparisons(top["comparisons"], inference["matched_count_draws"])
     gates = _gates(top.get("gates", []), [c.name for c in comparisons])
     execution = top.get("execution", {}).object()
@@ -238,15 +234,18 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
                     **environment, **shards, **encoder, **models, **router, **prices, **inference)
 
 
-def _tasks(tasks: Node, builtin: str | None) -> dict[str, Any]:
-    """The task family: the environment's built-in one, or a user's ``module:object`` (which then
-    declares its task count); stated loss scales must be the family's."""
+def _tasks(tasks: Node, world: World | None) -> dict[str, Any]:
+    """The task family: the environment's built-in one (its task count from the registry), or a
+    user's ``module:object`` (which then declares its task count); stated loss scales must be the
+    family's."""
     name = tasks["family"].string()
     if not plugins.is_plugin(name):
-        name = tasks["family"].string((builtin,) if builtin else ("module:object",))
-        _check_units(tasks, name)
+        if world is None or world.task_family is None or world.task_count is None:
+            raise ProtocolError(f"tasks.family: {name!r} is not one of module:object (the environment has no built-in family)")
+        name = tasks["family"].string((world.task_family,))
+        _check_units(tasks, world.load_tasks())
         tasks.done()
-        return {"task_family": name, "task_count": None, "task_scales": (None, None)}
+        return {"task_family": name, "task_count": world.task_count, "task_scales": (None, None)}
     _plugin(name, "tasks.family")
     out = {"task_family": name, "task_count": tasks["count"].integer(1, 1_000_000),
            "task_scales": tuple(tasks[key].finite(0.0) if key in tasks else None for key in ("position_scale", "angle_scale"))}
@@ -254,23 +253,30 @@ def _tasks(tasks: Node, builtin: str | None) -> dict[str, Any]:
     return out
 
 
-def _check_units(tasks: Node, family: str) -> None:
+def _check_units(tasks: Node, family: Any) -> None:
     """A protocol may state the family's loss scales; what it states must be the family's."""
-    if family == "pusht-39":
-        from wmaudit.tasks.pusht39 import FAMILY
-    else:
-        from wmaudit.tasks.pybullet81 import FAMILY
     for key in ("position_scale", "angle_scale"):
-        declared = tasks.get(key, getattr(FAMILY, key)).finite(0.0)
-        if not math.isclose(declared, getattr(FAMILY, key), rel_tol=1e-12):
-            unit = FAMILY.position_unit if key == "position_scale" else "rad"
-            raise ProtocolError(f"tasks.{key}: {declared!r}, but the {family} family measures losses with "
-                                f"{getattr(FAMILY, key)!r} {unit}")
+        declared = tasks.get(key, getattr(family, key)).finite(0.0)
+        if not math.isclose(declared, getattr(family, key), rel_tol=1e-12):
+            unit = family.position_unit if key == "position_scale" else "rad"
+            raise ProtocolError(f"tasks.{key}: {declared!r}, but the {family.name} family measures losses with "
+                                f"{getattr(family, key)!r} {unit}")
 
 
-def check_plugin_family(protocol: Protocol, family: Any) -> None:
-    """A plugin family, once imported by a run, must be what its protocol declares."""
-    if protocol.task_count is not None and len(family.tasks) != protocol.task_count:
+def check_environment(protocol: Protocol, world: World, family: Any) -> None:
+    """What a run imports must be what its protocol declares: a user's environment (the protocol
+    could not look inside it) takes its backend, regimes and scheme; the family has the declared
+    task count and loss scales."""
+    try:
+        if world.backends is not None and protocol.backend not in world.backends:
+            raise WorldError(f"environment.backend: {protocol.backend!r} is not a backend of {world.name} "
+                             f"(one of {', '.join(world.backends)})")
+        world.banks(protocol.regimes)
+        if protocol.scheme not in world.schemes:
+            raise WorldError(f"inference.scheme: {world.name} allows {', '.join(world.schemes)}, not {protocol.scheme!r}")
+    except WorldError as err:
+        raise ProtocolError(f"{protocol.path}: {err}") from None
+    if len(family.tasks) != protocol.task_count:
         raise ProtocolError(f"{protocol.path}: tasks.count: {protocol.task_count}, but {protocol.task_family!r} "
                             f"has {len(family.tasks)} tasks")
     for key, declared in zip(("position_scale", "angle_scale"), protocol.task_scales):
@@ -299,24 +305,30 @@ def _plugin(name: str, field: str) -> str:
         raise ProtocolError(str(err)) from None
 
 
-def _environment(env: Node) -> dict[str, Any]:
+def _environment(env: Node, world: World | None) -> dict[str, Any]:
+    """A registered environment's backend and regimes are checked against its entry here; a
+    user's (``module:object``, not imported here) against its entry by the run
+    (:func:`check_environment`)."""
     environment = env["name"].string()
-    if plugins.is_plugin(environment):
+    if world is None:
+        if not plugins.is_plugin(environment):
+            env["name"].string(tuple(builtin_names()))
         _plugin(environment, "environment.name")
         backend = env.get("backend", "default").string()
+        regimes = env.get("regimes", []).strings()
+        for name in regimes:
+            if not _ID.fullmatch(name):
+                raise ProtocolError(f"environment.regimes: {name!r} must be lower-case letters, digits, '.', '+' or '-'")
     else:
-        environment = env["name"].string(tuple(ENVIRONMENTS))
-        backend = env["backend"].string(ENVIRONMENTS[environment]["backends"])
+        backend = env["backend"].string(world.backends)
+        regimes = env.get("regimes", []).strings(world.regime_names or None)
+        try:
+            world.banks(regimes)
+        except WorldError as err:
+            raise ProtocolError(str(err)) from None
     out = {"environment": environment, "backend": backend,
-           "candidates": env["candidates"].integer(2, 64), "horizon": env["horizon"].integer(1, 100_000),
-           "regimes": env.get("regimes", []).strings(PYBULLET_REGIMES)}
+           "candidates": env["candidates"].integer(2, 64), "horizon": env["horizon"].integer(1, 100_000), "regimes": regimes}
     env.done()
-    if environment == "pybullet" and not out["regimes"]:
-        raise ProtocolError("environment.regimes: a PyBullet protocol names its regimes (one bank each)")
-    if environment == "pusht" and out["regimes"]:
-        raise ProtocolError("environment.regimes: PushT has no regimes")
-    if environment != "pybullet" and out["regimes"]:
-        raise ProtocolError(f"environment.regimes: a user's environment ({environment}) has one bank and no regimes")
     return out
 
 
@@ -432,8 +444,8 @@ def _latency(lat: Node) -> dict[str, Any]:
     return out
 
 
-def _inference(inf: Node, scheme: str) -> dict[str, Any]:
-    out: dict[str, Any] = {"scheme": inf["scheme"].string((scheme,)), "reps": inf["reps"].integer(1, 10_000_000),
+def _inference(inf: Node, schemes: tuple[str, ...]) -> dict[str, Any]:
+    out: dict[str, Any] = {"scheme": inf["scheme"].string(schemes), "reps": inf["reps"].integer(1, 10_000_000),
                            "bootstrap_seed": inf["seed"].integer(0, 2**63)}
     interval = inf["interval"].numbers(0.0)
     if len(interval) != 2 or not 0 <= interval[0] <= interval[1] <= 1:

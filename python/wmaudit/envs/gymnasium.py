@@ -18,8 +18,8 @@ and checks, not for training at speed.
 
 gym-pusht sets the block's position before its angle (its reported pose is not the requested one),
 so its ``reset_to_state`` option gives other rollouts than ``pusht-pymunk``;
-:func:`pusht_reset_angle_first` is a reset callback that sets the angle first, after which the
-bridge reproduces ``pusht-pymunk`` bit for bit (tested).
+:func:`wmaudit.world.pusht.gym_pusht.pusht_reset_angle_first` is a reset callback that sets the
+angle first, after which the bridge reproduces ``pusht-pymunk`` bit for bit (tested).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from wmaudit.envs.base import ExactResetEnv
 from wmaudit.errors import WmauditError
+from wmaudit.seeding import state_seed
 
 F64 = NDArray[np.float64]
 #: ``reset(env, state) -> (observation, info)``: put ``env`` in exactly ``state``.
@@ -59,8 +60,6 @@ def check_exact(env: ExactResetEnv, states: int = 3, *, seed: int = CHECK_BANK_S
     compared. State ``i`` is ``env.sample_state(state_seed(seed, 0, i))``, as in shard 0 of a bank
     with that seed. Raises :class:`ExactnessError` naming the first state, candidate and outcome
     field that differed."""
-    from wmaudit.banks import state_seed
-
     checked = 0
     for index in range(states):
         state_seed_i = state_seed(seed, 0, index)
@@ -397,47 +396,12 @@ def to_gymnasium(env: ExactResetEnv, *, horizon: int | None = None, reward: Call
                             render_size=render_size)
 
 
-# -- gym-pusht adapters ---------------------------------------------------------------------------
-
-#: Outcome fields of :func:`pusht_outcome`, as ``pusht-pymunk`` names them.
-PUSHT_OUTCOME_FIELDS = ("block_x", "block_y", "block_angle", "agent_x", "agent_y", "coverage")
-
-
-def pusht_reset_angle_first(env: gym.Env, state: F64) -> tuple[Any, dict[str, Any]]:
-    """Reset gym-pusht to exactly ``state``: its own reset (wrappers see a reset), then a fresh
-    space from its own ``_setup``, the block's angle set before its position and gym-pusht's one
-    settling step. (Its ``reset_to_state`` sets the position first; since setting the angle
-    rotates about the centre of gravity, the block then starts up to 90 px from the requested
-    position.)"""
-    env.reset(seed=0, options={"reset_to_state": state})
-    u: Any = env.unwrapped
-    u._setup()
-    u.agent.position = (float(state[0]), float(state[1]))
-    u.block.angle = float(state[4])
-    u.block.position = (float(state[2]), float(state[3]))
-    u.space.step(u.dt)
-    return u.get_obs(), u._get_info()
-
-
-def pusht_outcome(env: gym.Env, observation: Any, info: dict[str, Any]) -> F64:
-    """gym-pusht's final block pose (angle not wrapped), agent position and goal coverage (exact
-    rectangle clipping, as ``pusht-pymunk``): the fields of :data:`PUSHT_OUTCOME_FIELDS`."""
-    from wmaudit.envs import pusht_geometry
-
-    u: Any = env.unwrapped
-    pose = (float(u.block.position[0]), float(u.block.position[1]), float(u.block.angle))
-    return np.array([*pose, float(u.agent.position[0]), float(u.agent.position[1]), pusht_geometry.coverage(pose)])
-
-
 __all__ = [
     "ExactResetGymEnv",
     "ExactnessError",
     "GymnasiumExactEnv",
-    "PUSHT_OUTCOME_FIELDS",
     "check_exact",
     "from_gymnasium",
-    "pusht_outcome",
-    "pusht_reset_angle_first",
     "to_gymnasium",
     "uniform_candidates",
 ]

@@ -17,10 +17,16 @@ become consequences and frames), :func:`predictor` (a user's predictor architect
 as ``module:object`` by the protocol ``byo-puck.toml`` beside this file::
 
     wmaudit run "$(python -c 'import wmaudit.examples as e; print(e.__path__[0])')/byo-puck.toml" --out runs/byo
+
+:data:`WORLD` is the same world as a registry entry (:class:`wmaudit.world.World`), as PushT's
+and PyBullet's are: two regimes of the ice's drag, one bank each, whose descriptor the routers
+and predictors see; a protocol naming it may declare the bank-stratified scheme
+(``tests/protocols/byo-regimes.toml``).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -31,17 +37,21 @@ from numpy.typing import NDArray
 from wmaudit.adapters import Adapter
 from wmaudit.envs.gymnasium import GymnasiumExactEnv, from_gymnasium
 from wmaudit.tasks.family import TaskFamily
+from wmaudit.world import Preset, Regime, World
 
 SIZE, DT, DRAG = 10.0, 0.05, 0.2
+#: The regimes: the ice's drag on the puck (``DRAG`` when no regime is named).
+DRAGS = {"low-drag": DRAG, "high-drag": 4 * DRAG}
 
 
 class PuckOnIce(gym.Env[NDArray[np.float64], NDArray[np.float64]]):
     """State and observation ``(x, y, vx, vy)``; action: a force in ``[-1, 1]^2``."""
 
-    def __init__(self) -> None:
+    def __init__(self, drag: float = DRAG) -> None:
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, (4,), np.float64)
         self.state = np.zeros(4)
+        self.drag = drag
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[NDArray[np.float64], dict[str, Any]]:
         super().reset(seed=seed)
@@ -53,7 +63,7 @@ class PuckOnIce(gym.Env[NDArray[np.float64], NDArray[np.float64]]):
 
     def step(self, action: NDArray[np.float64]) -> tuple[NDArray[np.float64], float, bool, bool, dict[str, Any]]:
         x, v = self.state[:2], self.state[2:]
-        v = v + DT * (np.clip(action, -1.0, 1.0) - DRAG * v)
+        v = v + DT * (np.clip(action, -1.0, 1.0) - self.drag * v)
         x = x + DT * v
         for k in range(2):  # bounce off the walls
             if x[k] < 0 or x[k] > SIZE:
@@ -80,10 +90,11 @@ def render(env: Any, state: NDArray[np.float64], size: int) -> NDArray[np.uint8]
 
 def make_env(backend: str = "default", regime: str | None = None) -> GymnasiumExactEnv:
     """The exact-reset env (its exactness is checked on construction); candidates are seeded
-    uniform force sequences, the outcome the final ``(x, y, vx, vy)``. (``backend`` and
-    ``regime`` are what a protocol passes; this world has one of each.)"""
-    return from_gymnasium(PuckOnIce(), reset="state", sample_state=sample_state, after_done="continue",
-                          outcome_fields=("x", "y", "vx", "vy"), render=render, name="byo-puck-on-ice", version="1")
+    uniform force sequences, the outcome the final ``(x, y, vx, vy)``. (``backend`` is what a
+    protocol passes; this world has one. ``regime`` is one of :data:`DRAGS`, or None.)"""
+    drag, name = (DRAG, "byo-puck-on-ice") if regime is None else (DRAGS[regime], f"byo-puck-on-ice/{regime}")
+    return from_gymnasium(PuckOnIce(drag), reset="state", sample_state=sample_state, after_done="continue",
+                          outcome_fields=("x", "y", "vx", "vy"), render=render, name=name, version="1")
 
 
 # --- the audit's parts: tasks, adapter, predictor -----------------------------------------------
@@ -125,6 +136,27 @@ ADAPTER = Adapter(
     outcome_state=lambda outcomes, base: outcomes,  # the outcome is the whole state
     action_features=lambda actions, base: actions.mean(axis=-2) * 10.0,  # mean force, O(1..10)
     encode=_encode, decode=_decode, context=lambda regime: np.zeros(0),
+)
+
+
+# --- the same world as a registry entry, with regimes ------------------------------------------
+
+#: One bank per regime: the descriptor is the drag relative to the default; the high-drag banks
+#: run longer candidates (a regime may set its own horizon).
+REGIMES = (Regime("low-drag", (DRAGS["low-drag"] / DRAG,)), Regime("high-drag", (DRAGS["high-drag"] / DRAG,), horizon=24))
+
+
+def _drag_descriptor(regime: str | None) -> NDArray[np.float64]:
+    descriptors = {r.name: r.descriptor for r in REGIMES}
+    return np.asarray(descriptors[regime or REGIMES[0].name], dtype=np.float64)
+
+
+WORLD = World(
+    name="byo-puck",
+    adapter=replace(ADAPTER, context_dim=1, context=_drag_descriptor),
+    regimes=REGIMES,
+    presets={"medium": Preset("wmaudit.examples.byo:predictor", 64, 1), "full": Preset("wmaudit.examples.byo:predictor", 256, 2)},
+    horizon=20,
 )
 
 

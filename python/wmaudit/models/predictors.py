@@ -87,14 +87,6 @@ LATENT_TOKEN_DIM = 8
 CHECKPOINT_FORMAT = "wmaudit-predictor-checkpoint/2"
 MAX_SEED = 2**128
 
-# (environment, capacity) -> (architecture, width, layers, heads)
-_PRESETS: dict[tuple[str, str], tuple[Architecture, int, int, int | None]] = {
-    ("pusht", "medium"): ("residual-mlp", 256, 2, None),
-    ("pusht", "full"): ("residual-mlp", 512, 3, None),
-    ("pybullet", "medium"): ("residual-transformer", 192, 2, 4),
-    ("pybullet", "full"): ("residual-transformer", 384, 3, 6),
-}
-
 
 def _positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -163,13 +155,17 @@ class PredictorSpec:
 
 
 def preset_spec(environment: str, capacity: str, *, action_dim: int, context_dim: int = 0, latent_dim: int = 64) -> PredictorSpec:
-    """The protocol's capacity: ``preset_spec("pusht", "medium", action_dim=2)`` etc."""
-    key = (environment.lower(), capacity.lower())
-    if key not in _PRESETS:
-        raise ValueError(f"environment/capacity: expected one of {sorted(_PRESETS)}, got {key}")
-    architecture, width, layers, heads = _PRESETS[key]
-    return PredictorSpec(architecture=architecture, width=width, layers=layers, heads=heads,
-                         action_dim=action_dim, latent_dim=latent_dim, context_dim=context_dim)
+    """The protocol's capacity from the environment's registry entry (its ``presets``):
+    ``preset_spec("pusht", "medium", action_dim=2)`` etc."""
+    from wmaudit import plugins
+    from wmaudit.world.registry import load_world
+
+    world = load_world(environment if plugins.is_plugin(environment) else environment.lower())
+    preset = world.presets.get(capacity.lower())
+    if preset is None:
+        raise ValueError(f"environment/capacity: {world.name} has presets {sorted(world.presets)}, not {capacity!r}")
+    return PredictorSpec(architecture=preset.architecture, width=preset.width, layers=preset.layers,  # type: ignore[arg-type]
+                         heads=preset.heads, action_dim=action_dim, latent_dim=latent_dim, context_dim=context_dim)
 
 
 class ResidualMLP(nn.Module):

@@ -23,12 +23,12 @@ from numpy.typing import NDArray
 
 from wmaudit._files import write_text_atomically
 from wmaudit.adapters import Adapter
+from wmaudit.evaluation.bank_data import BankArrays
+from wmaudit.evaluation.interface_rows import margin_scores, router_rows
+from wmaudit.evaluation.model_views import ModelView, latents, model_view, true_losses
+from wmaudit.evaluation.quality import checkpoint_record, random_candidate_regret
 from wmaudit.linalg import PCA, Ridge
-from wmaudit.pipeline.data import BankArrays
-from wmaudit.pipeline.evaluate import ModelView, latents, model_view, true_losses
-from wmaudit.pipeline.interface_rows import margin_scores, router_rows
 from wmaudit.pipeline.log import Log
-from wmaudit.pipeline.quality import checkpoint_record, random_candidate_regret
 from wmaudit.protocol import Protocol
 from wmaudit.routing import interfaces, routers
 from wmaudit.routing.policies import MARGIN_ROUTER

@@ -23,19 +23,20 @@ from numpy.typing import NDArray
 
 from wmaudit._files import sha256_file, write_text_atomically
 from wmaudit.adapters import Adapter
-from wmaudit.linalg import PCA, Ridge
-from wmaudit.pipeline.data import BankArrays
-from wmaudit.pipeline.evaluate import (
+from wmaudit.evaluation.bank_data import BankArrays
+from wmaudit.evaluation.interface_rows import margin_scores, router_rows
+from wmaudit.evaluation.model_views import (
     Latents,
     ModelView,
     calibrator_inputs,
     latents,
     model_view,
     predicted_latents,
+    predictor_data,
     true_losses,
 )
+from wmaudit.linalg import PCA, Ridge
 from wmaudit.pipeline.executor import LocalExecutor
-from wmaudit.pipeline.interface_rows import margin_scores, router_rows
 from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol, Splits
 from wmaudit.routing import interfaces, routers
@@ -57,20 +58,6 @@ def predictor_spec(protocol: Protocol, adapter: Adapter, capacity: str) -> Any:
 
 def _concat(parts: list[NDArray[Any]]) -> NDArray[Any]:
     return np.concatenate(parts, axis=0)
-
-
-def _transitions(lat: list[Latents], rows: slice) -> Any:
-    from wmaudit.models.predictors import PredictorData
-
-    z, a, z_next, context = [], [], [], []
-    for one in lat:
-        n, c, p = one.actions[rows].shape
-        z.append(np.repeat(one.z[rows], c, axis=0))
-        a.append(one.actions[rows].reshape(n * c, p))
-        z_next.append(one.z_next[rows].reshape(n * c, -1))
-        context.append(np.repeat(one.context[rows], c, axis=0))
-    ctx = _concat(context)
-    return PredictorData(z=_concat(z), a=_concat(a), z_next=_concat(z_next), context=ctx if ctx.shape[1] else None)
 
 
 @dataclass
@@ -170,7 +157,7 @@ def _train(spec: Any, train_rows: Any, val_rows: Any, seed: int, setup: Mapping[
 def _train_predictors(d: Development) -> dict[tuple[str, int], Any]:
     """Every (capacity, checkpoint seed) predictor, on the executor."""
     s = d.splits
-    train_rows, val_rows = _transitions(d.lat, s.predictor_training), _transitions(d.lat, s.predictor_validation)
+    train_rows, val_rows = predictor_data(d.lat, s.predictor_training), predictor_data(d.lat, s.predictor_validation)
     keys = [(capacity, seed) for capacity in CAPACITIES for seed in d.protocol.checkpoint_seeds]
     d.log(f"develop: training {len(keys)} predictors on {len(train_rows):,} rows ({d.executor.name})")
     calls = [(predictor_spec(d.protocol, d.adapter, c), train_rows, val_rows, seed, d.protocol.training, d.device)

@@ -46,12 +46,12 @@ from wmaudit._files import (
     write_text_atomically,
 )
 from wmaudit.adapters import adapter as make_adapter
-from wmaudit.banks import state_seed
 from wmaudit.errors import WmauditError
-from wmaudit.pipeline import STAGES, data
+from wmaudit.evaluation import bank_data
+from wmaudit.pipeline import STAGES
 from wmaudit.pipeline.executor import executor as make_executor
 from wmaudit.pipeline.log import Log
-from wmaudit.protocol import Protocol, check_plugin_family, load_protocol, read_protocol_file
+from wmaudit.protocol import Protocol, check_environment, load_protocol, read_protocol_file
 from wmaudit.routing.policies import THRESHOLD_POLICIES
 from wmaudit.seal import (
     SealError,
@@ -61,6 +61,8 @@ from wmaudit.seal import (
     code_fingerprint,
     write_seal,
 )
+from wmaudit.seeding import state_seed
+from wmaudit.world.registry import load_world
 
 
 class RunError(WmauditError, RuntimeError):
@@ -176,8 +178,9 @@ class Run:
     ray: str | None = None
 
     def __post_init__(self) -> None:
+        self.world = load_world(self.protocol.environment)
         self.adapter = make_adapter(self.protocol.environment, self.protocol.task_family)
-        check_plugin_family(self.protocol, self.adapter.family)
+        check_environment(self.protocol, self.world, self.adapter.family)
         self._encoder: Any = None
         self.executor = make_executor(self.ray or self.protocol.ray)
 
@@ -235,14 +238,14 @@ class Run:
         e = self.encoder
         return {"name": e.name, "weights_sha256": e.weights_sha256, "input_size": e.input_size, "feature_dim": e.feature_dim}
 
-    def banks(self, kind: str) -> list[data.BankArrays]:
+    def banks(self, kind: str) -> list[bank_data.BankArrays]:
         """Development or audit banks, generated where missing, with their features."""
         shards = self.protocol.development_shards if kind == "development" else self.protocol.audit_shards
         root = self.dir / ("banks" if kind == "development" else "audit-banks")
-        names = data.bank_names(self.protocol)
-        data.ensure_banks(self.protocol, [(regime, root / name) for name, regime in names], shards, self.log, self.workers,
+        names = bank_data.bank_names(self.protocol)
+        bank_data.ensure_banks(self.protocol, [(regime, root / name) for name, regime in names], shards, self.log, self.workers,
                           self.executor)
-        return [data.load_bank(self.protocol, self.adapter, self.encoder, name, regime, root / name, shards,
+        return [bank_data.load_bank(self.protocol, self.adapter, self.encoder, name, regime, root / name, shards,
                                root / name / "features", self.log, outcome_views=kind == "development",
                                workers=self.workers) for name, regime in names]
 
@@ -250,7 +253,7 @@ class Run:
         p = self.protocol
         seeds = [state_seed(p.shard_seed, shard, i) for shard in p.audit_shards for i in range(p.states_per_shard)]
         return {"bank_seed": p.shard_seed, "shards": list(p.audit_shards), "states_per_shard": p.states_per_shard,
-                "banks": [n for n, _ in data.bank_names(p)], "states": len(seeds),
+                "banks": [n for n, _ in bank_data.bank_names(p)], "states": len(seeds),
                 "state_seeds_sha256": hashlib.sha256(json.dumps(seeds).encode()).hexdigest()}
 
     def bootstrap_record(self) -> dict[str, Any]:

@@ -25,11 +25,11 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from wmaudit.adapters import Adapter
+from wmaudit.evaluation.bank_data import BankArrays
+from wmaudit.evaluation.interface_rows import interface_inputs
+from wmaudit.evaluation.model_views import Latents, ModelView, calibrator_inputs
 from wmaudit.latency import Ledger, hardware, measure_interleaved
 from wmaudit.linalg import Ridge
-from wmaudit.pipeline.data import BankArrays
-from wmaudit.pipeline.evaluate import Latents, ModelView, calibrator_inputs
-from wmaudit.pipeline.interface_rows import interface_inputs
 from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol
 from wmaudit.routing import interfaces

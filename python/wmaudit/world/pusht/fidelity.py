@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from wmaudit.banks import state_seed
-from wmaudit.envs.pusht_pymunk import PushTPymunk
-from wmaudit.envs.pusht_rapier import PushTRapier
+from wmaudit.seeding import state_seed
 from wmaudit.tasks import decisions
-from wmaudit.tasks.pusht39 import FAMILY
+from wmaudit.world.pusht.pymunk_backend import PushTPymunk
+from wmaudit.world.pusht.rapier_backend import PushTRapier
+from wmaudit.world.pusht.tasks import FAMILY
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit.adapters import Adapter
-from wmaudit.pipeline.data import BankArrays
-from wmaudit.pipeline.evaluate import ModelView
+from wmaudit.evaluation.bank_data import BankArrays
+from wmaudit.evaluation.model_views import ModelView
 from wmaudit.tasks.family import decisions
 
 

@@ -1,6 +1,7 @@
 """From bank arrays to what each frozen model decides, and what that decision costs.
 
-Latents are the PCA of pooled encoder features (fit on training states). A model's calibrated
+Latents are the PCA of pooled encoder features (fit on training states); a predictor trains on
+their transitions (:func:`predictor_data`). A model's calibrated
 consequence for a candidate is the ridge calibrator applied to ``[predicted future latent,
 current latent]``; decoded to outcome fields, it gives the task losses the model's decision
 minimizes (first minimum over candidates). Regret is measured on the bank's realized outcomes.
@@ -8,14 +9,16 @@ minimizes (first minimum over candidates). Regret is measured on the bank's real
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit.adapters import Adapter
+from wmaudit.evaluation.bank_data import BankArrays
 from wmaudit.linalg import PCA, Ridge
-from wmaudit.pipeline.data import BankArrays
 from wmaudit.tasks.family import decisions, regret
 
 
@@ -39,6 +42,24 @@ def latents(adapter: Adapter, pca: PCA, bank: BankArrays) -> Latents:
         z=np.ascontiguousarray(projected[:, 0]), z_next=np.ascontiguousarray(projected[:, 1:]),
         actions=adapter.action_features(bank.actions, bank.base).astype(np.float32), context=context,
     )
+
+
+def predictor_data(lat: Sequence[Latents], rows: slice) -> Any:
+    """The transitions predictors train on, one row per (state, candidate) of ``rows`` of every
+    bank, banks in order: current latent, action features, realized future latent, context (a
+    :class:`wmaudit.models.predictors.PredictorData`)."""
+    from wmaudit.models.predictors import PredictorData
+
+    z, a, z_next, context = [], [], [], []
+    for one in lat:
+        n, c, p = one.actions[rows].shape
+        z.append(np.repeat(one.z[rows], c, axis=0))
+        a.append(one.actions[rows].reshape(n * c, p))
+        z_next.append(one.z_next[rows].reshape(n * c, -1))
+        context.append(np.repeat(one.context[rows], c, axis=0))
+    ctx = np.concatenate(context, axis=0)
+    return PredictorData(z=np.concatenate(z, axis=0), a=np.concatenate(a, axis=0), z_next=np.concatenate(z_next, axis=0),
+                         context=ctx if ctx.shape[1] else None)
 
 
 def true_losses(adapter: Adapter, bank: BankArrays) -> NDArray[np.float64]:

@@ -25,8 +25,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from wmaudit.envs.pybullet_push import PyBulletPush
 from wmaudit.tasks.family import TaskFamily
+
+#: What the PyBullet world reports after a candidate, in this order (the losses read them).
+OUTCOME_FIELDS = ("box_x", "box_y", "box_yaw", "pusher_x", "pusher_y", "min_clearance", "box_travel")
 
 GEOMETRIES = (
     "isotropic", "anisotropic-x", "anisotropic-y", "diagonal-plus", "diagonal-minus",
@@ -71,7 +73,7 @@ FAMILY = TaskFamily(
     name="pybullet-81",
     tasks=tuple(f"target-{t}/{g}" for t in range(len(TARGETS)) for g in GEOMETRIES),
     descriptors=_descriptors(),
-    outcome_fields=PyBulletPush.outcome_fields,
+    outcome_fields=OUTCOME_FIELDS,
     loss=_loss,
     position_unit="m",
     position_scale=1.0,

@@ -19,7 +19,8 @@ from importlib import metadata
 import numpy as np
 from numpy.typing import NDArray
 
-from wmaudit.envs import pusht_geometry as geometry
+from wmaudit.world.pusht import geometry
+from wmaudit.world.pusht.tasks import OUTCOME_FIELDS
 
 DT = 0.01
 SUBSTEPS = 10
@@ -29,7 +30,7 @@ K_P, K_V = 100.0, 20.0
 class PushTPymunk:
     state_dim: int = 5
     action_dim: int = 2
-    outcome_fields: tuple[str, ...] = ("block_x", "block_y", "block_angle", "agent_x", "agent_y", "coverage")
+    outcome_fields: tuple[str, ...] = OUTCOME_FIELDS
     reset_method: str = "rebuild"
 
     def __init__(self) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit.adapters import Adapter
-from wmaudit.pipeline.evaluate import Latents, ModelView
+from wmaudit.evaluation.model_views import Latents, ModelView
 from wmaudit.routing import interfaces
 from wmaudit.routing.policies import SCORE_ROUTERS
 

@@ -1,4 +1,5 @@
-"""Banks as arrays, and their frozen visual features.
+"""A protocol's banks: their names and configurations (from the environment's registry entry),
+generated where missing, read as arrays with their frozen visual features.
 
 A :class:`BankArrays` holds one bank's states in shard order: base states, candidate actions,
 realized outcomes, and the encoder's pooled features of the base observation and of each
@@ -12,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -19,12 +21,14 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from wmaudit import plugins
 from wmaudit._files import sha256_file, write_atomically, write_text_atomically
-from wmaudit.adapters import Adapter
+from wmaudit.adapters import Adapter, EnvFactory
 from wmaudit.banks import BankConfig, generate_bank, generate_banks, read_shard
-from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol as AuditProtocol
+from wmaudit.world.registry import load_world
+
+#: Where progress lines go (a run's :class:`wmaudit.pipeline.log.Log`, or any callable).
+Progress = Callable[[str], None]
 
 
 class Encoder(Protocol):
@@ -58,47 +62,25 @@ class BankArrays:
 
 
 def bank_names(protocol: AuditProtocol) -> list[tuple[str, str | None]]:
-    """(bank name, regime): PushT has one bank; PyBullet one per declared regime."""
-    if protocol.environment == "pybullet":
-        return [(regime.replace("+", "-"), regime) for regime in protocol.regimes]
-    if plugins.is_plugin(protocol.environment):  # a user's environment: its adapter's name
-        from wmaudit.adapters import adapter
-
-        return [(adapter(protocol.environment).environment, None)]
-    return [(protocol.environment, None)]
+    """(bank name, regime) per bank, from the environment's registry entry: one bank per declared
+    regime, or the one bank named after the environment."""
+    return load_world(protocol.environment).banks(protocol.regimes)
 
 
 def bank_config(protocol: AuditProtocol, regime: str | None) -> BankConfig:
-    horizon = protocol.horizon
-    if regime is not None:
-        from wmaudit.envs.pybullet_push import REGIMES
-
-        horizon = REGIMES[regime].horizon
+    """A bank's configuration; a regime may set its own horizon."""
+    horizon = load_world(protocol.environment).bank_horizon(regime, protocol.horizon)
     return BankConfig(protocol=protocol.id, seed=protocol.shard_seed, states_per_shard=protocol.states_per_shard,
                       candidates=protocol.candidates, horizon=horizon)
 
 
-@dataclass(frozen=True)
-class EnvFactory:
-    """Picklable environment factory (bank generation may spawn workers)."""
-
-    environment: str
-    backend: str
-    regime: str | None
-
-    def __call__(self) -> Any:
-        from wmaudit.adapters import adapter
-
-        return adapter(self.environment).make_env(self.backend, self.regime)
-
-
-def ensure_bank(protocol: AuditProtocol, regime: str | None, out: Path, shards: tuple[int, ...], log: Log,
+def ensure_bank(protocol: AuditProtocol, regime: str | None, out: Path, shards: tuple[int, ...], log: Progress,
                 workers: int = 1, executor: str = "local") -> None:
     factory = EnvFactory(protocol.environment, protocol.backend, regime)
     generate_bank(factory, bank_config(protocol, regime), out, shards, workers=workers, progress=log, executor=executor)
 
 
-def ensure_banks(protocol: AuditProtocol, banks: list[tuple[str | None, Path]], shards: tuple[int, ...], log: Log,
+def ensure_banks(protocol: AuditProtocol, banks: list[tuple[str | None, Path]], shards: tuple[int, ...], log: Progress,
                  workers: int, runner: Any) -> None:
     """Every bank's missing shards, those of all banks (regimes) side by side: in one local
     process pool of ``workers``, or as Ray tasks."""
@@ -114,8 +96,9 @@ def ensure_banks(protocol: AuditProtocol, banks: list[tuple[str | None, Path]], 
             done.result()
 
 
-def _matrix(series: Any) -> NDArray[np.float64]:
-    """A list/array column as one float64 array (rows first)."""
+def column_matrix(series: Any) -> NDArray[np.float64]:
+    """A bank table's list/array column (``base_state``, ``actions``, ``outcomes``) as one float64
+    array, rows first."""
     values = series.to_numpy()
     if values.dtype == object:
         values = np.stack(list(values))
@@ -133,8 +116,8 @@ def _render_states(factory: EnvFactory, size: int, states: NDArray[np.float64]) 
             close()
 
 
-def _images(adapter: Adapter, factory: EnvFactory, base: NDArray[np.float64], outcomes: NDArray[np.float64] | None,
-            workers: int = 1) -> NDArray[np.uint8]:
+def render_frames(adapter: Adapter, factory: EnvFactory, base: NDArray[np.float64], outcomes: NDArray[np.float64] | None,
+                  workers: int = 1) -> NDArray[np.uint8]:
     """Each state's base frame, then (with ``outcomes``) each candidate's outcome frame; rendering
     is single-threaded per environment, so ``workers > 1`` splits the frames across processes
     (same frames, same order)."""
@@ -158,7 +141,7 @@ def _encoder_key(encoder: Encoder) -> dict[str, Any]:
 
 
 def shard_features(adapter: Adapter, factory: EnvFactory, encoder: Encoder, table: Any, shard_sha: str, cache: Path,
-                   name: str, log: Log, outcome_views: bool = True, workers: int = 1) -> NDArray[np.float32]:
+                   name: str, log: Progress, outcome_views: bool = True, workers: int = 1) -> NDArray[np.float32]:
     """``(N, views, D)`` features of one shard: the base observation and, with ``outcome_views``,
     every candidate's outcome observation (only development states need those: they are the
     predictors' training targets and the PCA's data)."""
@@ -172,10 +155,10 @@ def shard_features(adapter: Adapter, factory: EnvFactory, encoder: Encoder, tabl
                 return np.load(array_path)
         except ValueError:
             pass
-    base = _matrix(table["base_state"])
-    candidates = _matrix(table["outcomes"]).reshape(base.shape[0], -1, len(adapter.family.outcome_fields))
+    base = column_matrix(table["base_state"])
+    candidates = column_matrix(table["outcomes"]).reshape(base.shape[0], -1, len(adapter.family.outcome_fields))
     start = time.perf_counter()
-    images = _images(adapter, factory, base, candidates if outcome_views else None, workers)
+    images = render_frames(adapter, factory, base, candidates if outcome_views else None, workers)
     rendered = time.perf_counter()
     features = encoder.encode(images).reshape(base.shape[0], -1, encoder.feature_dim).astype(np.float32)
     encoded = time.perf_counter()
@@ -194,16 +177,16 @@ def shard_features(adapter: Adapter, factory: EnvFactory, encoder: Encoder, tabl
 
 
 def load_bank(protocol: AuditProtocol, adapter: Adapter, encoder: Encoder, name: str, regime: str | None, bank_dir: Path,
-              shards: tuple[int, ...], cache: Path, log: Log, outcome_views: bool = True, workers: int = 1) -> BankArrays:
+              shards: tuple[int, ...], cache: Path, log: Progress, outcome_views: bool = True, workers: int = 1) -> BankArrays:
     factory = EnvFactory(protocol.environment, protocol.backend, regime)
     ids, base, actions, outcomes, features, hashes = [], [], [], [], [], []
     for shard in shards:
         manifest, table = read_shard(bank_dir, shard)
         n = table.height
         ids.append(table["state_id"].to_numpy())
-        base.append(_matrix(table["base_state"]))
-        actions.append(_matrix(table["actions"]).reshape(n, protocol.candidates, -1, adapter.env_action_dim))
-        outcomes.append(_matrix(table["outcomes"]).reshape(n, protocol.candidates, -1))
+        base.append(column_matrix(table["base_state"]))
+        actions.append(column_matrix(table["actions"]).reshape(n, protocol.candidates, -1, adapter.env_action_dim))
+        outcomes.append(column_matrix(table["outcomes"]).reshape(n, protocol.candidates, -1))
         features.append(shard_features(adapter, factory, encoder, table, manifest["file"]["sha256"], cache,
                                        f"shard-{shard:05d}", log, outcome_views, workers))
         hashes.append(manifest["file"]["sha256"])

@@ -13,7 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit import _core
-from wmaudit.envs import pusht_geometry as geometry
+from wmaudit.world.pusht import geometry
+from wmaudit.world.pusht.tasks import OUTCOME_FIELDS
 
 
 class PushTRapier:
@@ -21,7 +22,7 @@ class PushTRapier:
     version: str = "wmaudit-pusht (rapier2d-f64 0.36.1, enhanced-determinism)"
     state_dim: int = 5
     action_dim: int = 2
-    outcome_fields: tuple[str, ...] = ("block_x", "block_y", "block_angle", "agent_x", "agent_y", "coverage")
+    outcome_fields: tuple[str, ...] = OUTCOME_FIELDS
     reset_method: str = "snapshot-restore"
 
     def sample_state(self, seed: int) -> NDArray[np.float64]:

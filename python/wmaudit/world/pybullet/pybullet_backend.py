@@ -19,46 +19,18 @@ from __future__ import annotations
 
 import contextlib
 import os
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-MAX_OBSTACLES = 3
+from wmaudit.world.pybullet.regimes import MAX_OBSTACLES, REGIMES
+from wmaudit.world.pybullet.tasks import OUTCOME_FIELDS
+
 BOX_HALF = 0.05
 PUSHER_RADIUS = 0.02
 OBSTACLE_HALF = 0.03
 NO_OBSTACLE_CLEARANCE = 1.0
-
-
-@dataclass(frozen=True)
-class Regime:
-    """A named, versioned configuration; ``descriptor`` is the router's regime input."""
-
-    name: str
-    horizon: int
-    speed: float
-    obstacles: int
-    version: str = "1"
-
-    @property
-    def descriptor(self) -> NDArray[np.float64]:
-        base = REGIMES["in-distribution"]
-        return np.array([self.horizon / base.horizon, self.speed / base.speed, self.obstacles / MAX_OBSTACLES])
-
-
-REGIMES: dict[str, Regime] = {
-    r.name: r
-    for r in (
-        Regime("in-distribution", horizon=20, speed=0.25, obstacles=1),
-        Regime("longer-horizon", horizon=32, speed=0.25, obstacles=1),
-        Regime("faster-pusher", horizon=20, speed=0.45, obstacles=1),
-        Regime("more-obstacles", horizon=20, speed=0.25, obstacles=3),
-        Regime("horizon+velocity", horizon=32, speed=0.45, obstacles=1),
-        Regime("all-three", horizon=32, speed=0.45, obstacles=3),
-    )
-}
 
 
 @contextlib.contextmanager
@@ -78,7 +50,7 @@ class PyBulletPush:
     action_dim: int = 2
     # box x, y, yaw; pusher x, y; obstacle count; obstacle centres (x, y) padded to MAX_OBSTACLES.
     state_dim: int = 6 + 2 * MAX_OBSTACLES
-    outcome_fields: tuple[str, ...] = ("box_x", "box_y", "box_yaw", "pusher_x", "pusher_y", "min_clearance", "box_travel")
+    outcome_fields: tuple[str, ...] = OUTCOME_FIELDS
 
     def __init__(self, regime: str = "in-distribution", substeps: int = 10, reset_method: str = "restore"):
         import pybullet
