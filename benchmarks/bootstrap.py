@@ -57,11 +57,11 @@ def make_inputs(scheme: str, p: dict[str, Any]) -> Any:
 
 def run_wmaudit(scheme: str, p: dict[str, Any], data: Any) -> np.ndarray:
     if scheme == "clustered":
-        return wmaudit.bootstrap_clustered(data, reps=p["reps"], seed=7, keep_replicates=True).replicates
+        return wmaudit.bootstrap_clustered(data, reps=p["reps"], seed=7).bootstrap_distribution
     if scheme == "stratified":
-        return wmaudit.bootstrap_stratified(data, reps=p["reps"], seed=7, keep_replicates=True).replicates
+        return wmaudit.bootstrap_stratified(data, reps=p["reps"], seed=7).bootstrap_distribution
     if scheme == "crossed":
-        return wmaudit.bootstrap_crossed(data, reps=p["reps"], seed=7, keep_replicates=True).replicates
+        return wmaudit.bootstrap_crossed(data, reps=p["reps"], seed=7).bootstrap_distribution
     medium, full, counts = data
     return wmaudit.matched_count_benchmark(medium, full, counts, 0.0, draws=p["draws"], seed=7).draw_costs
 

@@ -21,7 +21,7 @@ def test_demo_checks_itself_and_writes_json(tmp_path, capsys):
     assert "not real study data" in printed and "identical to the NumPy reference" in printed
     report = json.loads(out.read_text())
     assert all(report["identical_to_numpy_reference"].values())
-    assert report["clustered"]["rng"] == "numpy-pcg64" and report["synthetic"] is True
+    assert report["clustered"]["rng_algorithm"] == "numpy-pcg64" and report["synthetic"] is True
     assert sorted(p.name for p in out.parent.iterdir()) == ["demo.json"]
 
 

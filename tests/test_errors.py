@@ -64,12 +64,12 @@ def test_bad_input_names_the_argument(call, error, words):
 
 def test_non_contiguous_and_narrow_inputs_are_converted_explicitly():
     effects = np.arange(40.0).reshape(8, 5)[:, 1]  # strided view
-    a = wmaudit.bootstrap_clustered(effects, reps=50, seed=3, keep_replicates=True)
-    b = wmaudit.bootstrap_clustered(np.ascontiguousarray(effects), reps=50, seed=3, keep_replicates=True)
-    np.testing.assert_array_equal(a.replicates, b.replicates)
-    c = wmaudit.bootstrap_clustered(effects.astype(np.float32), reps=50, seed=3, keep_replicates=True)
-    np.testing.assert_array_equal(a.replicates, c.replicates)
-    d = wmaudit.bootstrap_clustered(list(map(int, effects)), reps=50, seed=3, keep_replicates=True)
-    np.testing.assert_array_equal(a.replicates, d.replicates)
+    a = wmaudit.bootstrap_clustered(effects, reps=50, seed=3)
+    b = wmaudit.bootstrap_clustered(np.ascontiguousarray(effects), reps=50, seed=3)
+    np.testing.assert_array_equal(a.bootstrap_distribution, b.bootstrap_distribution)
+    c = wmaudit.bootstrap_clustered(effects.astype(np.float32), reps=50, seed=3)
+    np.testing.assert_array_equal(a.bootstrap_distribution, c.bootstrap_distribution)
+    d = wmaudit.bootstrap_clustered(list(map(int, effects)), reps=50, seed=3)
+    np.testing.assert_array_equal(a.bootstrap_distribution, d.bootstrap_distribution)
     scores = np.arange(10, dtype=np.float32)[::2]
     np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, "3"), [False, False, True, True, True])

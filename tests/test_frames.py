@@ -12,7 +12,7 @@ import polars as pl
 import pytest
 import wmaudit
 from wmaudit.frames import FROZEN, RESELECTED, RunFrames, load_results
-from wmaudit.results import ResultsError, check_results
+from wmaudit.results import Results, ResultsError, check_results
 
 CHECKPOINTS = [92002, 2026]
 PRICES = [0.0, 0.002]
@@ -113,7 +113,8 @@ def write_run(root, results=None, rows=None):
 def test_frames_of_a_run(tmp_path):
     results = tiny_results()
     frames = wmaudit.load_results(write_run(tmp_path / "run", results))
-    assert isinstance(frames, RunFrames) and frames.results == results
+    assert isinstance(frames, RunFrames) and isinstance(frames.results, Results)
+    assert frames.results.to_dict() == results
     assert frames.policies.shape == (6, 8)
     router = frames.policies.filter(pl.col("policy") == "router").sort("checkpoint")
     assert router["checkpoint"].to_list() == sorted(CHECKPOINTS)

@@ -93,16 +93,6 @@ def test_routers_need_their_mask_and_random_its_rate():
         paths("oracle", COMPONENTS)
 
 
-def test_the_old_prices_module_still_imports_with_a_deprecation_warning():
-    import importlib
-    import sys
-
-    sys.modules.pop("wmaudit.prices", None)
-    with pytest.warns(DeprecationWarning, match="wmaudit.routing.policies"):
-        prices = importlib.import_module("wmaudit.prices")
-    assert prices.sequential_cost is sequential_cost and prices.Latencies is Latencies
-
-
 @pytest.mark.parametrize("call,words", [
     (lambda: Latencies(0.3, -1.0, 0.4, 0.9), "latencies.full"),
     (lambda: sequential_cost([0.1], [0.1, 0.2], [True], LAT, 0.002), "regret_full: shape"),

@@ -15,6 +15,7 @@ pytest.importorskip("matplotlib")
 
 from wmaudit import report  # noqa: E402
 from wmaudit.report import wording  # noqa: E402
+from wmaudit.results import Results, check_results  # noqa: E402
 
 PRICE_GRID = [0.0, 0.002, 0.005, 0.01, 0.025, 0.05]
 CHECKPOINTS = [92002, 2026, 314159]
@@ -167,6 +168,11 @@ def synthetic_results(
     }
 
 
+def typed(**knobs: Any) -> Results:
+    """:func:`synthetic_results` read into its records, as the report's functions take them."""
+    return check_results(synthetic_results(**knobs))
+
+
 def _text(sentences: list[str]) -> str:
     return " ".join(sentences)
 
@@ -252,6 +258,8 @@ def test_results_round_trip_through_json(tmp_path):
     results = synthetic_results()
     (tmp_path / "results.json").write_text(json.dumps(results))
     loaded = report.load_results(tmp_path / "results.json")
+    assert isinstance(loaded, Results)
+    assert json.dumps(loaded.to_dict(), indent=2, sort_keys=True) == json.dumps(results, indent=2, sort_keys=True)
     a = report.write_report(loaded, tmp_path / "a")
     b = report.write_report(results, tmp_path / "b")
     assert a.markdown.read_bytes() == b.markdown.read_bytes()
@@ -380,21 +388,21 @@ def test_nullable_sections_say_not_recorded(tmp_path):
 
 
 def test_slower_router_lowers_the_objective_but_is_slower():
-    text = _text(wording.latency_sentences(synthetic_results(router_slower=True)))
+    text = _text(wording.latency_sentences(typed(router_slower=True)))
     assert "lowers the priced decision objective but is slower than both fixed policies" in text
     assert "0.651 ms against Fixed Medium 0.281 ms, Fixed Full 0.364 ms" in text
     assert "saves compute" not in text.lower() and "lower measured mean latency" not in text
 
 
 def test_faster_router_is_not_called_slower():
-    text = _text(wording.latency_sentences(synthetic_results(router_slower=False)))
+    text = _text(wording.latency_sentences(typed(router_slower=False)))
     assert "is slower than" not in text
     assert "lower measured mean latency" in text and "not synchronized end-to-end deployment timing" in text
     assert wording.find_forbidden(text) == []
 
 
 def test_router_dearer_than_full_does_not_claim_the_objective_against_it():
-    results = synthetic_results(router_dearer_than_full=True)
+    results = typed(router_dearer_than_full=True)
     text = _text(wording.latency_sentences(results))
     assert "lowers the priced decision objective but is slower than Fixed Medium:" in text
     assert "does not lower the priced decision objective relative to Fixed Full" in text
@@ -402,7 +410,7 @@ def test_router_dearer_than_full_does_not_claim_the_objective_against_it():
 
 
 def test_capacity_reversal_is_state_and_task_dependent():
-    text = _text(wording.capacity_sentences(synthetic_results(full_better_rate=0.549, medium_better_rate=0.451)))
+    text = _text(wording.capacity_sentences(typed(full_better_rate=0.549, medium_better_rate=0.451)))
     assert "The value of Full is state- and task-dependent" in text
     assert "Full has the lower decision regret on 54.9% of rows and Medium on 45.1%" in text
     assert "both fixed capacities win on substantial subsets" in text
@@ -410,35 +418,35 @@ def test_capacity_reversal_is_state_and_task_dependent():
 
 
 def test_no_reversal_is_a_finite_audit_observation_only():
-    results = synthetic_results(full_better_rate=0.8, medium_better_rate=0.0)
+    results = typed(full_better_rate=0.8, medium_better_rate=0.0)
     text = _text(wording.capacity_sentences(results))
     assert "Medium never has the lower decision regret" in text
     assert "state- and task-dependent" not in text and "better expert" not in text.lower()
     # a reversal inside checkpoint pairs is still reported
-    text = _text(wording.capacity_sentences(synthetic_results(full_better_rate=0.8, medium_better_rate=0.0,
+    text = _text(wording.capacity_sentences(typed(full_better_rate=0.8, medium_better_rate=0.0,
                                                               checkpoint_medium_better=0.1)))
     assert "Within checkpoint pairs 92002, 2026 and 314159 both capacities win" in text
 
 
 def test_clairvoyant_gap_remains_and_is_never_near_oracle():
-    results = synthetic_results()
+    results = typed()
     text = _text(wording.clairvoyant_sentences(results))
     assert "remains to the realized-loss clairvoyant lower bound" in text
     assert "uses unavailable audit outcomes and zero router overhead" in text
     assert "oracle" in text and wording.find_forbidden(text) == []
-    text = _text(wording.clairvoyant_sentences(synthetic_results(clairvoyant_gap=0.0)))
+    text = _text(wording.clairvoyant_sentences(typed(clairvoyant_gap=0.0)))
     assert "remains" not in text and "not positive" in text and wording.find_forbidden(text) == []
 
 
 def test_passing_gates_are_stated_as_recorded():
-    text = _text(wording.gate_sentences(synthetic_results(gate_pass=True)))
+    text = _text(wording.gate_sentences(typed(gate_pass=True)))
     assert "Primary gate global-upper (one-sided upper bound below 0" in text
     assert "recorded verdict pass" in text and "All 3 declared gates pass as recorded." in text
     assert "fail" not in text
 
 
 def test_failed_primary_gate_is_never_rescued():
-    results = synthetic_results(gate_pass=False)
+    results = typed(gate_pass=False)
     gates = wording.gate_sentences(results)
     text = _text(gates)
     assert "Primary gate global-upper" in text and "recorded verdict fail" in text
@@ -459,20 +467,20 @@ def test_failed_primary_gate_is_never_rescued():
 def test_recorded_verdict_is_kept_even_when_the_statistics_disagree():
     results = synthetic_results(gate_pass=True)
     results["gates"][2]["verdict"] = "fail"  # medium-point: point is negative, so recomputation says pass
-    text = _text(wording.gate_sentences(results))
+    text = _text(wording.gate_sentences(check_results(results)))
     assert "Primary gate medium-point (point estimate below 0 for Prediction router − Fixed Medium): recorded verdict fail" in text
     assert "Recomputing gate medium-point from the recorded statistics gives pass" in text
     assert "1 of 3 declared gates fail as recorded" in text
 
 
 def test_price_claims_are_declared_points_not_a_frontier():
-    results = synthetic_results(gate_pass=False)
+    results = typed(gate_pass=False)
     text = _text(wording.price_sentences(results))
     assert "a frozen primary compute price and separately declared sensitivity points" in text
     assert "primary λ = 0.002 per ms; sensitivity λ ∈ {0, 0.005, 0.01, 0.025, 0.05}" in text
     # -0.003 + 0.01 λ is negative below 0.3 for every declared price
     assert "Prediction router − Fixed Full (router-vs-full) is negative (favours the candidate) at every declared point" in text
-    results = synthetic_results()
+    results = typed()
     text = _text(wording.price_sentences(results))
     assert ("Prediction router − Fixed Full (router-vs-full) is negative (favours the candidate) at λ ∈ {0, 0.002, 0.005, 0.01} and "
             "zero or positive at λ ∈ {0.025, 0.05}.") in text
@@ -481,14 +489,14 @@ def test_price_claims_are_declared_points_not_a_frontier():
 
 
 def test_scope_sentence_names_environment_backend_tasks_and_checkpoints():
-    s = wording.scope_sentence(synthetic_results())
+    s = wording.scope_sentence(typed())
     assert s.startswith("Scope: these results hold for the pusht environment on the rapier backend, these 39 tasks")
     assert "3 frozen checkpoint pairs (seeds 92002, 2026, 314159)" in s
     assert "not evidence about arbitrary world models" in s
 
 
 def test_matched_count_and_crossed_wording():
-    results = synthetic_results()
+    results = typed()
     text = _text(wording.matched_count_sentences(results))
     assert "not a design-based p-value" in text and "0.00020" in text
     text = _text(wording.comparison_sentences(results))
@@ -501,7 +509,7 @@ def test_matched_count_and_crossed_wording():
                            [None, 0.0])),
 )
 def test_no_generated_report_contains_a_forbidden_phrase(tmp_path, slower, dearer, gate, rates, gap):
-    results = synthetic_results(router_slower=slower, router_dearer_than_full=dearer, gate_pass=gate,
+    results = typed(router_slower=slower, router_dearer_than_full=dearer, gate_pass=gate,
                                 full_better_rate=rates[0], medium_better_rate=rates[1], clairvoyant_gap=gap,
                                 states=40)
     sentences = report.conclusions(results)
@@ -519,9 +527,8 @@ def test_find_forbidden_is_case_and_whitespace_insensitive():
     assert all(p == p.lower() for p in wording.FORBIDDEN_PHRASES)
 
 
-def test_conclusions_do_not_mutate_results():
+def test_writing_a_report_does_not_mutate_the_results(tmp_path):
     results = synthetic_results()
     before = copy.deepcopy(results)
-    report.conclusions(results)
-    report.render_markdown(results)
-    assert results == before
+    report.write_report(results, tmp_path / "out")
+    assert results == before and check_results(results).to_dict() == before

@@ -1,6 +1,5 @@
 """SciPy-shaped bootstrap results, SeedSequence seeds, flexible bank arguments and long frames."""
 
-import warnings
 
 import numpy as np
 import polars as pl
@@ -37,12 +36,8 @@ def test_scipy_fields_kept_by_default():
     assert res.confidence_interval.low == res.low and res.confidence_interval.high == res.high
     assert type(res.confidence_interval)._fields == ("low", "high")
     assert res.standard_error == float(np.std(want, ddof=1))
-    # The old field keeps its old default (None unless asked for), so existing code is unchanged.
-    assert res.replicates is None
-    asked = wmaudit.bootstrap_clustered(D, reps=500, seed=4, keep_replicates=True)
-    assert asked.replicates is asked.bootstrap_distribution and same_bits(asked.replicates, want)
     dropped = wmaudit.bootstrap_clustered(D, reps=500, seed=4, keep_replicates=False)
-    assert dropped.bootstrap_distribution is None and dropped.replicates is None and dropped.standard_error is None
+    assert dropped.bootstrap_distribution is None and dropped.standard_error is None
     assert (dropped.point, dropped.low, dropped.high, dropped.upper) == (res.point, res.low, res.high, res.upper)
     assert dropped == res  # arrays are not compared; every summary field is
     one = wmaudit.bootstrap_clustered(D, reps=1, seed=4)
@@ -60,23 +55,16 @@ def test_matches_scipy_bootstrap():
     np.testing.assert_allclose(ours.confidence_interval, theirs.confidence_interval, rtol=1e-12)
 
 
-def test_rng_is_a_deprecated_alias_and_to_dict_keeps_it():
+def test_results_name_the_rng_algorithm_once():
     res = wmaudit.bootstrap_stratified(banks(), reps=50, seed=3)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        assert res.rng_algorithm == "numpy-pcg64"
-        record = res.to_dict()
-    assert record["rng"] == record["rng_algorithm"] == "numpy-pcg64"
+    record = res.to_dict()
+    assert res.rng_algorithm == record["rng_algorithm"] == "numpy-pcg64"
     assert record["standard_error"] == res.standard_error and "spawn_key" not in record
-    with pytest.warns(DeprecationWarning, match="rng_algorithm"):
-        assert res.rng == "numpy-pcg64"
+    assert "rng" not in record and not hasattr(res, "rng") and not hasattr(res, "replicates")
     medium = [np.random.default_rng(r).gamma(2, 0.05, 300) for r in range(2)]
     bench = wmaudit.matched_count_benchmark(medium, [m * 0.9 for m in medium], [10, 200], 0.08, draws=20, seed=1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        assert bench.rng_algorithm == "numpy-pcg64" and bench.to_dict()["rng"] == "numpy-pcg64"
-    with pytest.warns(DeprecationWarning):
-        assert bench.rng == "numpy-pcg64"
+    assert bench.rng_algorithm == bench.to_dict()["rng_algorithm"] == "numpy-pcg64"
+    assert "rng" not in bench.to_dict() and not hasattr(bench, "rng")
 
 
 # -- seeds ----------------------------------------------------------------------------------------

@@ -1,9 +1,9 @@
 """A finished run's results as polars frames: :func:`load_results`.
 
-``load_results(run_dir)`` reads ``run_dir/infer/results.json`` (format ``wmaudit-results/1``,
-checked by :func:`wmaudit.results.read_results`; ``docs/results-format.md`` documents every field)
-and returns :class:`RunFrames`: one long-format ``polars.DataFrame`` per table of the report, and
-the audit rows ``run_dir/audit/rows.parquet`` as a ``polars.LazyFrame``. Every frame has a fixed
+``load_results(run_dir)`` reads ``run_dir/infer/results.json`` (format ``wmaudit-results/1``, read
+into its records by :func:`wmaudit.results.read_results`; ``docs/results-format.md`` documents
+every field) and returns :class:`RunFrames`: one long-format ``polars.DataFrame`` per table of the
+report, and the audit rows ``run_dir/audit/rows.parquet`` as a ``polars.LazyFrame``. Every frame has a fixed
 schema (a column the results leave out is null, never missing), so analyses can be written once.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 
 import polars as pl
 
-from wmaudit.results import ResultsError, read_results
+from wmaudit.results import BankPoint, CheckpointInterval, PricePoint, ProfilePoint, Results, ResultsError, read_results
 
 RESULTS_FILE = Path("infer") / "results.json"
 ROWS_FILE = Path("audit") / "rows.parquet"
@@ -34,8 +34,6 @@ COMPARISONS_SCHEMA = {"comparison": pl.String, "candidate": pl.String, "referenc
                       **{f"crossed_{k}": pl.Float64 for k in INTERVAL}, **BREAK_EVEN}
 ROBUSTNESS_SCHEMA = {"comparison": pl.String, "primary": pl.Boolean, "kind": pl.String, "unit": pl.String,
                      "point": pl.Float64, "low": pl.Float64, "high": pl.Float64}
-#: ``kind`` of a robustness row and the key naming its unit.
-ROBUSTNESS_KINDS = {"per_checkpoint": "checkpoint", "per_bank": "bank", "per_profile": "profile"}
 SENSITIVITY_SCHEMA = {"thresholds": pl.String, "price": pl.Float64, "comparison": pl.String,
                       "point": pl.Float64, "low": pl.Float64, "high": pl.Float64}
 COSTS_SCHEMA = {"thresholds": pl.String, "price": pl.Float64, "policy": pl.String, "cost": pl.Float64}
@@ -70,7 +68,7 @@ class RunFrames:
       field), or None when the results have no ``model_quality``.
     - ``rows``: ``pl.scan_parquet`` of the audit rows (one row per bank × checkpoint × state ×
       task: regrets, float32 router scores).
-    - ``results``: the checked results mapping itself.
+    - ``results``: the results records themselves (:class:`wmaudit.results.Results`).
     """
 
     run_dir: Path
@@ -82,82 +80,83 @@ class RunFrames:
     gates: pl.DataFrame
     model_quality: pl.DataFrame | None
     rows: pl.LazyFrame
-    results: dict[str, Any] = field(repr=False, compare=False)
+    results: Results = field(repr=False, compare=False)
 
 
 def _frame(rows: list[dict[str, Any]], schema: dict[str, Any]) -> pl.DataFrame:
     return pl.DataFrame(rows, schema=schema, orient="row") if rows else pl.DataFrame(schema=schema)
 
 
-def policies_frame(results: dict[str, Any]) -> pl.DataFrame:
-    rows = [{"policy": p["name"], "label": p["label"], "kind": p["kind"], "checkpoint": row["checkpoint"],
-             "regret": row["regret"], "latency_ms": row["latency_ms"], "cost": row["cost"],
-             "escalation_rate": row.get("escalation_rate")}
-            for p in results["policies"] for row in p["per_checkpoint"]]
+def policies_frame(results: Results) -> pl.DataFrame:
+    rows = [{"policy": p.name, "label": p.label, "kind": p.kind, "checkpoint": row.checkpoint, "regret": row.regret,
+             "latency_ms": row.latency_ms, "cost": row.cost, "escalation_rate": row.escalation_rate}
+            for p in results.policies for row in p.per_checkpoint]
     return _frame(rows, POLICIES_SCHEMA)
 
 
-def comparisons_frame(results: dict[str, Any]) -> pl.DataFrame:
+def comparisons_frame(results: Results) -> pl.DataFrame:
     rows = []
-    for c in results["comparisons"]:
-        crossed = c.get("crossed") or {}
-        be = c.get("break_even") or {}
+    for c in results.comparisons:
+        be = c.break_even
         rows.append({
-            "comparison": c["name"], "candidate": c["candidate"], "reference": c["reference"], "primary": c["primary"],
-            "scheme": c["scheme"], "reps": c["reps"], "seed": c["seed"], "family_size": c["family_size"],
-            "upper_quantile": c["upper_quantile"], **{k: c[k] for k in INTERVAL},
-            **{f"crossed_{k}": crossed.get(k) for k in INTERVAL},
-            **{key: be.get(key.removeprefix("break_even_")) for key in BREAK_EVEN},
+            "comparison": c.name, "candidate": c.candidate, "reference": c.reference, "primary": c.primary,
+            "scheme": c.scheme, "reps": c.reps, "seed": c.seed, "family_size": c.family_size,
+            "upper_quantile": c.upper_quantile, **{k: getattr(c, k) for k in INTERVAL},
+            **{f"crossed_{k}": None if c.crossed is None else getattr(c.crossed, k) for k in INTERVAL},
+            **{key: None if be is None else getattr(be, key.removeprefix("break_even_")) for key in BREAK_EVEN},
         })
     return _frame(rows, COMPARISONS_SCHEMA)
 
 
-def robustness_frame(results: dict[str, Any]) -> pl.DataFrame:
-    rows = [{"comparison": c["name"], "primary": c["primary"], "kind": kind, "unit": str(row[unit]),
-             "point": row["point"], "low": row.get("low"), "high": row.get("high")}
-            for c in results["comparisons"] for kind, unit in ROBUSTNESS_KINDS.items() for row in c.get(kind, [])]
+def robustness_frame(results: Results) -> pl.DataFrame:
+    rows = []
+    for c in results.comparisons:
+        units: list[tuple[str, str, CheckpointInterval | BankPoint | ProfilePoint]] = [
+            *(("per_checkpoint", str(row.checkpoint), row) for row in c.per_checkpoint),
+            *(("per_bank", row.bank, row) for row in c.per_bank),
+            *(("per_profile", row.profile, row) for row in c.per_profile)]
+        rows += [{"comparison": c.name, "primary": c.primary, "kind": kind, "unit": unit, "point": row.point,
+                  "low": row.low, "high": row.high} for kind, unit, row in units]
     return _frame(rows, ROBUSTNESS_SCHEMA)
 
 
-def _sensitivity_lists(results: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
-    return [(RESELECTED, pt) for pt in results.get("price_sensitivity", [])] + \
-        [(FROZEN, pt) for pt in results.get("frozen_price_sensitivity", [])]
+def _sensitivity_lists(results: Results) -> list[tuple[str, PricePoint]]:
+    return [(RESELECTED, pt) for pt in results.price_sensitivity] + \
+        [(FROZEN, pt) for pt in results.frozen_price_sensitivity]
 
 
-def price_sensitivity_frame(results: dict[str, Any]) -> pl.DataFrame:
-    rows = [{"thresholds": how, "price": pt["price"], "comparison": name, "point": d["point"], "low": d["low"],
-             "high": d["high"]}
-            for how, pt in _sensitivity_lists(results) for name, d in pt["differences"].items()]
+def price_sensitivity_frame(results: Results) -> pl.DataFrame:
+    rows = [{"thresholds": how, "price": pt.price, "comparison": name, "point": d.point, "low": d.low, "high": d.high}
+            for how, pt in _sensitivity_lists(results) for name, d in pt.differences.items()]
     return _frame(rows, SENSITIVITY_SCHEMA)
 
 
-def price_costs_frame(results: dict[str, Any]) -> pl.DataFrame:
-    rows = [{"thresholds": how, "price": pt["price"], "policy": name, "cost": cost}
-            for how, pt in _sensitivity_lists(results) for name, cost in pt["costs"].items()]
+def price_costs_frame(results: Results) -> pl.DataFrame:
+    rows = [{"thresholds": how, "price": pt.price, "policy": name, "cost": cost}
+            for how, pt in _sensitivity_lists(results) for name, cost in pt.costs.items()]
     return _frame(rows, COSTS_SCHEMA)
 
 
-def gates_frame(results: dict[str, Any]) -> pl.DataFrame:
-    rows = [{"gate": g["name"], "kind": g["kind"], "comparisons": list(g["comparisons"]), "bound": g["bound"],
-             "verdict": g["verdict"], "required": g.get("required", True), "detail": g["detail"]}
-            for g in results["gates"]]
+def gates_frame(results: Results) -> pl.DataFrame:
+    rows = [{"gate": g.name, "kind": g.kind, "comparisons": list(g.comparisons), "bound": g.bound,
+             "verdict": g.verdict, "required": g.required, "detail": g.detail}
+            for g in results.gates]
     return _frame(rows, GATES_SCHEMA)
 
 
-def model_quality_frame(results: dict[str, Any]) -> pl.DataFrame | None:
-    quality = results.get("model_quality")
+def model_quality_frame(results: Results) -> pl.DataFrame | None:
+    quality = results.model_quality
     if quality is None:
         return None
-    fields: list[str] = list(quality.get("fields") or [])
-    for row in quality["per_checkpoint"]:
-        for capacity in ("medium", "full"):
-            fields += [f for f in row[capacity]["r2"] if f not in fields]
+    fields: list[str] = list(quality.fields)
+    for row in quality.per_checkpoint:
+        for fit in (row.medium, row.full):
+            fields += [f for f in fit.r2 if f not in fields]
     schema = {**QUALITY_SCHEMA, **{f"r2_{f}": pl.Float64 for f in fields}}
-    rows = [{"checkpoint": row["checkpoint"], "capacity": capacity, "regret": row[capacity]["regret"],
-             "oracle_agreement": row[capacity]["oracle_agreement"], "clairvoyant_regret": row["clairvoyant_regret"],
-             "random_candidate_regret": quality["random_candidate_regret"],
-             **{f"r2_{f}": row[capacity]["r2"].get(f) for f in fields}}
-            for row in quality["per_checkpoint"] for capacity in ("medium", "full")]
+    rows = [{"checkpoint": row.checkpoint, "capacity": capacity, "regret": fit.regret,
+             "oracle_agreement": fit.oracle_agreement, "clairvoyant_regret": row.clairvoyant_regret,
+             "random_candidate_regret": quality.random_candidate_regret, **{f"r2_{f}": fit.r2.get(f) for f in fields}}
+            for row in quality.per_checkpoint for capacity, fit in (("medium", row.medium), ("full", row.full))]
     return _frame(rows, schema)
 
 

@@ -50,15 +50,16 @@ def run_selfcheck(args: argparse.Namespace) -> dict[str, Any]:
     report: dict[str, Any] = {"synthetic": True, "seed": args.seed, "states": args.states, "rng": RNG_IDENTITY}
 
     started = time.perf_counter()
-    clustered = bootstrap_clustered(data["effects"], reps=args.reps, seed=args.seed, family_size=3, keep_replicates=True)
-    assert clustered.replicates is not None
-    checks["clustered"] = np.array_equal(clustered.replicates, ref.clustered_replicates(data["effects"], args.reps, args.seed, chunk=500))
-    stratified = bootstrap_stratified(data["banks"], reps=args.reps // 4, seed=args.seed, keep_replicates=True)
-    assert stratified.replicates is not None
-    checks["stratified"] = np.array_equal(stratified.replicates, ref.stratified_replicates(data["banks"], args.reps // 4, args.seed))
-    crossed = bootstrap_crossed(data["banks"], reps=args.reps // 4, seed=args.seed, keep_replicates=True)
-    assert crossed.replicates is not None
-    checks["crossed"] = np.array_equal(crossed.replicates, ref.crossed_replicates(data["banks"], args.reps // 4, args.seed))
+    clustered = bootstrap_clustered(data["effects"], reps=args.reps, seed=args.seed, family_size=3)
+    stratified = bootstrap_stratified(data["banks"], reps=args.reps // 4, seed=args.seed)
+    crossed = bootstrap_crossed(data["banks"], reps=args.reps // 4, seed=args.seed)
+    for name, result, want in (
+        ("clustered", clustered, ref.clustered_replicates(data["effects"], args.reps, args.seed, chunk=500)),
+        ("stratified", stratified, ref.stratified_replicates(data["banks"], args.reps // 4, args.seed)),
+        ("crossed", crossed, ref.crossed_replicates(data["banks"], args.reps // 4, args.seed)),
+    ):
+        assert result.bootstrap_distribution is not None
+        checks[name] = np.array_equal(result.bootstrap_distribution, want)
 
     threshold = serialize_threshold(np.quantile(data["scores"], 0.55))
     mask = replay_thresholds(data["scores"], threshold)
@@ -94,7 +95,7 @@ def selfcheck_release(args: argparse.Namespace, data: dict[str, Any], threshold:
     target: Path = args.release if parent is None else parent / "release"
     try:
         medium = np.concatenate(data["medium"])
-        paths = {"default_ms": "no.latency", "escalated_ms": "no.latency"}
+        paths: dict[str, Any] = {"default_ms": "no.latency", "escalated_ms": "no.latency"}
         manifest = write_release(
             target, banks=[("synthetic", args.states)], checkpoints=[0, 1, 2], tasks=39, price=0.0,
             columns={"regret_medium": medium, "regret_full": np.concatenate(data["full"]), "no.latency": np.zeros(medium.size),

@@ -1,10 +1,11 @@
-"""The audit report: ``report.md`` plus ``figures/*.png`` and ``figures/*.svg`` from a
-``wmaudit-results/1`` mapping (``docs/results-format.md``).
+"""The audit report: ``report.md`` plus ``figures/*.png`` and ``figures/*.svg`` from
+``wmaudit-results/1`` results (:class:`wmaudit.results.Results`; ``docs/results-format.md``).
 
-``write_report(results, out_dir)`` checks the results, renders everything into a staging
-directory beside ``out_dir``, scans the text for wording the protocol's claim guardrails rule
-out, and only then moves the staging directory into place; an existing report at ``out_dir`` is
-replaced only after the new one is complete, and is left untouched when anything fails.
+``write_report(results, out_dir)`` reads the results into their records (checking them),
+renders everything into a staging directory beside ``out_dir``, scans the text for wording the
+protocol's claim guardrails rule out, and only then moves the staging directory into place; an
+existing report at ``out_dir`` is replaced only after the new one is complete, and is left
+untouched when anything fails.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from wmaudit.errors import WmauditError
 from wmaudit.report.figures import FIGURES, render_figures
 from wmaudit.report.markdown import render_markdown
 from wmaudit.report.wording import FORBIDDEN_PHRASES, conclusions, find_forbidden
-from wmaudit.results import FORMAT, ResultsError, check_results, read_results
+from wmaudit.results import FORMAT, Results, ResultsError, check_results, read_results
 
 REPORT_FILE = "report.md"
 FIGURE_DIR = "figures"
@@ -39,8 +40,8 @@ class ReportPaths:
     figures: list[Path] = field(default_factory=list)
 
 
-def load_results(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read ``results.json`` and check it (:func:`wmaudit.results.read_results`)."""
+def load_results(path: str | os.PathLike[str]) -> Results:
+    """Read ``results.json`` into its records (:func:`wmaudit.results.read_results`)."""
     return read_results(path)
 
 
@@ -49,28 +50,29 @@ def _is_replaceable(out: Path) -> bool:
     return out.is_dir() and not out.is_symlink() and ((out / REPORT_FILE).is_file() or not any(out.iterdir()))
 
 
-def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> ReportPaths:
+def write_report(results: Results | Mapping[str, Any], out_dir: str | os.PathLike[str]) -> ReportPaths:
     """Write ``out_dir/report.md`` and ``out_dir/figures/{forest,heterogeneity,regret_latency,
     price_sensitivity}.{png,svg}`` for ``results``.
 
-    The same ``results`` give byte-identical files. Raises :class:`ResultsError` for input that
-    does not follow ``wmaudit-results/1``, and :class:`ReportError` when the text would contain a
+    ``results`` are the records or the mapping ``infer`` writes (read with
+    :func:`~wmaudit.results.check_results`). The same ``results`` give byte-identical files. Raises
+    :class:`ResultsError` for input that does not follow ``wmaudit-results/1``, and :class:`ReportError` when the text would contain a
     phrase from :data:`FORBIDDEN_PHRASES` (for instance through a policy label) or ``out_dir``
     exists and is not a report directory. Nothing at ``out_dir`` changes unless the whole new
     report was rendered.
     """
-    check_results(results)
+    records = results if isinstance(results, Results) else check_results(results)
     out = Path(out_dir)
     if out.exists() or out.is_symlink():
         if not _is_replaceable(out):
             raise ReportError(f"{out}: exists and is not a report directory (no {REPORT_FILE}); refusing to replace it")
     with staged_directory(out) as staging:
-        text = render_markdown(results, FIGURES)
+        text = render_markdown(records, FIGURES)
         bad = find_forbidden(text)
         if bad:
             raise ReportError(f"{out}: the report text would contain {', '.join(repr(b) for b in bad)}, which the "
                               f"claim guardrails rule out; check the labels and descriptions in the results")
-        written = render_figures(results, staging / FIGURE_DIR)
+        written = render_figures(records, staging / FIGURE_DIR)
         (staging / REPORT_FILE).write_text(text, encoding="utf-8")
     return ReportPaths(markdown=out / REPORT_FILE, figures=[out / FIGURE_DIR / p.name for p in written])
 
@@ -81,6 +83,7 @@ __all__ = [
     "FORMAT",
     "ReportError",
     "ReportPaths",
+    "Results",
     "ResultsError",
     "check_results",
     "conclusions",

@@ -9,7 +9,6 @@ carries no date. The same results therefore give the same bytes (for one matplot
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +22,7 @@ from matplotlib.lines import Line2D
 from matplotlib.typing import RcKeyType
 
 from wmaudit.report import wording as w
+from wmaudit.results import Comparison, Results
 
 DPI = 150
 WIDTH = 7.5  # inches
@@ -82,11 +82,11 @@ def _empty(ax: Axes, text: str) -> None:
     ax.set_yticks([])
 
 
-def _ordered_comparisons(results: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+def _ordered_comparisons(results: Results) -> list[Comparison]:
     return w.primary_comparisons(results) + w.secondary_comparisons(results)
 
 
-def forest(results: Mapping[str, Any]) -> Figure:
+def forest(results: Results) -> Figure:
     comps = _ordered_comparisons(results)
     fig, _ = _new_figure(1.6 + 0.42 * max(len(comps), 1))
     ax = fig.add_subplot()
@@ -98,22 +98,22 @@ def forest(results: Mapping[str, Any]) -> Figure:
     labels = []
     for i, c in enumerate(comps):
         y = float(n - 1 - i)
-        color = PRIMARY if c["primary"] else SECONDARY
-        ax.hlines(y, float(c["low"]), float(c["high"]), colors=color, linewidth=2.2)
-        ax.plot([float(c["point"])], [y], marker="o", markersize=6, color=color,
-                markerfacecolor=color if c["primary"] else "white", markeredgewidth=1.4, linestyle="none")
-        ax.plot([float(c["upper"])], [y], marker="|", markersize=11, markeredgewidth=2.0, color=BOUND,
+        color = PRIMARY if c.primary else SECONDARY
+        ax.hlines(y, float(c.low), float(c.high), colors=color, linewidth=2.2)
+        ax.plot([float(c.point)], [y], marker="o", markersize=6, color=color,
+                markerfacecolor=color if c.primary else "white", markeredgewidth=1.4, linestyle="none")
+        ax.plot([float(c.upper)], [y], marker="|", markersize=11, markeredgewidth=2.0, color=BOUND,
                 linestyle="none")
-        crossed = c.get("crossed")
+        crossed = c.crossed
         if crossed:
             any_crossed = True
-            ax.hlines(y - 0.25, float(crossed["low"]), float(crossed["high"]), colors=color, linewidth=1.0,
+            ax.hlines(y - 0.25, float(crossed.low), float(crossed.high), colors=color, linewidth=1.0,
                       linestyles="dotted")
-        labels.append(f"{w.comparison_label(results, c)}\n{c['name']} ({'primary' if c['primary'] else 'secondary'})")
+        labels.append(f"{w.comparison_label(results, c)}\n{c.name} ({'primary' if c.primary else 'secondary'})")
     ax.axvline(0.0, color="black", linewidth=0.8, linestyle="--")
     ax.set_yticks([float(n - 1 - i) for i in range(n)], labels)
     ax.set_ylim(-0.8, n - 0.4)
-    ax.set_xlabel(f"candidate − reference priced decision cost at λ = {w.price(results['primary_price'])} per ms\n"
+    ax.set_xlabel(f"candidate − reference priced decision cost at λ = {w.price(results.primary_price)} per ms\n"
                   f"(negative favours the candidate)")
     ax.set_title("Comparisons: point, 95% interval and one-sided upper bound")
     handles = [
@@ -131,8 +131,8 @@ def forest(results: Mapping[str, Any]) -> Figure:
     return fig
 
 
-def heterogeneity(results: Mapping[str, Any]) -> Figure:
-    comps = w.primary_comparisons(results) or list(results["comparisons"])
+def heterogeneity(results: Results) -> Figure:
+    comps = w.primary_comparisons(results) or list(results.comparisons)
     k = max(len(comps), 1)
     cols = 1 if k == 1 else 2
     rows = math.ceil(k / cols)
@@ -142,17 +142,17 @@ def heterogeneity(results: Mapping[str, Any]) -> Figure:
         _empty(axes[0], "no comparisons recorded")
         return fig
     for ax, c in zip(axes, comps):
-        e = np.asarray(c["state_effects"], dtype=np.float64)
+        e = np.asarray(c.state_effects, dtype=np.float64)
         if e.size == 0:
-            ax.set_title(f"{w.comparison_label(results, c)}\n{c['name']}")
+            ax.set_title(f"{w.comparison_label(results, c)}\n{c.name}")
             _empty(ax, "no state effects recorded")
             continue
         mean = float(e.mean())
-        ax.set_title(f"{w.comparison_label(results, c)}\n{c['name']}\nmean {w.signed(mean)}; "
+        ax.set_title(f"{w.comparison_label(results, c)}\n{c.name}\nmean {w.signed(mean)}; "
                      f"{w.pct(float(np.mean(e < 0)))} < 0 (n = {e.size})")
         span = float(e.max() - e.min())
         bins: int | list[float] = 40 if span > 1e-9 * max(1.0, abs(mean)) else [mean - 0.5, mean + 0.5]  # constant effects
-        ax.hist(e, bins=bins, color=PRIMARY if c["primary"] else SECONDARY, alpha=0.85)
+        ax.hist(e, bins=bins, color=PRIMARY if c.primary else SECONDARY, alpha=0.85)
         ax.axvline(0.0, color="black", linewidth=0.8, linestyle="--")
         ax.axvline(mean, color=BOUND, linewidth=1.2)
         ax.set_xlabel("state effect (candidate − reference)")
@@ -196,48 +196,48 @@ def _place_labels(points: list[tuple[float, float]], texts: list[str], width_pt:
     return out
 
 
-def regret_latency(results: Mapping[str, Any]) -> Figure:
+def regret_latency(results: Results) -> Figure:
     fig, _ = _new_figure(5.0)
     ax = fig.add_subplot()
-    policies = sorted(results["policies"], key=lambda p: (float(p["latency_ms"]), float(p["regret"]), p["name"]))
-    lam = float(results["primary_price"])
-    xs = [float(p["latency_ms"]) for p in policies]
+    policies = sorted(results.policies, key=lambda p: (float(p.latency_ms), float(p.regret), p.name))
+    lam = float(results.primary_price)
+    xs = [float(p.latency_ms) for p in policies]
     x_hi = max(xs) * 1.25 if max(xs) > 0 else 1.0
     grid = np.array([0.0, x_hi])
-    cv = results.get("clairvoyant")
-    ys = [float(p["regret"]) for p in policies]
+    cv = results.clairvoyant
+    ys = [float(p.regret) for p in policies]
     if cv:
-        ys += [float(cv["cost"]) - lam * x_hi, float(cv["cost"])]
+        ys += [float(cv.cost) - lam * x_hi, float(cv.cost)]
     lo, hi = min(ys), max(ys)
     pad = (hi - lo) * 0.12 if hi > lo else max(abs(hi), 1e-3) * 0.2
     y_lo, y_hi = lo - pad, hi + pad
     ax.set_xlim(0.0, x_hi)
     ax.set_ylim(y_lo, y_hi)
     for p in policies:
-        if p["kind"] == "bound":
+        if p.kind == "bound":
             continue
-        ax.plot(grid, float(p["cost"]) - lam * grid, color=SECONDARY, linewidth=0.6, linestyle="dotted", zorder=1)
+        ax.plot(grid, float(p.cost) - lam * grid, color=SECONDARY, linewidth=0.6, linestyle="dotted", zorder=1)
     if cv:
-        ax.plot(grid, float(cv["cost"]) - lam * grid, color=BOUND, linewidth=1.2, linestyle="--", zorder=2,
-                label=f"realized-loss clairvoyant lower bound (cost {w.num(cv['cost'])}):\n"
+        ax.plot(grid, float(cv.cost) - lam * grid, color=BOUND, linewidth=1.2, linestyle="--", zorder=2,
+                label=f"realized-loss clairvoyant lower bound (cost {w.num(cv.cost)}):\n"
                       f"unavailable audit outcomes, zero router overhead")
     ax.plot([], [], color=SECONDARY, linewidth=0.6, linestyle="dotted",
             label=f"iso-cost lines (regret + λ × latency)\nat λ = {w.price(lam)} per ms")
     # axes size in points, for the label placement (the constrained layout margins are approximate)
     width_pt, height_pt = (WIDTH - 1.1) * 72.0, (5.0 - 1.5) * 72.0
-    marks = [((float(p["latency_ms"]) - 0.0) / x_hi * width_pt,
-              (float(p["regret"]) - y_lo) / (y_hi - y_lo) * height_pt) for p in policies]
-    texts = [f"{p['label']}{' (candidate)' if p['name'] == results['candidate'] else ''}\ncost {w.num(p['cost'])}"
+    marks = [((float(p.latency_ms) - 0.0) / x_hi * width_pt,
+              (float(p.regret) - y_lo) / (y_hi - y_lo) * height_pt) for p in policies]
+    texts = [f"{p.label}{' (candidate)' if p.name == results.candidate else ''}\ncost {w.num(p.cost)}"
              for p in policies]
     for p, text, (dx, dy, ha, va) in zip(policies, texts, _place_labels(marks, texts, width_pt, height_pt)):
-        is_cand = p["name"] == results["candidate"]
-        color = CANDIDATE if is_cand else (SECONDARY if p["kind"] == "bound" else PRIMARY)
-        ax.plot([float(p["latency_ms"])], [float(p["regret"])], marker=_MARKERS[p["kind"]],
+        is_cand = p.name == results.candidate
+        color = CANDIDATE if is_cand else (SECONDARY if p.kind == "bound" else PRIMARY)
+        ax.plot([float(p.latency_ms)], [float(p.regret)], marker=_MARKERS[p.kind],
                 markersize=9 if is_cand else 7, color=color, linestyle="none", zorder=3)
-        ax.annotate(text, (float(p["latency_ms"]), float(p["regret"])), xytext=(dx, dy), textcoords="offset points",
+        ax.annotate(text, (float(p.latency_ms), float(p.regret)), xytext=(dx, dy), textcoords="offset points",
                     ha=ha, va=va, fontsize=7, color=CANDIDATE if is_cand else "black")
     for kind, marker in _MARKERS.items():
-        if any(p["kind"] == kind for p in policies):
+        if any(p.kind == kind for p in policies):
             ax.plot([], [], marker=marker, color=PRIMARY if kind != "bound" else SECONDARY, linestyle="none",
                     label=kind)
     ax.set_xlabel("mean latency per decision unit (ms)")
@@ -248,48 +248,48 @@ def regret_latency(results: Mapping[str, Any]) -> Figure:
     return fig
 
 
-def _is_bound(results: Mapping[str, Any], name: str) -> bool:
-    c = w.comparison(results, name)
-    ref = w.policy(results, c["reference"]) if c is not None else None
-    return ref is not None and ref["kind"] == "bound"
+def _is_bound(results: Results, name: str) -> bool:
+    c = results.comparison(name)
+    ref = results.policy(c.reference) if c is not None else None
+    return ref is not None and ref.kind == "bound"
 
 
-def _sensitivity_panel(ax: Axes, results: Mapping[str, Any], names: list[str], offset0: int) -> None:
+def _sensitivity_panel(ax: Axes, results: Results, names: list[str], offset0: int) -> None:
     """Re-selected points with intervals, the frozen-threshold line and its break-even price."""
-    points = list(results["price_sensitivity"])
-    frozen = {float(pt["price"]): pt for pt in results.get("frozen_price_sensitivity") or []}
-    prices = sorted({float(pt["price"]) for pt in points} | set(frozen))
+    points = list(results.price_sensitivity)
+    frozen = {float(pt.price): pt for pt in results.frozen_price_sensitivity or []}
+    prices = sorted({float(pt.price) for pt in points} | set(frozen))
     span = (max(prices) - min(prices)) if len(prices) > 1 else 1.0
     dodge = span * 0.012
     cmap = matplotlib.colormaps["tab10"]
-    lam = float(results["primary_price"])
+    lam = float(results.primary_price)
     ax.axvline(lam, color="#bbbbbb", linewidth=6, alpha=0.5, zorder=0)
     for j, name in enumerate(names):
         color = cmap((offset0 + j) % 10)
         shift = (j - (len(names) - 1) / 2) * dodge
         xs, ys, lo, hi = [], [], [], []
         for pt in points:
-            d = pt["differences"].get(name)
+            d = pt.differences.get(name)
             if d is not None:
-                xs.append(float(pt["price"]) + shift)
-                ys.append(float(d["point"]))
-                lo.append(max(float(d["point"]) - float(d["low"]), 0.0))
-                hi.append(max(float(d["high"]) - float(d["point"]), 0.0))
+                xs.append(float(pt.price) + shift)
+                ys.append(float(d.point))
+                lo.append(max(float(d.point) - float(d.low), 0.0))
+                hi.append(max(float(d.high) - float(d.point), 0.0))
         ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", markersize=4, capsize=2.5, color=color, linestyle="none", label=name)
-        line = [(price, frozen[price]["differences"][name]["point"]) for price in sorted(frozen)
-                if name in frozen[price]["differences"]]
+        line = [(price, frozen[price].differences[name].point) for price in sorted(frozen)
+                if name in frozen[price].differences]
         if line:
             ax.plot([x for x, _ in line], [y for _, y in line], color=color, linewidth=1.0, linestyle="--")
-        c = w.comparison(results, name)
-        b = c.get("break_even") if c is not None else None
-        if b and b["price"] is not None:
-            ax.plot([float(b["price"])], [0.0], marker="x", markersize=8, markeredgewidth=2.0, color=color,
+        c = results.comparison(name)
+        b = c.break_even if c is not None else None
+        if b and b.price is not None:
+            ax.plot([float(b.price)], [0.0], marker="x", markersize=8, markeredgewidth=2.0, color=color,
                     linestyle="none", zorder=4)
-            if b["low"] is not None:  # the interval, in a strip along the bottom of the panel
+            if b.low is not None and b.high is not None:  # the interval, in a strip along the bottom of the panel
                 strip = 0.03 + 0.035 * j
-                ax.hlines(strip, float(b["low"]), float(b["high"]), colors=color, linewidth=2.5, alpha=0.6,
+                ax.hlines(strip, float(b.low), float(b.high), colors=color, linewidth=2.5, alpha=0.6,
                           transform=ax.get_xaxis_transform(), zorder=3)
-                ax.plot([float(b["price"])], [strip], marker="x", markersize=5, color=color, linestyle="none",
+                ax.plot([float(b.price)], [strip], marker="x", markersize=5, color=color, linestyle="none",
                         transform=ax.get_xaxis_transform(), zorder=4)
     ax.axhline(0.0, color="black", linewidth=0.8)
     ax.set_xlim(min(prices) - 3 * dodge * max(len(names), 1), max(prices) + 3 * dodge * max(len(names), 1))
@@ -297,10 +297,10 @@ def _sensitivity_panel(ax: Axes, results: Mapping[str, Any], names: list[str], o
     ax.grid(linewidth=0.3, alpha=0.6)
 
 
-def price_sensitivity(results: Mapping[str, Any]) -> Figure:
-    points = list(results["price_sensitivity"])
-    names = [c["name"] for c in results["comparisons"] if any(c["name"] in pt["differences"] for pt in points)]
-    names += sorted({n for pt in points for n in pt["differences"]} - set(names))
+def price_sensitivity(results: Results) -> Figure:
+    points = list(results.price_sensitivity)
+    names = [c.name for c in results.comparisons if any(c.name in pt.differences for pt in points)]
+    names += sorted({n for pt in points for n in pt.differences} - set(names))
     bounds = [n for n in names if _is_bound(results, n)]
     main = [n for n in names if n not in bounds]
     panels = [group for group in (main, bounds) if group]
@@ -315,7 +315,7 @@ def price_sensitivity(results: Mapping[str, Any]) -> Figure:
         offset += len(group)
         ax.set_title("comparisons with the realized-loss clairvoyant bound" if group is bounds
                      else "comparisons of deployable policies", fontsize=8)
-    axes[-1].set_xlabel(f"compute price λ per ms (grey: frozen primary price {w.price(results['primary_price'])})")
+    axes[-1].set_xlabel(f"compute price λ per ms (grey: frozen primary price {w.price(results.primary_price)})")
     fig.suptitle("Compute-price sensitivity: declared points (thresholds re-selected) and the frozen-threshold lines",
                  fontsize=9)
     style = [Line2D([], [], color="black", marker="o", markersize=4, linestyle="none",
@@ -332,7 +332,7 @@ _DRAW = {"forest": forest, "heterogeneity": heterogeneity, "regret_latency": reg
          "price_sensitivity": price_sensitivity}
 
 
-def render_figures(results: Mapping[str, Any], fig_dir: Path) -> list[Path]:
+def render_figures(results: Results, fig_dir: Path) -> list[Path]:
     """Write ``<stem>.png`` and ``<stem>.svg`` for every entry of :data:`FIGURES` into
     ``fig_dir`` (created) and return the paths, PNG before SVG, in figure order."""
     fig_dir.mkdir(parents=True, exist_ok=True)

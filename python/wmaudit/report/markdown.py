@@ -1,22 +1,22 @@
 """The ``report.md`` of an audit: tables, embedded figures, guardrailed conclusions.
 
-:func:`render_markdown` turns a ``wmaudit-results/1`` mapping (:mod:`wmaudit.results`; checked by
-:func:`~wmaudit.results.check_results`) into Markdown text, one function per section. Rendering is
-a pure function of its input: no dates, no paths outside the report, numbers at fixed
-precision, so the same results give the same bytes.
+:func:`render_markdown` turns :class:`wmaudit.results.Results` (``wmaudit-results/1``, read and
+checked by :func:`~wmaudit.results.check_results`) into Markdown text, one function per section.
+Rendering is a pure function of its input: no dates, no paths outside the report, numbers at
+fixed precision, so the same results give the same bytes.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from wmaudit import gates
 from wmaudit.report import wording as w
-from wmaudit.results import LATENCY_FIELDS
+from wmaudit.results import LATENCY_FIELDS, BankPoint, Comparison, PricePoint, ProfilePoint, Results
 
 # -- rendering ------------------------------------------------------------------------------------
 
@@ -44,25 +44,25 @@ def _thousands(n: int) -> str:
     return f"{n:,}"
 
 
-def _gates_for(results: Mapping[str, Any], name: str) -> str:
-    hits = [f"{g['name']}: {g['verdict']}" for g in results["gates"] if name in g["comparisons"]]
+def _gates_for(results: Results, name: str) -> str:
+    hits = [f"{g.name}: {g.verdict}" for g in results.gates if name in g.comparisons]
     return "; ".join(hits) if hits else "–"
 
 
-def _comparison_table(results: Mapping[str, Any], comps: Sequence[Mapping[str, Any]]) -> list[str]:
-    rows = [[c["name"], w.comparison_label(results, c), c["scheme"], c["reps"], c["seed"], w.signed(c["point"]),
-             w.interval(c["low"], c["high"]), w.signed(c["upper"]), f"{c['upper_quantile']:g}", c["family_size"],
-             _gates_for(results, c["name"])] for c in comps]
+def _comparison_table(results: Results, comps: Sequence[Comparison]) -> list[str]:
+    rows = [[c.name, w.comparison_label(results, c), c.scheme, c.reps, c.seed, w.signed(c.point),
+             w.interval(c.low, c.high), w.signed(c.upper), f"{c.upper_quantile:g}", c.family_size,
+             _gates_for(results, c.name)] for c in comps]
     return _table(["Comparison", "Candidate − reference", "Scheme", "Reps", "Seed", "Point", "95% interval",
                    "One-sided upper", "Upper quantile", "Family", "Gates (recorded)"], rows, "lllrrrlrrrl")
 
 
-def _policy_rows(results: Mapping[str, Any]) -> list[list[Any]]:
+def _policy_rows(results: Results) -> list[list[Any]]:
     rows = []
-    for p in results["policies"]:
-        name = p["label"] + (" (candidate)" if p["name"] == results["candidate"] else "")
-        rows.append([name, _code(p["name"]), p["kind"], w.num(p["regret"]), w.ms(p["latency_ms"]), w.num(p["cost"]),
-                     w.pct(p["escalation_rate"])])
+    for p in results.policies:
+        name = p.label + (" (candidate)" if p.name == results.candidate else "")
+        rows.append([name, _code(p.name), p.kind, w.num(p.regret), w.ms(p.latency_ms), w.num(p.cost),
+                     w.pct(p.escalation_rate)])
     return rows
 
 
@@ -76,24 +76,23 @@ def _figure_section(figures: Sequence[tuple[str, str, str]]) -> list[str]:
     return out
 
 
-def _header(r: Mapping[str, Any]) -> list[str]:
-    proto = r["protocol"]
-    lam_text = w.price(float(r["primary_price"]))
-    cand = w.policy(r, r["candidate"])
-    assert cand is not None
-    lines: list[str] = [f"# Audit report: {_cell(proto['id'])}", ""]
-    if proto["description"]:
-        lines += [_cell(proto["description"]), ""]
+def _header(r: Results) -> list[str]:
+    proto = r.protocol
+    lam_text = w.price(float(r.primary_price))
+    cand = r.candidate_policy
+    lines: list[str] = [f"# Audit report: {_cell(proto.id)}", ""]
+    if proto.description:
+        lines += [_cell(proto.description), ""]
     lines += _table(["Field", "Value"], [
-        ["Protocol", _code(proto["id"])],
-        ["Protocol SHA-256", _code(proto["sha256"])],
-        ["Environment", proto["environment"]],
-        ["Backend", proto["backend"]],
-        ["Results format", _code(r["format"])],
-        ["Candidate policy", f"{cand['label']} ({_code(cand['name'])})"],
+        ["Protocol", _code(proto.id)],
+        ["Protocol SHA-256", _code(proto.sha256)],
+        ["Environment", proto.environment],
+        ["Backend", proto.backend],
+        ["Results format", _code(r.format)],
+        ["Candidate policy", f"{cand.label} ({_code(cand.name)})"],
     ], "ll")
-    units = f" ({proto['units']})" if proto.get("units") else ""
-    candidates = f"{proto['candidates']} candidate actions" if proto.get("candidates") else "its candidate actions"
+    units = f" ({proto.units})" if proto.units else ""
+    candidates = f"{proto.candidates} candidate actions" if proto.candidates else "its candidate actions"
     lines += [f"Conventions: regret is in task-loss units{units}; latency is in milliseconds per decision unit (one "
               f"physical state, one task, {candidates}); decision cost is regret + λ × latency at the "
               f"frozen primary price λ = {lam_text} per ms. Every difference is candidate minus reference, so "
@@ -101,34 +100,34 @@ def _header(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _design(r: Mapping[str, Any]) -> list[str]:
-    design, lam = r["design"], float(r["primary_price"])
+def _design(r: Results) -> list[str]:
+    design, lam = r.design, float(r.primary_price)
     lam_text = w.price(lam)
     lines = ["## Design", ""]
     lines += _table(["Item", "Value"], [
-        ["Audit states", _thousands(int(design["states"]))],
-        ["Tasks", design["tasks"]],
-        ["Checkpoint pairs (seeds)", f"{len(design['checkpoints'])} ({', '.join(str(s) for s in design['checkpoints'])})"],
-        ["Task profiles", ", ".join(str(p) for p in design["task_profiles"]) or "–"],
+        ["Audit states", _thousands(int(design.states))],
+        ["Tasks", design.tasks],
+        ["Checkpoint pairs (seeds)", f"{len(design.checkpoints)} ({', '.join(str(s) for s in design.checkpoints)})"],
+        ["Task profiles", ", ".join(str(p) for p in design.task_profiles) or "–"],
         ["Primary price λ (per ms)", lam_text],
-        ["Declared price grid (per ms)", ", ".join(w.price(p) for p in r["price_grid"]) or "–"],
+        ["Declared price grid (per ms)", ", ".join(w.price(p) for p in r.price_grid) or "–"],
     ], "ll")
-    if design["banks"]:
-        lines += _table(["Bank", "States"], [[b["name"], _thousands(int(b["states"]))] for b in design["banks"]], "lr")
+    if design.banks:
+        lines += _table(["Bank", "States"], [[b.name, _thousands(int(b.states))] for b in design.banks], "lr")
     return lines
 
 
-def _operating_points(r: Mapping[str, Any]) -> list[str]:
-    design, lam = r["design"], float(r["primary_price"])
+def _operating_points(r: Results) -> list[str]:
+    design, lam = r.design, float(r.primary_price)
     lam_text = w.price(lam)
     lines = ["## Policy operating points", "", f"### Aggregate (λ = {lam_text} per ms)", ""]
     lines += _table(["Policy", "Name", "Kind", "Regret", "Latency (ms)", f"Decision cost at λ = {lam_text}",
                      "Escalation"], _policy_rows(r), "lllrrrr")
-    per = [[row["checkpoint"], p["label"], w.num(row["regret"]), w.ms(row["latency_ms"]), w.num(row["cost"]),
-            w.pct(row["escalation_rate"])]
-           for p in r["policies"] for row in p["per_checkpoint"]]
-    per.sort(key=lambda row: (design["checkpoints"].index(row[0]) if row[0] in design["checkpoints"]
-                              else len(design["checkpoints"]), row[0]))
+    per = [[row.checkpoint, p.label, w.num(row.regret), w.ms(row.latency_ms), w.num(row.cost),
+            w.pct(row.escalation_rate)]
+           for p in r.policies for row in p.per_checkpoint]
+    per.sort(key=lambda row: (design.checkpoints.index(row[0]) if row[0] in design.checkpoints
+                              else len(design.checkpoints), row[0]))
     if per:
         lines += ["### Per checkpoint pair", ""]
         lines += _table(["Checkpoint", "Policy", "Regret", "Latency (ms)", "Decision cost", "Escalation"], per,
@@ -136,7 +135,7 @@ def _operating_points(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _comparisons_and_gates(r: Mapping[str, Any]) -> list[str]:
+def _comparisons_and_gates(r: Results) -> list[str]:
     lines: list[str] = []
     primary, secondary = w.primary_comparisons(r), w.secondary_comparisons(r)
     lines += ["## Primary comparisons", ""]
@@ -148,20 +147,20 @@ def _comparisons_and_gates(r: Mapping[str, Any]) -> list[str]:
     else:
         lines += ["No primary comparison is recorded.", ""]
     lines += ["### Gate verdicts", ""]
-    if r["gates"]:
+    if r.gates:
         gate_rows = []
-        for g in r["gates"]:
+        for g in r.gates:
             again = w.recompute_gate(r, g)
             role = "primary" if w.gate_is_primary(r, g) else "secondary"
-            gate_rows.append([g["name"], role if g.get("required", True) else f"{role}, not required",
-                              f"{gates.KINDS[g['kind']]} {w.bound(g['bound'])}", ", ".join(g["comparisons"]),
-                              g["verdict"].upper(), again or "–", g["detail"] or "–"])
+            gate_rows.append([g.name, role if g.required else f"{role}, not required",
+                              f"{gates.KINDS[g.kind]} {w.bound(g.bound)}", ", ".join(g.comparisons),
+                              g.verdict.upper(), again or "–", g.detail or "–"])
         lines += _table(["Gate", "Role", "Criterion", "Comparisons", "Recorded verdict",
                          "Recomputed from recorded statistics", "Detail"], gate_rows, "lllllll")
-        decision = r.get("decision")
+        decision = r.decision
         if decision:
-            lines += [f"Decision rule: every required gate jointly ({', '.join(decision['requires'])}): "
-                      f"**{decision['verdict'].upper()}**.", ""]
+            lines += [f"Decision rule: every required gate jointly ({', '.join(decision.requires)}): "
+                      f"**{decision.verdict.upper()}**.", ""]
         lines += ["Verdicts are reported exactly as recorded. Secondary comparisons, robustness rows and "
                   "compute-price sensitivity points below are descriptive and do not change them.", ""]
     else:
@@ -171,30 +170,29 @@ def _comparisons_and_gates(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _crossed(r: Mapping[str, Any]) -> list[str]:
+def _crossed(r: Results) -> list[str]:
     lines = ["## Crossed sensitivity (empirical sensitivity quantiles)", "",
              "The crossed sensitivity resamples checkpoint positions and one common physical-state index vector "
              "shared across the sampled positions. Its 2.5%–97.5% values are empirical sensitivity quantiles for "
              "the observed checkpoint distribution, not coverage statements for a broader checkpoint-generating "
              "population.", ""]
-    crossed = [c for c in r["comparisons"] if c["crossed"]]
+    crossed = [(c, c.crossed) for c in r.comparisons if c.crossed]
     if crossed:
         lines += _table(["Comparison", "Role", "Point", "2.5%–97.5% empirical sensitivity quantiles",
                          "Upper empirical sensitivity quantile"],
-                        [[c["name"], "primary" if c["primary"] else "secondary", w.signed(c["crossed"]["point"]),
-                          w.interval(c["crossed"]["low"], c["crossed"]["high"]),
-                          f"{w.signed(c['crossed']['upper'])} (at {c['upper_quantile']:g})"] for c in crossed],
+                        [[c.name, "primary" if c.primary else "secondary", w.signed(x.point), w.interval(x.low, x.high),
+                          f"{w.signed(x.upper)} (at {c.upper_quantile:g})"] for c, x in crossed],
                         "llrlr")
     else:
         lines += ["No crossed sensitivity is recorded.", ""]
     return lines
 
 
-def _maybe_interval(row: Mapping[str, Any]) -> str:
-    return w.interval(row["low"], row["high"]) if row.get("low") is not None else "–"
+def _maybe_interval(row: BankPoint | ProfilePoint) -> str:
+    return w.interval(row.low, row.high) if row.low is not None and row.high is not None else "–"
 
 
-def _break_even(r: Mapping[str, Any]) -> list[str]:
+def _break_even(r: Results) -> list[str]:
     lines = ["## Break-even compute price", "",
              "With every threshold frozen at its primary-price value, a candidate-minus-reference difference is "
              "linear in the price: D(λ) = ΔRegret + λ·ΔLatency. Where the candidate is slower and better at λ = 0, "
@@ -203,68 +201,68 @@ def _break_even(r: Mapping[str, Any]) -> list[str]:
              ""]
     rows = []
     for c in w.primary_comparisons(r):
-        b = c.get("break_even")
+        b = c.break_even
         if not b:
             continue
-        price = f"{b['price']:.4g}" if b["price"] is not None else "–"
-        bounds = f"[{b['low']:.4g}, {b['high']:.4g}]" if b["low"] is not None else "–"
-        rows.append([c["name"], w.signed(b["regret_difference"]), f"{b['latency_difference_ms']:+.4f}", price, bounds,
-                     b["status"], f"{b['replicates_crossing']:,} / {b['reps']:,}"])
+        price = f"{b.price:.4g}" if b.price is not None else "–"
+        bounds = f"[{b.low:.4g}, {b.high:.4g}]" if b.low is not None else "–"
+        rows.append([c.name, w.signed(b.regret_difference), f"{b.latency_difference_ms:+.4f}", price, bounds,
+                     b.status, f"{b.replicates_crossing:,} / {b.reps:,}"])
     lines += (_table(["Comparison", "ΔRegret", "ΔLatency (ms)", "λ* (per ms)", "95% interval of λ*", "Status",
                       "Replicates crossing"], rows, "lrrrrll") if rows else ["No break-even price is recorded.", ""])
     return lines
 
 
-def _model_quality(r: Mapping[str, Any]) -> list[str]:
+def _model_quality(r: Results) -> list[str]:
     lines = ["## Model quality", ""]
-    q = r.get("model_quality")
+    q = r.model_quality
     if not q:
         return lines + ["No model-quality record is recorded.", ""]
-    recorded = q["per_checkpoint"][0]["medium"]["r2"] if q["per_checkpoint"] else {}
-    fields = [f for f in [*q.get("fields", []), "orientation"] if f in recorded]
+    recorded = q.per_checkpoint[0].medium.r2 if q.per_checkpoint else {}
+    fields = [f for f in [*q.fields, "orientation"] if f in recorded]
     fields += sorted(set(recorded) - set(fields))
-    random = float(q["random_candidate_regret"])
+    random = float(q.random_candidate_regret)
     lines += [f"On the audit states a uniformly random candidate has mean regret {w.num(random)} (the exact expectation "
               "over the candidates); the oracle candidate has zero. R² is of the calibrated physical consequence the "
               "decision uses, per field over (state, candidate) rows; agreement is the share of (state, task) rows on "
               "which the model picks the oracle candidate.", ""]
     rows = []
-    for row in q["per_checkpoint"]:
-        for capacity in ("medium", "full"):
-            m = row[capacity]
-            rows.append([row["checkpoint"], capacity.capitalize(), w.num(m["regret"]),
-                         f"{float(m['regret']) / random:.3f}" if random > 0 else "–", w.pct(m["oracle_agreement"]),
-                         *[f"{m['r2'][f]:.3f}" if m["r2"][f] is not None else "–" for f in fields]])
-        rows.append([row["checkpoint"], "clairvoyant (Medium or Full)", w.num(row["clairvoyant_regret"]),
-                     f"{float(row['clairvoyant_regret']) / random:.3f}" if random > 0 else "–", "–", *["–"] * len(fields)])
+    for row in q.per_checkpoint:
+        for capacity, m in (("medium", row.medium), ("full", row.full)):
+            rows.append([row.checkpoint, capacity.capitalize(), w.num(m.regret),
+                         f"{float(m.regret) / random:.3f}" if random > 0 else "–", w.pct(m.oracle_agreement),
+                         *[f"{m.r2[f]:.3f}" if m.r2[f] is not None else "–" for f in fields]])
+        rows.append([row.checkpoint, "clairvoyant (Medium or Full)", w.num(row.clairvoyant_regret),
+                     f"{float(row.clairvoyant_regret) / random:.3f}" if random > 0 else "–", "–", *["–"] * len(fields)])
     lines += _table(["Checkpoint", "Model", "Regret", "÷ random-candidate regret", "Oracle agreement",
                      *[f"R² {f}" for f in fields]], rows, "ll" + "r" * (3 + len(fields)))
     return lines
 
 
-def _robustness(r: Mapping[str, Any]) -> list[str]:
+def _robustness(r: Results) -> list[str]:
     lines = ["## Robustness rows", "", "### Per checkpoint pair", "",
              "Fixed-design diagnostics: each row is one frozen checkpoint pair, not a draw from a population of "
              "training runs.", ""]
-    rows = [[c["name"], row["checkpoint"], w.signed(row["point"]), w.interval(row["low"], row["high"]),
-             "yes" if row["point"] < 0 else "no"] for c in r["comparisons"] for row in c["per_checkpoint"]]
+    rows: list[list[Any]] = [[c.name, row.checkpoint, w.signed(row.point), w.interval(row.low, row.high),
+             "yes" if row.point < 0 else "no"] for c in r.comparisons for row in c.per_checkpoint]
     lines += (_table(["Comparison", "Checkpoint", "Point", "95% interval", "Point negative"], rows, "lrrll")
               if rows else ["No per-checkpoint rows are recorded.", ""])
-    for key, what in (("per_bank", "bank"), ("per_profile", "profile")):
+    banks = [[c.name, row.bank, w.signed(row.point), _maybe_interval(row)] for c in r.comparisons for row in c.per_bank]
+    profiles = [[c.name, row.profile, w.signed(row.point), _maybe_interval(row)] for c in r.comparisons
+                for row in c.per_profile]
+    for key, what, rows in (("per_bank", "bank", banks), ("per_profile", "profile", profiles)):
         lines += [f"### Per {'bank' if what == 'bank' else 'task profile'}", ""]
-        rows = [[c["name"], row[what], w.signed(row["point"]), _maybe_interval(row)] for c in r["comparisons"]
-                for row in c[key]]
         lines += (_table(["Comparison", what.capitalize(), "Point", "95% interval (unadjusted)"], rows, "llrr")
                   if rows else [f"No {key.replace('_', '-')} rows are recorded.", ""])
     lines += ["### Per-state heterogeneity", "",
               "State effects are task- and checkpoint-averaged candidate-minus-reference differences per physical "
               "state.", ""]
     rows = []
-    for c in r["comparisons"]:
-        e = np.asarray(c["state_effects"], dtype=np.float64)
+    for c in r.comparisons:
+        e = np.asarray(c.state_effects, dtype=np.float64)
         if e.size == 0:
             continue
-        rows.append([c["name"], _thousands(int(e.size)), w.signed(float(e.mean())), w.pct(float(np.mean(e < 0))),
+        rows.append([c.name, _thousands(int(e.size)), w.signed(float(e.mean())), w.pct(float(np.mean(e < 0))),
                      w.pct(float(np.mean(e > 0))), w.signed(float(e.min())), w.signed(float(np.median(e))),
                      w.signed(float(e.max()))])
     lines += (_table(["Comparison", "States", "Mean state effect", "States < 0 (favour candidate)",
@@ -273,44 +271,44 @@ def _robustness(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _sensitivity_tables(r: Mapping[str, Any], points: Sequence[Mapping[str, Any]], title: str) -> list[str]:
-    lam = float(r["primary_price"])
-    comp_names = [c["name"] for c in r["comparisons"] if any(c["name"] in pt["differences"] for pt in points)]
-    comp_names += sorted({n for pt in points for n in pt["differences"]} - set(comp_names))
+def _sensitivity_tables(r: Results, points: Sequence[PricePoint], title: str) -> list[str]:
+    lam = float(r.primary_price)
+    comp_names = [c.name for c in r.comparisons if any(c.name in pt.differences for pt in points)]
+    comp_names += sorted({n for pt in points for n in pt.differences} - set(comp_names))
     rows = []
     for pt in points:
-        row: list[Any] = [w.price(pt["price"]) + (" (primary)" if float(pt["price"]) == lam else ""),
-                          "re-selected" if pt["thresholds_reselected"] else "fixed at primary"]
+        row: list[Any] = [w.price(pt.price) + (" (primary)" if float(pt.price) == lam else ""),
+                          "re-selected" if pt.thresholds_reselected else "fixed at primary"]
         for n in comp_names:
-            d = pt["differences"].get(n)
-            row.append(f"{w.signed(d['point'])} {w.interval(d['low'], d['high'])}" if d else "–")
+            d = pt.differences.get(n)
+            row.append(f"{w.signed(d.point)} {w.interval(d.low, d.high)}" if d else "–")
         rows.append(row)
     lines = [f"### Candidate − reference differences, {title}", ""]
     lines += _table(["λ (per ms)", "Thresholds", *comp_names], rows, "ll" + "r" * len(comp_names))
-    pol_names = [p["name"] for p in r["policies"] if any(p["name"] in pt["costs"] for pt in points)]
-    pol_names += sorted({n for pt in points for n in pt["costs"]} - set(pol_names))
+    pol_names = [p.name for p in r.policies if any(p.name in pt.costs for pt in points)]
+    pol_names += sorted({n for pt in points for n in pt.costs} - set(pol_names))
     if pol_names:
-        rows = [[w.price(pt["price"])] + [w.num(pt["costs"][n]) if n in pt["costs"] else "–" for n in pol_names]
+        rows = [[w.price(pt.price)] + [w.num(pt.costs[n]) if n in pt.costs else "–" for n in pol_names]
                 for pt in points]
         lines += [f"### Policy decision costs, {title}", ""]
         lines += _table(["λ (per ms)", *[w.label(r, n) for n in pol_names]], rows, "r" * (1 + len(pol_names)))
     return lines
 
 
-def _prices(r: Mapping[str, Any]) -> list[str]:
-    lam_text = w.price(float(r["primary_price"]))
+def _prices(r: Results) -> list[str]:
+    lam_text = w.price(float(r.primary_price))
     lines = ["## Compute-price sensitivity", "",
              f"A frozen primary compute price (λ = {lam_text} per ms) and separately declared sensitivity points; "
              "nothing is claimed between or beyond the listed prices. With thresholds re-selected on validation at "
              "each price, each point is a different frozen policy; with thresholds fixed at their primary-price "
              "values (the protocol's V107 table) the policies are the primary ones, priced at another λ.", ""]
-    if r["price_sensitivity"]:
-        lines += _sensitivity_tables(r, r["price_sensitivity"], "thresholds re-selected per price")
+    if r.price_sensitivity:
+        lines += _sensitivity_tables(r, r.price_sensitivity, "thresholds re-selected per price")
     else:
         lines += ["No price-sensitivity points are recorded.", ""]
-    if r.get("frozen_price_sensitivity"):
-        lines += _sensitivity_tables(r, r["frozen_price_sensitivity"], "thresholds fixed at the primary price")
-    p90 = r.get("p90_sensitivity")
+    if r.frozen_price_sensitivity:
+        lines += _sensitivity_tables(r, r.frozen_price_sensitivity, "thresholds fixed at the primary price")
+    p90 = r.p90_sensitivity
     lines += ["### p90 latency sensitivity", ""]
     if p90:
         lines += [f"The protocol's sealed latency sensitivity: every component priced at its p90 (the median of the "
@@ -322,16 +320,16 @@ def _prices(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _matched_count(r: Mapping[str, Any]) -> list[str]:
+def _matched_count(r: Results) -> list[str]:
     lines = ["## Matched-count random routing benchmark", ""]
-    m = r["matched_count"]
+    m = r.matched_count
     if m:
-        k = float(m["p_bench"]) * (int(m["draws"]) + 1) - 1
-        frac = (f" = (1 + {int(round(k))}) / ({int(m['draws'])} + 1)" if abs(k - round(k)) < 1e-6 and k > -0.5
+        k = float(m.p_bench) * (int(m.draws) + 1) - 1
+        frac = (f" = (1 + {int(round(k))}) / ({int(m.draws)} + 1)" if abs(k - round(k)) < 1e-6 and k > -0.5
                 else "")
         lines += _table(["Draws", "Candidate cost", "Mean random matched-count cost", "Plus-one tail fraction"],
-                        [[m["draws"], w.num(m["candidate_cost"]), w.num(m["random_mean"]),
-                          f"{m['p_bench']:.5f}{frac}"]], "rrrr")
+                        [[m.draws, w.num(m.candidate_cost), w.num(m.random_mean),
+                          f"{m.p_bench:.5f}{frac}"]], "rrrr")
         lines += ["Descriptive benchmark relative to the specified random-policy generator: it counts matched-count "
                   "random routings with cost no larger than the candidate's. It is not a design-based p-value and "
                   "is not part of the inferential family.", ""]
@@ -340,48 +338,48 @@ def _matched_count(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _capacity(r: Mapping[str, Any]) -> list[str]:
+def _capacity(r: Results) -> list[str]:
     lines = ["## Capacity reversals", ""]
-    cap = r["capacity"]
+    cap = r.capacity
     if cap:
-        rows = [["all rows", w.pct(cap["full_better_rate"]), w.pct(cap["medium_better_rate"]),
-                 w.pct(cap["tie_rate"])]]
-        rows += [[row["checkpoint"], w.pct(row["full_better_rate"]), w.pct(row["medium_better_rate"]),
-                  w.pct(max(0.0, 1.0 - float(row["full_better_rate"]) - float(row["medium_better_rate"])))]
-                 for row in cap["per_checkpoint"]]
+        rows: list[list[Any]] = [["all rows", w.pct(cap.full_better_rate), w.pct(cap.medium_better_rate),
+                 w.pct(cap.tie_rate)]]
+        rows += [[row.checkpoint, w.pct(row.full_better_rate), w.pct(row.medium_better_rate),
+                  w.pct(max(0.0, 1.0 - float(row.full_better_rate) - float(row.medium_better_rate)))]
+                 for row in cap.per_checkpoint]
         lines += _table(["Checkpoint pair", "Full better", "Medium better", "Tie"], rows, "lrrr")
         lines += ["Shares of (checkpoint pair, state, task) rows on which each fixed capacity has the lower decision regret. "
                   "Realized reversals show state-level heterogeneity in this finite audit; they do not by themselves "
                   "establish value available to the routing interface.", ""]
-        state = cap.get("state_level")
+        state = cap.state_level
         if state:
             lines += [f"Per unique physical state, after averaging the tasks and the checkpoint pairs within the state, "
-                      f"on decision cost at the primary price ({_thousands(int(state['states']))} states): Full is "
-                      f"cheaper on {w.pct(state['full_better_rate'])} of states and Medium on "
-                      f"{w.pct(state['medium_better_rate'])} (ties {w.pct(state['tie_rate'])}).", ""]
+                      f"on decision cost at the primary price ({_thousands(int(state.states))} states): Full is "
+                      f"cheaper on {w.pct(state.full_better_rate)} of states and Medium on "
+                      f"{w.pct(state.medium_better_rate)} (ties {w.pct(state.tie_rate)}).", ""]
     else:
         lines += ["No capacity comparison is recorded.", ""]
     return lines
 
 
-def _latency_ledger(r: Mapping[str, Any]) -> list[str]:
-    design, lam = r["design"], float(r["primary_price"])
+def _latency_ledger(r: Results) -> list[str]:
+    design, lam = r.design, float(r.primary_price)
     lam_text = w.price(lam)
     lines = ["## Latency ledger and κ", "",
              "c_M and c_F are the standalone Medium and Full latencies, s_G the always-paid sequential latency "
              "(Medium plus interface and router), d_F the additional latency of an escalation to Full, and "
              "κ = s_G + d_F − c_F the signed sequential-to-standalone Full latency gap (ms per decision unit).", ""]
-    ledger = {str(k): v for k, v in r["latency"].items()}
+    ledger = r.latency
     if ledger:
-        order = [str(s) for s in design["checkpoints"] if str(s) in ledger]
+        order = [str(s) for s in design.checkpoints if str(s) in ledger]
         order += sorted(set(ledger) - set(order), key=lambda s: int(s))
         rows = []
         for seed in order:
             e = ledger[seed]
-            kappa_again = float(e["sequential"]) + float(e["escalation"]) - float(e["full"])
-            rows.append([seed, w.ms(e["medium"]), w.ms(e["full"]), w.ms(e["sequential"]), w.ms(e["escalation"]),
-                         w.ms(e["kappa"]), w.ms(kappa_again), w.num(lam * float(e["kappa"]))])
-        means = {k: math.fsum(float(ledger[s][k]) for s in order) / len(order) for k in LATENCY_FIELDS}
+            kappa_again = float(e.sequential) + float(e.escalation) - float(e.full)
+            rows.append([seed, w.ms(e.medium), w.ms(e.full), w.ms(e.sequential), w.ms(e.escalation),
+                         w.ms(e.kappa), w.ms(kappa_again), w.num(lam * float(e.kappa))])
+        means = {k: math.fsum(float(getattr(ledger[s], k)) for s in order) / len(order) for k in LATENCY_FIELDS}
         rows.append(["mean", w.ms(means["medium"]), w.ms(means["full"]), w.ms(means["sequential"]),
                      w.ms(means["escalation"]), w.ms(means["kappa"]),
                      w.ms(means["sequential"] + means["escalation"] - means["full"]), w.num(lam * means["kappa"])])
@@ -389,34 +387,34 @@ def _latency_ledger(r: Mapping[str, Any]) -> list[str]:
                          "s_G + d_F − c_F", f"λκ at λ = {lam_text}"], rows, "rrrrrrrr")
     else:
         lines += ["No latency ledger is recorded.", ""]
-    check = r.get("latency_check")
+    check = r.latency_check
     if check:
-        flagged = [f"{f['component']} ({', '.join(f'{v:.3f}' for v in f['medians_ms'].values())} ms, "
-                   f"max/min {f['ratio']:.2f})" for f in check["flags"]]
-        lines += [f"Same-architecture components differing by more than {100 * check['threshold']:.0f}% across "
+        flagged = [f"{f.component} ({', '.join(f'{v:.3f}' for v in f.medians_ms.values())} ms, "
+                   f"max/min {f.ratio:.2f})" for f in check.flags]
+        lines += [f"Same-architecture components differing by more than {100 * check.threshold:.0f}% across "
                   f"checkpoint pairs: {'; '.join(flagged) if flagged else 'none'}."]
-        spread = check.get("round_spread") or {}
+        spread = check.round_spread or {}
         if spread:
             worst = max(spread, key=lambda k: spread[k])
             lines += [f"Round spread ((max − min) / median of the round medians): largest {worst} "
                       f"{100 * spread[worst]:.1f}%, median {100 * float(np.median(list(spread.values()))):.1f}% over "
                       f"{len(spread)} components."]
-        how = check.get("measurement")
+        how = check.measurement
         if how:
-            lines += [f"Measured with {how.get('torch_threads')} torch thread, {how.get('blas_threads')} BLAS thread, "
-                      f"CPU affinity {how.get('cpu_affinity')}, rounds {how.get('rounds')}."]
+            affinity = None if how.cpu_affinity is None else list(how.cpu_affinity)
+            lines += [f"Measured with {how.torch_threads} torch thread, {how.blas_threads} BLAS thread, "
+                      f"CPU affinity {affinity}, rounds {how.rounds}."]
         lines += [""]
     return lines
 
 
-def _clairvoyant(r: Mapping[str, Any]) -> list[str]:
-    cand = w.policy(r, r["candidate"])
-    assert cand is not None
+def _clairvoyant(r: Results) -> list[str]:
+    cand = r.candidate_policy
     lines = ["## Clairvoyant gap", ""]
-    cv = r["clairvoyant"]
+    cv = r.clairvoyant
     if cv:
         lines += _table(["Candidate decision cost", "Realized-loss clairvoyant lower bound", "Gap (candidate − bound)"],
-                        [[w.num(cand["cost"]), w.num(cv["cost"]), w.signed(cv["gap"])]], "rrr")
+                        [[w.num(cand.cost), w.num(cv.cost), w.signed(cv.gap)]], "rrr")
         lines += ["The clairvoyant lower bound selects per row from realized audit outcomes with zero router overhead; "
                   "those outcomes are unavailable at routing time, and the bound is not the Bayes interface oracle.",
                   ""]
@@ -425,18 +423,18 @@ def _clairvoyant(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _serialization_audit(r: Mapping[str, Any]) -> list[str]:
+def _serialization_audit(r: Results) -> list[str]:
     lines = ["## Threshold serialization audit", "",
              "Scientific replay reads each serialized threshold string as float32 and escalates only when "
              "score > threshold. Equalities count rows whose score equals the threshold; float64 flips count "
              "decisions a float64 read of the threshold would change.", ""]
-    audit = r["serialization_audit"]
+    audit = r.serialization_audit
     if audit:
-        rows = [[a["policy"], a["checkpoint"], w.price(a["price"]), _code(a["threshold"]), _thousands(int(a["rows"])),
-                 _thousands(int(a["equalities"])), _thousands(int(a["float64_flips"]))] for a in audit]
-        rows.append(["total", "", "", "", _thousands(sum(int(a["rows"]) for a in audit)),
-                     _thousands(sum(int(a["equalities"]) for a in audit)),
-                     _thousands(sum(int(a["float64_flips"]) for a in audit))])
+        rows = [[a.policy, a.checkpoint, w.price(a.price), _code(a.threshold), _thousands(int(a.rows)),
+                 _thousands(int(a.equalities)), _thousands(int(a.float64_flips))] for a in audit]
+        rows.append(["total", "", "", "", _thousands(sum(int(a.rows) for a in audit)),
+                     _thousands(sum(int(a.equalities) for a in audit)),
+                     _thousands(sum(int(a.float64_flips) for a in audit))])
         lines += _table(["Policy", "Checkpoint", "λ (per ms)", "Threshold", "Rows", "Equalities", "Float64 flips"],
                         rows, "lrrlrrr")
     else:
@@ -444,21 +442,21 @@ def _serialization_audit(r: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-def _models(r: Mapping[str, Any]) -> list[str]:
+def _models(r: Results) -> list[str]:
     lines = ["## Frozen models", ""]
-    if r["models"]:
-        rows = [[mo["capacity"].capitalize(), mo["architecture"], _thousands(int(mo["parameters"])),
-                 _thousands(int(mo["macs_per_candidate"])), ", ".join(str(s) for s in mo["checkpoints"]) or "–"]
-                for mo in r["models"]]
+    if r.models:
+        rows = [[mo.capacity.capitalize(), mo.architecture, _thousands(int(mo.parameters)),
+                 _thousands(int(mo.macs_per_candidate)), ", ".join(str(s) for s in mo.checkpoints) or "–"]
+                for mo in r.models]
         lines += _table(["Capacity", "Architecture", "Parameters", "MACs per candidate", "Checkpoints"], rows, "llrrl")
     else:
         lines += ["No model table is recorded.", ""]
-    trained = [(mo["capacity"], t) for mo in r["models"] for t in mo.get("training", [])]
+    trained = [(mo.capacity, t) for mo in r.models for t in mo.training]
     if trained:
         lines += ["Training (validation-selected epoch, epochs run within the budget):", ""]
         lines += _table(["Capacity", "Checkpoint", "Selected epoch", "Epochs run", "Budget", "Validation MSE"],
-                        [[c.capitalize(), t["checkpoint"], t["selected_epoch"], t["epochs_run"], t["epochs"],
-                          f"{t['validation_mse']:.4g}"] for c, t in trained], "lrrrrr")
+                        [[c.capitalize(), t.checkpoint, t.selected_epoch, t.epochs_run, t.epochs,
+                          f"{t.validation_mse:.4g}"] for c, t in trained], "lrrrrr")
     return lines
 
 
@@ -466,10 +464,9 @@ SECTIONS = (_header, _design, _operating_points, _comparisons_and_gates, _crosse
             _matched_count, _capacity, _model_quality, _latency_ledger, _clairvoyant, _serialization_audit, _models)
 
 
-def render_markdown(results: Mapping[str, Any], figures: Sequence[tuple[str, str, str]] = ()) -> str:
+def render_markdown(results: Results, figures: Sequence[tuple[str, str, str]] = ()) -> str:
     """The report text. ``figures`` lists ``(stem, title, caption)`` for files written as
-    ``figures/<stem>.png`` and ``.svg`` beside the report. ``results`` must pass
-    :func:`wmaudit.results.check_results`."""
+    ``figures/<stem>.png`` and ``.svg`` beside the report."""
     r = results
     lines: list[str] = []
     for section in SECTIONS:

@@ -1,7 +1,7 @@
 """Conclusions worded from the recorded numbers, within the protocol's claim guardrails.
 
-Every sentence here is derived from a ``wmaudit-results/1`` mapping (already checked by
-:func:`wmaudit.results.check_results`): which policies the candidate is slower than,
+Every sentence here is derived from :class:`wmaudit.results.Results` (``wmaudit-results/1``,
+read and checked by :func:`wmaudit.results.check_results`): which policies the candidate is slower than,
 which capacity wins where, whether a gap remains to the clairvoyant bound, which gates passed.
 The protocol's "Claim guardrails" table lists wording that the evidence does not support;
 :data:`FORBIDDEN_PHRASES` holds it (and a few neighbours), and :func:`find_forbidden` is what
@@ -27,12 +27,12 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 from wmaudit.gates import KINDS as GATE_CRITERIA
-from wmaudit.gates import NEEDS, recorded_statistics
+from wmaudit.gates import NEEDS
 from wmaudit.gates import verdict as gate_verdict
+from wmaudit.results import Comparison, Gate, Policy, Results
 
 FORBIDDEN_PHRASES: tuple[str, ...] = (
     # "The router saves compute."
@@ -148,113 +148,101 @@ def join(items: Sequence[str]) -> str:
 # -- lookups --------------------------------------------------------------------------------------
 
 
-def policy(results: Mapping[str, Any], name: str) -> Mapping[str, Any] | None:
-    for p in results["policies"]:
-        if p["name"] == name:
-            return p
-    return None
-
-
-def label(results: Mapping[str, Any], name: str) -> str:
+def label(results: Results, name: str) -> str:
     """A policy's label, or its name where the results list no such policy."""
-    p = policy(results, name)
-    return str(p["label"]) if p is not None and p.get("label") else name
+    p = results.policy(name)
+    return p.label if p is not None and p.label else name
 
 
-def comparison(results: Mapping[str, Any], name: str) -> Mapping[str, Any] | None:
-    for c in results["comparisons"]:
-        if c["name"] == name:
-            return c
-    return None
+def comparison_label(results: Results, c: Comparison) -> str:
+    return f"{label(results, c.candidate)} − {label(results, c.reference)}"
 
 
-def comparison_label(results: Mapping[str, Any], c: Mapping[str, Any]) -> str:
-    return f"{label(results, c['candidate'])} − {label(results, c['reference'])}"
-
-
-def _comparison_text(results: Mapping[str, Any], name: str) -> str:
-    c = comparison(results, name)
+def _comparison_text(results: Results, name: str) -> str:
+    c = results.comparison(name)
     return comparison_label(results, c) if c is not None else name
 
 
-def primary_comparisons(results: Mapping[str, Any]) -> list[Mapping[str, Any]]:
-    return [c for c in results["comparisons"] if c["primary"]]
+def primary_comparisons(results: Results) -> list[Comparison]:
+    return [c for c in results.comparisons if c.primary]
 
 
-def secondary_comparisons(results: Mapping[str, Any]) -> list[Mapping[str, Any]]:
-    return [c for c in results["comparisons"] if not c["primary"]]
+def secondary_comparisons(results: Results) -> list[Comparison]:
+    return [c for c in results.comparisons if not c.primary]
 
 
-def gate_is_primary(results: Mapping[str, Any], gate: Mapping[str, Any]) -> bool:
+def gate_is_primary(results: Results, gate: Gate) -> bool:
     """A gate is primary when any comparison it tests is a primary comparison."""
-    for name in gate["comparisons"]:
-        c = comparison(results, name)
-        if c is not None and c["primary"]:
+    for name in gate.comparisons:
+        c = results.comparison(name)
+        if c is not None and c.primary:
             return True
     return False
 
 
-def recompute_gate(results: Mapping[str, Any], gate: Mapping[str, Any]) -> str | None:
+def recompute_gate(results: Results, gate: Gate) -> str | None:
     """The verdict the recorded statistics imply (:func:`wmaudit.gates.verdict`, as inference and
     the release verifier decide it), or ``None`` when they do not determine one (a listed
     comparison is missing, or it has no rows of the kind the gate reads)."""
-    needs = {"checkpoint": "per_checkpoint", "bank": "per_bank", "profile": "per_profile"}.get(NEEDS.get(gate["kind"], ""))
+    needs = {"checkpoint": "per_checkpoint", "bank": "per_bank", "profile": "per_profile"}.get(NEEDS.get(gate.kind, ""))
     statistics = []
-    for name in gate["comparisons"]:
-        c = comparison(results, name)
+    for name in gate.comparisons:
+        c = results.comparison(name)
         if c is None:
             return None
-        if needs is not None and (not c.get(needs) or any(row.get("low") is None for row in c[needs])):
-            return None
-        statistics.append(recorded_statistics(c))
-    return gate_verdict(gate["kind"], float(gate["bound"]), statistics)
+        if needs is not None:
+            rows = getattr(c, needs)
+            if not rows or any(row.low is None for row in rows):
+                return None
+        statistics.append(c.gate_statistics())
+    return gate_verdict(gate.kind, float(gate.bound), statistics)
 
 
-def failed_gates(results: Mapping[str, Any]) -> list[Mapping[str, Any]]:
-    return [g for g in results["gates"] if g["verdict"] != "pass"]
+def failed_gates(results: Results) -> list[Gate]:
+    return [g for g in results.gates if g.verdict != "pass"]
 
 
-def _other_prices(results: Mapping[str, Any]) -> list[float]:
-    primary = float(results["primary_price"])
-    return [float(p) for p in results["price_grid"] if float(p) != primary]
+def _other_prices(results: Results) -> list[float]:
+    primary = float(results.primary_price)
+    return [float(p) for p in results.price_grid if float(p) != primary]
 
 
 # -- sentences ------------------------------------------------------------------------------------
 
 
-def gate_sentences(results: Mapping[str, Any]) -> list[str]:
+def gate_sentences(results: Results) -> list[str]:
     """One sentence per declared gate with its recorded verdict, then the summary; a failed
     gate is stated as failed and never offset by anything else in the report."""
-    gates = list(results["gates"])
+    gates = list(results.gates)
     if not gates:
         return ["No gates are declared in these results; every comparison below is descriptive."]
     out: list[str] = []
     for g in gates:
-        names = join([_comparison_text(results, str(n)) for n in g["comparisons"]])
+        names = join([_comparison_text(results, str(n)) for n in g.comparisons])
         role = "Primary gate" if gate_is_primary(results, g) else "Gate"
-        if not g.get("required", True):
+        if not g.required:
             role = "Separately reported criterion"
-        detail = str(g.get("detail") or "").strip().rstrip(".")
-        sentence = (f"{role} {g['name']} ({GATE_CRITERIA[g['kind']]} {bound(g['bound'])} for {names}): "
-                    f"recorded verdict {g['verdict']}")
+        detail = str(g.detail or "").strip().rstrip(".")
+        sentence = (f"{role} {g.name} ({GATE_CRITERIA[g.kind]} {bound(g.bound)} for {names}): "
+                    f"recorded verdict {g.verdict}")
         out.append(sentence + (f" ({detail})." if detail else "."))
         again = recompute_gate(results, g)
-        if again is not None and again != g["verdict"]:
-            out.append(f"Recomputing gate {g['name']} from the recorded statistics gives {again}, which differs "
-                       f"from the recorded verdict {g['verdict']}; the recorded verdict is reported unchanged and "
+        if again is not None and again != g.verdict:
+            out.append(f"Recomputing gate {g.name} from the recorded statistics gives {again}, which differs "
+                       f"from the recorded verdict {g.verdict}; the recorded verdict is reported unchanged and "
                        f"the discrepancy should be investigated.")
-    decision = results.get("decision")
+    decision = results.decision
     if decision:
-        out.append(f"The protocol's decision rule jointly requires {join([str(n) for n in decision['requires']])}: "
-                   f"recorded verdict {decision['verdict']}.")
+        out.append(f"The protocol's decision rule jointly requires {join([str(n) for n in decision.requires])}: "
+                   f"recorded verdict {decision.verdict}.")
     failed = failed_gates(results)
     if not failed:
         out.append(f"All {len(gates)} declared gates pass as recorded." if len(gates) > 1
                    else "The single declared gate passes as recorded.")
     else:
-        primary_failed = [g for g in failed if gate_is_primary(results, g) and g.get("required", True)]
+        primary_failed = [g for g in failed if gate_is_primary(results, g) and g.required]
         out.append(f"{len(failed)} of {len(gates)} declared gates fail as recorded: "
-                   f"{join([str(g['name']) for g in failed])}.")
+                   f"{join([str(g.name) for g in failed])}.")
         if primary_failed:
             out.append("The primary gate result is a fail; secondary comparisons, per-checkpoint, per-bank and "
                        "per-profile rows, crossed sensitivity quantiles and compute-price sensitivity points are "
@@ -262,78 +250,77 @@ def gate_sentences(results: Mapping[str, Any]) -> list[str]:
     return out
 
 
-def comparison_sentences(results: Mapping[str, Any]) -> list[str]:
+def comparison_sentences(results: Results) -> list[str]:
     """The primary comparisons with their intervals, bounds and checkpoint signs, then the
     secondary comparisons marked descriptive."""
     out: list[str] = []
     for c in primary_comparisons(results):
-        direction = ("the candidate has the lower priced decision cost" if c["point"] < 0
+        direction = ("the candidate has the lower priced decision cost" if c.point < 0
                      else "the candidate does not have the lower priced decision cost")
         out.append(
-            f"{comparison_label(results, c)} ({c['name']}, primary): point estimate {signed(c['point'])} "
-            f"({direction}), 95% interval {interval(c['low'], c['high'])} ({c['scheme']} percentile bootstrap, "
-            f"{c['reps']} replicates, seed {c['seed']}), one-sided upper bound {signed(c['upper'])} at quantile "
-            f"{c['upper_quantile']:g} (family of {c['family_size']})."
+            f"{comparison_label(results, c)} ({c.name}, primary): point estimate {signed(c.point)} "
+            f"({direction}), 95% interval {interval(c.low, c.high)} ({c.scheme} percentile bootstrap, "
+            f"{c.reps} replicates, seed {c.seed}), one-sided upper bound {signed(c.upper)} at quantile "
+            f"{c.upper_quantile:g} (family of {c.family_size})."
         )
-        rows = c["per_checkpoint"]
+        rows = c.per_checkpoint
         if rows:
-            negative = [r for r in rows if r["point"] < 0]
-            listed = ", ".join(f"{r['checkpoint']}: {signed(r['point'])}" for r in rows)
+            negative = [r for r in rows if r.point < 0]
+            listed = ", ".join(f"{r.checkpoint}: {signed(r.point)}" for r in rows)
             lead = (f"All {len(rows)} fixed checkpoint-pair points are negative" if len(negative) == len(rows)
                     else f"{len(negative)} of {len(rows)} fixed checkpoint-pair points are negative")
             out.append(f"{lead} ({listed}); these are fixed-design diagnostics, not an interval over "
                        f"training randomness.")
-        crossed = c.get("crossed")
+        crossed = c.crossed
         if crossed:
             out.append(f"Its crossed sensitivity gives 2.5%–97.5% empirical sensitivity quantiles "
-                       f"{interval(crossed['low'], crossed['high'])} (upper quantile {signed(crossed['upper'])}) for "
+                       f"{interval(crossed.low, crossed.high)} (upper quantile {signed(crossed.upper)}) for "
                        f"the observed checkpoint distribution; they are not coverage statements for a broader "
                        f"checkpoint-generating population.")
     secondary = secondary_comparisons(results)
     if secondary:
         qualifier = ("descriptive; they do not change the recorded gate verdicts" if failed_gates(results)
                      else "descriptive")
-        listed = "; ".join(f"{comparison_label(results, c)} ({c['name']}) {signed(c['point'])} "
-                           f"{interval(c['low'], c['high'])}" for c in secondary)
+        listed = "; ".join(f"{comparison_label(results, c)} ({c.name}) {signed(c.point)} "
+                           f"{interval(c.low, c.high)}" for c in secondary)
         out.append(f"Secondary comparisons ({qualifier}): {listed}.")
     return out
 
 
-def _fixed_policies(results: Mapping[str, Any]) -> list[Mapping[str, Any]]:
-    return [p for p in results["policies"] if p["kind"] == "fixed" and p["name"] != results["candidate"]]
+def _fixed_policies(results: Results) -> list[Policy]:
+    return [p for p in results.policies if p.kind == "fixed" and p.name != results.candidate]
 
 
-def _group(results: Mapping[str, Any], members: Sequence[Mapping[str, Any]], fixed_count: int) -> str:
+def _group(results: Results, members: Sequence[Policy], fixed_count: int) -> str:
     if len(members) == fixed_count == 2:
         return "both fixed policies"
     if len(members) == fixed_count > 2:
         return f"all {fixed_count} fixed policies"
-    return join([str(p["label"]) for p in members])
+    return join([str(p.label) for p in members])
 
 
-def latency_sentences(results: Mapping[str, Any]) -> list[str]:
+def latency_sentences(results: Results) -> list[str]:
     """Priced objective against raw latency, policy by policy: the candidate "lowers the priced
     decision objective but is slower than" exactly the fixed policies for which both hold."""
-    cand = policy(results, results["candidate"])
-    assert cand is not None  # check_results guarantees it
-    c_label = str(cand["label"])
-    lam = price(results["primary_price"])
+    cand = results.candidate_policy
+    c_label = str(cand.label)
+    lam = price(results.primary_price)
     fixed = _fixed_policies(results)
     if not fixed:
         return [f"No fixed policy is recorded, so {c_label}'s latency is not compared with a fixed policy."]
-    x, cost = float(cand["latency_ms"]), float(cand["cost"])
-    cheaper = [p for p in fixed if cost < float(p["cost"])]
-    slower = [p for p in fixed if x > float(p["latency_ms"])]
+    x, cost = float(cand.latency_ms), float(cand.cost)
+    cheaper = [p for p in fixed if cost < float(p.cost)]
+    slower = [p for p in fixed if x > float(p.latency_ms)]
     cheaper_slower = [p for p in fixed if p in cheaper and p in slower]
     cheaper_faster = [p for p in fixed if p in cheaper and p not in slower]
     dearer_slower = [p for p in fixed if p not in cheaper and p in slower]
     dearer_faster = [p for p in fixed if p not in cheaper and p not in slower]
 
-    def costs(ps: Sequence[Mapping[str, Any]]) -> str:
-        return ", ".join(f"{p['label']} {num(p['cost'])}" for p in ps)
+    def costs(ps: Sequence[Policy]) -> str:
+        return ", ".join(f"{p.label} {num(p.cost)}" for p in ps)
 
-    def lats(ps: Sequence[Mapping[str, Any]]) -> str:
-        return ", ".join(f"{p['label']} {ms(p['latency_ms'])} ms" for p in ps)
+    def lats(ps: Sequence[Policy]) -> str:
+        return ", ".join(f"{p.label} {ms(p.latency_ms)} ms" for p in ps)
 
     out: list[str] = []
     if cheaper_slower:
@@ -362,26 +349,26 @@ def latency_sentences(results: Mapping[str, Any]) -> list[str]:
         )
     if dearer_faster:
         out.append(
-            f"{c_label} has lower measured mean latency than {join([str(p['label']) for p in dearer_faster])} "
+            f"{c_label} has lower measured mean latency than {join([str(p.label) for p in dearer_faster])} "
             f"({ms(x)} ms against {lats(dearer_faster)}) but does not lower the priced decision objective "
             f"relative to it at λ = {lam} per ms ({num(cost)} against {costs(dearer_faster)})."
         )
-    others = [p for p in results["policies"]
-              if p["kind"] not in ("fixed", "bound") and p["name"] != results["candidate"]
-              and x > float(p["latency_ms"])]
+    others = [p for p in results.policies
+              if p.kind not in ("fixed", "bound") and p.name != results.candidate
+              and x > float(p.latency_ms)]
     if others:
-        out.append(f"{c_label} is also slower than the {join([str(p['label']) for p in others])} reference "
+        out.append(f"{c_label} is also slower than the {join([str(p.label) for p in others])} reference "
                    f"polic{'y' if len(others) == 1 else 'ies'} ({lats(others)}).")
     return out
 
 
-def kappa_sentences(results: Mapping[str, Any]) -> list[str]:
-    ledger = results["latency"]
+def kappa_sentences(results: Results) -> list[str]:
+    ledger = results.latency
     if not ledger:
         return []
-    kappas = [float(v["kappa"]) for v in ledger.values()]
+    kappas = [float(v.kappa) for v in ledger.values()]
     mean = math.fsum(kappas) / len(kappas)
-    lam = float(results["primary_price"])
+    lam = float(results.primary_price)
     role = ("a duplication penalty that a sequential router must overcome against standalone Full"
             if mean > 0 else "not a duplication penalty in these measurements")
     return [f"The signed sequential-to-standalone Full latency gap κ = s_G + d_F − c_F averages {ms(mean)} ms "
@@ -389,15 +376,15 @@ def kappa_sentences(results: Mapping[str, Any]) -> list[str]:
             f"it is {role}."]
 
 
-def capacity_sentences(results: Mapping[str, Any]) -> list[str]:
+def capacity_sentences(results: Results) -> list[str]:
     """Capacity reversals: "the value of Full is state- and task-dependent" when both win on
     some states; a one-sided ordering is stated as a finite-audit observation only."""
-    cap = results.get("capacity")
+    cap = results.capacity
     if not cap:
         return []
-    fb, mb, tie = float(cap["full_better_rate"]), float(cap["medium_better_rate"]), float(cap["tie_rate"])
-    rows = cap.get("per_checkpoint") or []
-    per = "; ".join(f"{r['checkpoint']}: Full {pct(r['full_better_rate'])}, Medium {pct(r['medium_better_rate'])}"
+    fb, mb, tie = float(cap.full_better_rate), float(cap.medium_better_rate), float(cap.tie_rate)
+    rows = cap.per_checkpoint
+    per = "; ".join(f"{r.checkpoint}: Full {pct(r.full_better_rate)}, Medium {pct(r.medium_better_rate)}"
                     for r in rows)
     per_text = f" Per checkpoint pair: {per}." if per else ""
     out: list[str] = []
@@ -410,7 +397,7 @@ def capacity_sentences(results: Mapping[str, Any]) -> list[str]:
         out.append("Capacity ordering reverses empirically for the evaluated decision families; these realized "
                    "reversals do not by themselves establish value available to the deployed routing interface.")
         return out
-    within = [r for r in rows if float(r["medium_better_rate"]) > 0 and float(r["full_better_rate"]) > 0]
+    within = [r for r in rows if float(r.medium_better_rate) > 0 and float(r.full_better_rate) > 0]
     if fb > 0 and mb == 0:
         out.append(f"In this finite audit Medium never has the lower decision regret (Full lower on "
                    f"{pct(fb)} of rows, ties {pct(tie)}); this is an observation for these tasks, states and "
@@ -423,23 +410,22 @@ def capacity_sentences(results: Mapping[str, Any]) -> list[str]:
         out.append(f"Medium and Full have equal decision regret on every row of this audit "
                    f"(ties {pct(tie)}).{per_text}")
     if within:
-        out.append(f"Within checkpoint pairs {join([str(r['checkpoint']) for r in within])} both capacities win on "
+        out.append(f"Within checkpoint pairs {join([str(r.checkpoint) for r in within])} both capacities win on "
                    f"some states, so the value of Full is state- and task-dependent there.")
     return out
 
 
-def clairvoyant_sentences(results: Mapping[str, Any]) -> list[str]:
-    cv = results.get("clairvoyant")
+def clairvoyant_sentences(results: Results) -> list[str]:
+    cv = results.clairvoyant
     if not cv:
         return []
-    cand = policy(results, results["candidate"])
-    assert cand is not None
-    gap, bound = float(cv["gap"]), float(cv["cost"])
+    cand = results.candidate_policy
+    gap, bound = float(cv.gap), float(cv.cost)
     what = "which uses unavailable audit outcomes and zero router overhead"
     if gap > 0:
-        share = f" ({pct(gap / float(cand['cost']))} of the candidate's cost)" if float(cand["cost"]) > 0 else ""
+        share = f" ({pct(gap / float(cand.cost))} of the candidate's cost)" if float(cand.cost) > 0 else ""
         return [f"A gap of {num(gap)}{share} remains to the realized-loss clairvoyant lower bound ({num(bound)}, "
-                f"against {num(cand['cost'])} for {cand['label']}), {what}; the bound is not the Bayes interface "
+                f"against {num(cand.cost)} for {cand.label}), {what}; the bound is not the Bayes interface "
                 f"oracle, and the gap mixes unavailable realized information, policy estimation error and "
                 f"protocol-overhead differences."]
     return [f"The recorded gap to the realized-loss clairvoyant reference ({num(bound)}), {what}, is "
@@ -448,41 +434,41 @@ def clairvoyant_sentences(results: Mapping[str, Any]) -> list[str]:
             f"ledger rather than read as oracle performance."]
 
 
-def matched_count_sentences(results: Mapping[str, Any]) -> list[str]:
-    m = results.get("matched_count")
+def matched_count_sentences(results: Results) -> list[str]:
+    m = results.matched_count
     if not m:
         return []
-    return [f"Against {m['draws']} matched-count random routing draws (mean cost {num(m['random_mean'])}, "
-            f"candidate {num(m['candidate_cost'])}), the plus-one benchmark tail fraction is {m['p_bench']:.5f}; "
+    return [f"Against {m.draws} matched-count random routing draws (mean cost {num(m.random_mean)}, "
+            f"candidate {num(m.candidate_cost)}), the plus-one benchmark tail fraction is {m.p_bench:.5f}; "
             f"it is descriptive relative to the specified random-policy generator, not a design-based p-value, "
             f"and it is not part of the inferential family."]
 
 
-def price_sentences(results: Mapping[str, Any]) -> list[str]:
+def price_sentences(results: Results) -> list[str]:
     """Sign of every recorded difference at each declared price, with the frozen primary price
     named; no statement is made between or beyond the declared points."""
-    lam = float(results["primary_price"])
+    lam = float(results.primary_price)
     others = _other_prices(results)
     out = [f"Prices: the results use a frozen primary compute price and separately declared sensitivity points "
            f"(primary λ = {price(lam)} per ms; sensitivity λ ∈ {price_set(others)}); nothing is claimed between or "
            f"beyond these points."]
-    points = list(results.get("price_sensitivity") or [])
+    points = list(results.price_sensitivity or [])
     if not points:
         return out
     names: list[str] = []
-    for c in results["comparisons"]:
-        if any(c["name"] in pt["differences"] for pt in points):
-            names.append(c["name"])
+    for c in results.comparisons:
+        if any(c.name in pt.differences for pt in points):
+            names.append(c.name)
     for pt in points:
-        for name in pt["differences"]:
+        for name in pt.differences:
             if name not in names:
                 names.append(name)
     for name in names:
-        rows = [(float(pt["price"]), pt["differences"][name]) for pt in points if name in pt["differences"]]
-        neg = [p for p, d in rows if d["point"] < 0]
-        nonneg = [p for p, d in rows if d["point"] >= 0]
-        c = comparison(results, name)
-        what = f"{comparison_label(results, c)} ({name})" if c is not None else name
+        rows = [(float(pt.price), pt.differences[name]) for pt in points if name in pt.differences]
+        neg = [p for p, d in rows if d.point < 0]
+        nonneg = [p for p, d in rows if d.point >= 0]
+        found = results.comparison(name)
+        what = f"{comparison_label(results, found)} ({name})" if found is not None else name
         if neg and nonneg:
             sign = (f"is negative (favours the candidate) at λ ∈ {price_set(neg)} and zero or positive at "
                     f"λ ∈ {price_set(nonneg)}")
@@ -491,14 +477,14 @@ def price_sentences(results: Mapping[str, Any]) -> list[str]:
         else:
             sign = f"is zero or positive (does not favour the candidate) at every declared point λ ∈ {price_set(nonneg)}"
         out.append(f"{what} {sign}.")
-    flags = {bool(pt["thresholds_reselected"]) for pt in points}
+    flags = {bool(pt.thresholds_reselected) for pt in points}
     if flags == {True}:
         out.append("Thresholds were re-selected on validation data separately at each declared price.")
     elif flags == {False}:
         out.append("Thresholds were held at their primary-price values at every declared price; a favourable "
                    "router-versus-router difference there does not assert dominance over fixed policies.")
     else:
-        fixed_at = [float(pt["price"]) for pt in points if not pt["thresholds_reselected"]]
+        fixed_at = [float(pt.price) for pt in points if not pt.thresholds_reselected]
         out.append(f"Thresholds were re-selected at some declared prices and held at their primary-price values at "
                    f"λ ∈ {price_set(fixed_at)}.")
     if failed_gates(results):
@@ -506,79 +492,79 @@ def price_sentences(results: Mapping[str, Any]) -> list[str]:
     return out
 
 
-def scope_sentence(results: Mapping[str, Any]) -> str:
-    proto, design = results["protocol"], results["design"]
-    seeds = ", ".join(str(s) for s in design["checkpoints"])
-    banks = design.get("banks") or []
-    bank_text = (" in " + join([f"{b['name']} ({b['states']})" for b in banks]) if len(banks) > 1 else "")
-    profiles = design.get("task_profiles") or []
+def scope_sentence(results: Results) -> str:
+    proto, design = results.protocol, results.design
+    seeds = ", ".join(str(s) for s in design.checkpoints)
+    banks = design.banks
+    bank_text = (" in " + join([f"{b.name} ({b.states})" for b in banks]) if len(banks) > 1 else "")
+    profiles = design.task_profiles
     profile_text = f" (profiles: {', '.join(str(p) for p in profiles)})" if profiles else ""
-    return (f"Scope: these results hold for the {proto['environment']} environment on the {proto['backend']} "
-            f"backend, these {design['tasks']} tasks{profile_text}, these {len(design['checkpoints'])} frozen "
-            f"checkpoint pairs (seeds {seeds}) and these {design['states']} audit states{bank_text}, with the "
+    return (f"Scope: these results hold for the {proto.environment} environment on the {proto.backend} "
+            f"backend, these {design.tasks} tasks{profile_text}, these {len(design.checkpoints)} frozen "
+            f"checkpoint pairs (seeds {seeds}) and these {design.states} audit states{bank_text}, with the "
             f"candidate action sets and latency ledger recorded here; they are not evidence about arbitrary world "
             f"models, other environments or backends, other tasks or checkpoints, or closed-loop deployment.")
 
 
-def latency_check_sentences(results: Mapping[str, Any]) -> list[str]:
-    check = results.get("latency_check")
-    if not check or not check["flags"]:
+def latency_check_sentences(results: Results) -> list[str]:
+    check = results.latency_check
+    if not check or not check.flags:
         return []
-    listed = "; ".join(f"{f['component']} {', '.join(ms(v) for v in f['medians_ms'].values())} ms"
-                       for f in check["flags"])
+    listed = "; ".join(f"{f.component} {', '.join(ms(v) for v in f.medians_ms.values())} ms"
+                       for f in check.flags)
     return [f"The latency ledger flags components of one architecture whose medians differ by more than "
-            f"{100 * float(check['threshold']):.0f}% across checkpoint pairs ({listed}); the priced costs carry that "
+            f"{100 * float(check.threshold):.0f}% across checkpoint pairs ({listed}); the priced costs carry that "
             f"measurement difference."]
 
 
-def state_capacity_sentences(results: Mapping[str, Any]) -> list[str]:
-    state = (results.get("capacity") or {}).get("state_level")
+def state_capacity_sentences(results: Results) -> list[str]:
+    state = results.capacity.state_level if results.capacity else None
     if not state:
         return []
     return [f"Per unique physical state (tasks and checkpoint pairs averaged within the state, decision cost at the "
-            f"primary price), Full is cheaper on {pct(state['full_better_rate'])} of the {state['states']:,} states and "
-            f"Medium on {pct(state['medium_better_rate'])}; neither fixed capacity is a statewise oracle in this audit."
-            if state["full_better_rate"] > 0 and state["medium_better_rate"] > 0 else
+            f"primary price), Full is cheaper on {pct(state.full_better_rate)} of the {state.states:,} states and "
+            f"Medium on {pct(state.medium_better_rate)}; neither fixed capacity is a statewise oracle in this audit."
+            if state.full_better_rate > 0 and state.medium_better_rate > 0 else
             f"Per unique physical state (tasks and checkpoint pairs averaged, decision cost at the primary price), Full "
-            f"is cheaper on {pct(state['full_better_rate'])} and Medium on {pct(state['medium_better_rate'])} of the "
-            f"{state['states']:,} states; this is an observation for these states only."]
+            f"is cheaper on {pct(state.full_better_rate)} and Medium on {pct(state.medium_better_rate)} of the "
+            f"{state.states:,} states; this is an observation for these states only."]
 
 
-def break_even_sentences(results: Mapping[str, Any]) -> list[str]:
+def break_even_sentences(results: Results) -> list[str]:
     """λ* of each primary comparison with frozen thresholds; what a crossing means and what it
     does not (it is a property of the frozen policies, not of re-selected thresholds)."""
     out = []
     for c in primary_comparisons(results):
-        b = c.get("break_even")
+        b = c.break_even
         if not b:
             continue
-        what = f"{comparison_label(results, c)} ({c['name']})"
-        if b["price"] is not None:
-            bounds = f" (95% interval of the replicate roots [{b['low']:.4g}, {b['high']:.4g}])" if b["low"] is not None else ""
+        what = f"{comparison_label(results, c)} ({c.name})"
+        if b.price is not None:
+            bounds = f" (95% interval of the replicate roots [{b.low:.4g}, {b.high:.4g}])" if b.low is not None else ""
             out.append(f"With thresholds frozen at their primary-price values, {what} changes sign at the break-even "
-                       f"price λ* = {b['price']:.4g} per ms{bounds}: the candidate's regret advantage "
-                       f"{signed(b['regret_difference'])} is used up by its extra latency {b['latency_difference_ms']:+.4f} ms.")
+                       f"price λ* = {b.price:.4g} per ms{bounds}: the candidate's regret advantage "
+                       f"{signed(b.regret_difference)} is used up by its extra latency {b.latency_difference_ms:+.4f} ms.")
         else:
             out.append(f"With thresholds frozen at their primary-price values, {what} has no break-even price: "
-                       f"{b['status'].removeprefix('no crossing: ')} (regret difference {signed(b['regret_difference'])}, "
-                       f"latency difference {b['latency_difference_ms']:+.4f} ms).")
+                       f"{b.status.removeprefix('no crossing: ')} (regret difference {signed(b.regret_difference)}, "
+                       f"latency difference {b.latency_difference_ms:+.4f} ms).")
     return out
 
 
-def model_quality_sentences(results: Mapping[str, Any]) -> list[str]:
+def model_quality_sentences(results: Results) -> list[str]:
     """How much the frozen models inform decisions: their regret against a uniformly random
     candidate's, per checkpoint pair."""
-    q = results.get("model_quality")
-    if not q or not q["per_checkpoint"] or q["random_candidate_regret"] <= 0:
+    q = results.model_quality
+    if not q or not q.per_checkpoint or q.random_candidate_regret <= 0:
         return []
-    random = float(q["random_candidate_regret"])
-    parts = "; ".join(f"{row['checkpoint']}: Medium {float(row['medium']['regret']) / random:.2f}, "
-                      f"Full {float(row['full']['regret']) / random:.2f}" for row in q["per_checkpoint"])
+    random = float(q.random_candidate_regret)
+    parts = "; ".join(f"{row.checkpoint}: Medium {float(row.medium.regret) / random:.2f}, "
+                      f"Full {float(row.full.regret) / random:.2f}" for row in q.per_checkpoint)
     return [f"Model quality: as fractions of a uniformly random candidate's regret ({num(random)}), the frozen models' "
             f"audit regrets are {parts} (per checkpoint pair); lower means the predictions inform decisions more."]
 
 
-def conclusions(results: Mapping[str, Any]) -> list[str]:
+def conclusions(results: Results) -> list[str]:
     """Every conclusion sentence of the report, in order: gates, primary and secondary
     comparisons, priced objective against latency, κ, break-even prices, capacity reversals,
     model quality, clairvoyant gap, matched-count benchmark, prices, scope."""

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -28,21 +27,14 @@ class MatchedCountResult:
     rng_algorithm: str
     spawn_key: tuple[int, ...] = ()
 
-    @property
-    def rng(self) -> str:
-        """Deprecated name of :attr:`rng_algorithm`."""
-        warnings.warn("MatchedCountResult.rng is deprecated; use rng_algorithm", DeprecationWarning, stacklevel=2)
-        return self.rng_algorithm
-
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record (draw costs left out); ``"rng"`` keeps its name beside ``"rng_algorithm"``."""
+        """JSON-ready record (draw costs left out)."""
         out: dict[str, Any] = {
             "expected_cost": self.expected_cost,
             "tail_fraction": self.tail_fraction,
             "candidate_cost": self.candidate_cost,
             "draws": self.draws,
             "seed": self.seed,
-            "rng": self.rng_algorithm,
             "rng_algorithm": self.rng_algorithm,
         }
         if self.spawn_key:
@@ -109,6 +101,6 @@ def matched_count_benchmark(
     raw = _core.matched_count_benchmark(
         medium, full, count_list, candidate, as_count("draws", draws), spec.seed if spec.pool is None else 0, spec.pool
     )
-    raw["rng_algorithm"] = raw.pop("rng")
+    raw["rng_algorithm"] = raw.pop("rng")  # the core's name for it
     raw["seed"] = spec.seed
     return MatchedCountResult(**raw, spawn_key=spec.spawn_key)

@@ -9,7 +9,6 @@ protocol's fields (``point``, ``low``/``high``, the one-sided ``upper`` bound).
 from __future__ import annotations
 
 import itertools
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -61,8 +60,6 @@ class BootstrapResult:
     ``standard_error`` is their ``np.std(..., ddof=1)`` as SciPy reports it (NaN for one
     replicate, None when they were dropped).
 
-    ``replicates`` is the distribution under its old name when ``keep_replicates=True`` was
-    passed; called without it, it stays None as it always was (read ``bootstrap_distribution``).
     ``seed`` and ``spawn_key`` replay the stream: ``np.random.SeedSequence(seed,
     spawn_key=spawn_key)`` (see :attr:`seed_sequence`); ``rng_algorithm`` names the generator
     (``"numpy-pcg64"``).
@@ -72,7 +69,6 @@ class BootstrapResult:
     low: float
     high: float
     upper: float
-    replicates: NDArray[np.float64] | None
     reps: int
     seed: int
     scheme: str
@@ -90,16 +86,7 @@ class BootstrapResult:
         object.__setattr__(self, "upper_level", 1 - self.alpha / self.family_size)
         object.__setattr__(self, "confidence_interval", ConfidenceInterval(self.low, self.high))
         distribution = self.bootstrap_distribution
-        if distribution is None and self.replicates is not None:
-            object.__setattr__(self, "bootstrap_distribution", self.replicates)
-            distribution = self.replicates
         object.__setattr__(self, "standard_error", None if distribution is None else _standard_error(distribution))
-
-    @property
-    def rng(self) -> str:
-        """Deprecated name of :attr:`rng_algorithm` (it read like a generator argument)."""
-        warnings.warn("BootstrapResult.rng is deprecated; use rng_algorithm", DeprecationWarning, stacklevel=2)
-        return self.rng_algorithm
 
     @property
     def seed_sequence(self) -> np.random.SeedSequence:
@@ -108,8 +95,7 @@ class BootstrapResult:
         return np.random.SeedSequence(self.seed, spawn_key=self.spawn_key)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready record (replicates left out). ``"rng"`` keeps its name beside
-        ``"rng_algorithm"``; ``"spawn_key"`` appears only when there is one."""
+        """JSON-ready record (replicates left out); ``"spawn_key"`` appears only when there is one."""
         out: dict[str, Any] = {
             "scheme": self.scheme,
             "point": self.point,
@@ -118,7 +104,6 @@ class BootstrapResult:
             "upper": self.upper,
             "reps": self.reps,
             "seed": self.seed,
-            "rng": self.rng_algorithm,
             "rng_algorithm": self.rng_algorithm,
             "interval": list(self.interval),
             "alpha": self.alpha,
@@ -145,21 +130,14 @@ def _levels(interval: Any, alpha: Any, family_size: Any) -> tuple[tuple[float, f
     return as_interval(interval), as_level("alpha", alpha), as_count("family_size", family_size)
 
 
-def _keep(keep_replicates: bool | None) -> bool:
-    return keep_replicates is None or bool(keep_replicates)
-
-
-def _result(
-    raw: dict[str, Any], spec: SeedSpec, keep_replicates: bool | None,
-    interval: tuple[float, float], alpha: float, family_size: int,
-) -> BootstrapResult:
+def _result(raw: dict[str, Any], spec: SeedSpec, interval: tuple[float, float], alpha: float,
+            family_size: int) -> BootstrapResult:
     raw = dict(raw)
     distribution = raw.pop("replicates")
-    raw["rng_algorithm"] = raw.pop("rng")
+    raw["rng_algorithm"] = raw.pop("rng")  # the core's name for it
     raw["seed"] = spec.seed
-    legacy = distribution if keep_replicates is not None and keep_replicates else None
-    return BootstrapResult(**raw, replicates=legacy, interval=interval, alpha=alpha, family_size=family_size,
-                           spawn_key=spec.spawn_key, bootstrap_distribution=distribution)
+    return BootstrapResult(**raw, interval=interval, alpha=alpha, family_size=family_size, spawn_key=spec.spawn_key,
+                           bootstrap_distribution=distribution)
 
 
 def _core_seed(spec: SeedSpec) -> int:
@@ -170,15 +148,15 @@ def _core_seed(spec: SeedSpec) -> int:
 
 def _bank_scheme(
     scheme: str, banks: Any, reps: Any, seed: Any, interval: Any, alpha: Any, family_size: Any,
-    keep_replicates: bool | None,
+    keep_replicates: bool,
 ) -> BootstrapResult:
     levels = _levels(interval, alpha, family_size)
     spec = as_seed_spec("seed", seed)
     count = as_count("reps", reps)  # before any array is converted or copied
     raw = _core.bootstrap_banks(
-        scheme, as_bank_list("banks", banks), count, _core_seed(spec), *levels, _keep(keep_replicates), spec.pool,
+        scheme, as_bank_list("banks", banks), count, _core_seed(spec), *levels, bool(keep_replicates), spec.pool,
     )
-    return _result(raw, spec, keep_replicates, *levels)
+    return _result(raw, spec, *levels)
 
 
 def bootstrap_clustered(
@@ -189,7 +167,7 @@ def bootstrap_clustered(
     interval: tuple[float, float] = DEFAULT_INTERVAL,
     alpha: float = 0.05,
     family_size: int = 1,
-    keep_replicates: bool | None = None,
+    keep_replicates: bool = True,
 ) -> BootstrapResult:
     """State-clustered bootstrap of the mean state effect.
 
@@ -202,9 +180,9 @@ def bootstrap_clustered(
     spec = as_seed_spec("seed", seed)
     count = as_count("reps", reps)  # before the effects are converted or copied
     raw = _core.bootstrap_clustered(
-        as_float64("effects", effects), count, _core_seed(spec), *levels, _keep(keep_replicates), spec.pool,
+        as_float64("effects", effects), count, _core_seed(spec), *levels, bool(keep_replicates), spec.pool,
     )
-    return _result(raw, spec, keep_replicates, *levels)
+    return _result(raw, spec, *levels)
 
 
 def bootstrap_stratified(
@@ -215,7 +193,7 @@ def bootstrap_stratified(
     interval: tuple[float, float] = DEFAULT_INTERVAL,
     alpha: float = 0.05,
     family_size: int = 1,
-    keep_replicates: bool | None = None,
+    keep_replicates: bool = True,
 ) -> BootstrapResult:
     """Bank-stratified bootstrap: states resampled within each bank, equal bank weights.
 
@@ -233,7 +211,7 @@ def bootstrap_crossed(
     interval: tuple[float, float] = DEFAULT_INTERVAL,
     alpha: float = 0.05,
     family_size: int = 1,
-    keep_replicates: bool | None = None,
+    keep_replicates: bool = True,
 ) -> BootstrapResult:
     """Crossed seed × state bootstrap (Owen's pigeonhole scheme).
 
@@ -263,7 +241,7 @@ def bootstrap(
     interval: tuple[float, float] = DEFAULT_INTERVAL,
     alpha: float = 0.05,
     family_size: int = 1,
-    keep_replicates: bool | None = None,
+    keep_replicates: bool = True,
 ) -> BootstrapResult:
     """The bootstrap named ``scheme`` (one of :data:`SCHEMES`, or a short name) over ``banks``:
     the one dispatch that inference, releases, ``verify`` and the command line share. The
@@ -384,7 +362,7 @@ def bootstrap_frame(
     interval: tuple[float, float] = DEFAULT_INTERVAL,
     alpha: float = 0.05,
     family_size: int = 1,
-    keep_replicates: bool | None = None,
+    keep_replicates: bool = True,
 ) -> BootstrapResult:
     """The bootstrap named ``scheme`` over a long-format polars (or pandas) DataFrame.
 
