@@ -30,6 +30,7 @@ def frozen_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from wmaudit.pipeline.infer import infer
     from wmaudit.pipeline.publish import write_run_release
     from wmaudit.protocol import load_protocol
+    from wmaudit.results import results_text
 
     run_dir = tmp_path_factory.mktemp("frozen") / "run"
     shutil.copytree(FROZEN, run_dir, ignore=shutil.ignore_patterns("expected"))
@@ -40,7 +41,7 @@ def frozen_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
                     json.loads((run_dir / "develop" / "thresholds.json").read_text()),
                     sha256_file(run_dir / "protocol.toml"), lambda line: None)
     (run_dir / "infer").mkdir()
-    (run_dir / "infer" / "results.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    (run_dir / "infer" / "results.json").write_text(results_text(results))
     write_run_release(protocol, run_dir, run_dir / "release", sha256_file(run_dir / "seal.json"))
     return run_dir
 

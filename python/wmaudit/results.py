@@ -16,7 +16,7 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -609,6 +609,18 @@ def check_results(results: Any) -> Results:
     """``results`` (a mapping as ``json.loads`` gives it) as :class:`Results`; raises
     :class:`ResultsError` naming the first field that does not follow ``wmaudit-results/1``."""
     return Results.from_node(Node(results, "results", error=ResultsError))
+
+
+def results_text(results: Mapping[str, Any]) -> str:
+    """The text of ``results.json`` for what inference computed: written from the records, and
+    refused when the records do not describe every field of it (a field infer writes must be a
+    field of the format)."""
+    record = check_results(results)
+    written = record.to_dict()
+    if written != results:
+        extra = sorted(set(results) ^ set(written)) or sorted(k for k in results if results[k] != written.get(k))
+        raise ResultsError(f"results: {extra[0] if extra else 'a field'} is not described by the {FORMAT} records")
+    return json.dumps(written, indent=2, sort_keys=True) + "\n"
 
 
 def read_results(path: str | os.PathLike[str]) -> Results:

@@ -46,7 +46,7 @@ from wmaudit._files import (
     write_text_atomically,
 )
 from wmaudit.adapters import adapter as make_adapter
-from wmaudit.errors import WmauditError
+from wmaudit.errors import ArgumentError, WmauditError
 from wmaudit.evaluation import bank_data
 from wmaudit.pipeline import STAGES
 from wmaudit.pipeline.executor import executor as make_executor
@@ -383,12 +383,13 @@ class Run:
 
         def build(staging: Path) -> None:
             from wmaudit.pipeline.infer import infer
+            from wmaudit.results import results_text
 
             results = infer(self.protocol, pl.read_parquet(audit_dir / "rows.parquet"),
                             json.loads((audit_dir / "audit.json").read_text()),
                             json.loads((self.dir / "develop" / "develop.json").read_text()), self.thresholds(),
                             sha256_file(self.dir / "protocol.toml"), self.log)
-            write_text_atomically(staging / "results.json", json.dumps(results, indent=2, sort_keys=True) + "\n")
+            write_text_atomically(staging / "results.json", results_text(results))
 
         self.stage("infer", inputs, build)
 
@@ -438,7 +439,7 @@ def run(protocol_path: str | os.PathLike[str], out: str | os.PathLike[str], *, e
     The run holds the directory's lock throughout (:class:`RunDirectoryBusy` if another run
     has it) and first tidies what killed runs left (:func:`wmaudit._files.clear_staging_leftovers`)."""
     if until not in STAGES:
-        raise ValueError(f"until: must be one of {', '.join(STAGES)}")
+        raise ArgumentError(f"until: must be one of {', '.join(STAGES)}")
     out_dir = Path(out)
     load_protocol(Path(protocol_path))  # validate before creating anything
     with run_directory_lock(out_dir):
