@@ -10,25 +10,26 @@ from __future__ import annotations
 import json
 import math
 from typing import Any
+from wmaudit.errors import ArgumentError
 
 
 def _pairs(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, value in pairs:
         if key in out:
-            raise ValueError(f"the key {key[:80]!r} appears twice in one object")
+            raise ArgumentError(f"the key {key[:80]!r} appears twice in one object")
         out[key] = value
     return out
 
 
 def _constant(name: str) -> None:
-    raise ValueError(f"{name} is not a JSON number")
+    raise ArgumentError(f"{name} is not a JSON number")
 
 
 def _float(text: str) -> float:
     value = float(text)
     if not math.isfinite(value):
-        raise ValueError(f"the number {text[:40]} overflows a float64")
+        raise ArgumentError(f"the number {text[:40]} overflows a float64")
     return value
 
 
@@ -38,7 +39,7 @@ def loads_strict(data: bytes | str) -> Any:
         text = data.decode("utf-8") if isinstance(data, bytes) else data
         return json.loads(text, object_pairs_hook=_pairs, parse_constant=_constant, parse_float=_float)
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, ValueError) as err:
-        raise ValueError(" ".join(str(err).split())[:200] or type(err).__name__) from None
+        raise ArgumentError(" ".join(str(err).split())[:200] or type(err).__name__) from None
 
 
 __all__ = ["loads_strict"]

@@ -28,7 +28,7 @@ import polars as pl
 
 from wmaudit._files import sha256_file, write_bytes_atomically, write_text_atomically
 from wmaudit.envs.base import ExactResetEnv
-from wmaudit.errors import WmauditError
+from wmaudit.errors import ArgumentError, WmauditError
 from wmaudit.seeding import state_seed as state_seed  # a bank's state seeds, also wmaudit.seeding's
 
 FORMAT = "wmaudit-bank-shard/1"
@@ -240,7 +240,7 @@ def generate_bank(
     send shard bytes back and the driver writes them). Shard bytes depend on neither.
     """
     if executor not in ("local", "ray"):
-        raise ValueError(f"executor: must be 'local' or 'ray', got {executor!r}")
+        raise ArgumentError(f"executor: must be 'local' or 'ray', got {executor!r}")
     if executor == "local":
         return generate_banks([(factory, config, out_dir, shards)], workers=workers, progress=progress)[0]
     out = Path(out_dir)

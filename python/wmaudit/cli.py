@@ -24,6 +24,7 @@ import numpy as np
 from wmaudit._core import __version__
 from wmaudit._files import write_text_atomically
 from wmaudit._text import printable
+from wmaudit.errors import ArgumentError, WmauditError
 from wmaudit.pipeline import STAGES
 from wmaudit.stats.bootstrap import SHORT_NAMES, bootstrap
 
@@ -34,8 +35,9 @@ EXIT_CODES = """exit status:
   3  an internal error (a bug in wmaudit; run again with --debug and report the traceback)"""
 
 
-class CommandError(Exception):
-    """A command that cannot go on: one line for the user and the exit status."""
+class CommandError(WmauditError):
+    """A command that cannot go on: one line for the user and the exit status (2 unless a
+    check failed: 1)."""
 
     def __init__(self, message: str, status: int = 2):
         super().__init__(message)
@@ -64,7 +66,7 @@ def run_bootstrap(args: argparse.Namespace) -> dict[str, Any]:
     banks = load_banks(args.path)
     try:
         if args.scheme == "clustered" and len(banks) != 1:
-            raise ValueError(f"holds {len(banks)} arrays; the clustered scheme takes one")
+            raise ArgumentError(f"holds {len(banks)} arrays; the clustered scheme takes one")
         result = bootstrap(SHORT_NAMES[args.scheme], banks, reps=args.reps, seed=args.seed, alpha=args.alpha,
                            family_size=args.family_size)
     except (ValueError, TypeError) as err:
@@ -365,30 +367,31 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
 }
 
 
+def exit_status(err: BaseException) -> int:
+    """The exit status of a failure: a command's own (1 when a check failed), 2 for anything
+    wmaudit refuses on purpose and for a file the system would not read or write, 3 for a bug."""
+    if isinstance(err, CommandError):
+        return err.status
+    return 2 if isinstance(err, (WmauditError, OSError)) else 3
+
+
 def main(argv: list[str] | None = None) -> int:
-    from wmaudit.errors import WmauditError
     from wmaudit.pipeline.log import configure
 
     args = build_parser().parse_args(argv)
     configure(args.verbose - args.quiet)
     try:
         return COMMANDS[args.command](args)
-    except CommandError as err:
+    except Exception as err:
         if args.debug:
             raise
-        print(f"wmaudit: error: {_one_line(err)}", file=sys.stderr)
-        return err.status
-    except (WmauditError, ValueError, TypeError, OSError) as err:
-        if args.debug:
-            raise
-        print(f"wmaudit: error: {_one_line(err) or type(err).__name__}", file=sys.stderr)
-        return 2
-    except Exception as err:  # a bug: still one line, with the way to the traceback
-        if args.debug:
-            raise
-        print(f"wmaudit: internal error: {type(err).__name__}: {_one_line(err)} "
-              "(run again with --debug for the traceback)", file=sys.stderr)
-        return 3
+        status = exit_status(err)
+        if status == 3:  # a bug: still one line, with the way to the traceback
+            print(f"wmaudit: internal error: {type(err).__name__}: {_one_line(err)} "
+                  "(run again with --debug for the traceback)", file=sys.stderr)
+        else:
+            print(f"wmaudit: error: {_one_line(err) or type(err).__name__}", file=sys.stderr)
+        return status
 
 
 def _one_line(err: BaseException) -> str:

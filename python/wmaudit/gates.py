@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
+from wmaudit.errors import ArgumentError
 
 #: Gate kind → the criterion it states, as the report words it.
 KINDS: dict[str, str] = {
@@ -71,7 +72,7 @@ def passes(kind: str, bound: float, s: GateStatistics) -> bool:
         "no_profile_interval_above": lambda: all(low <= bound for low in s.profile_lows),
     }.get(kind)
     if rule is None:
-        raise ValueError(f"kind: {kind!r} is not one of {', '.join(GATE_KINDS)}")
+        raise ArgumentError(f"kind: {kind!r} is not one of {', '.join(GATE_KINDS)}")
     return rule()
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit._files import write_text_atomically
+from wmaudit.errors import ArgumentError
 
 FORMAT = "wmaudit-latency-ledger/1"
 
@@ -50,9 +51,9 @@ class Component:
 def _check(queries: int, warmups: int, rounds: int, repeats: int) -> None:
     for label, value in (("queries", queries), ("rounds", rounds), ("repeats", repeats)):
         if value < 1:
-            raise ValueError(f"{label}: must be at least 1, got {value}")
+            raise ArgumentError(f"{label}: must be at least 1, got {value}")
     if warmups < 0:
-        raise ValueError(f"warmups: must be >= 0, got {warmups}")
+        raise ArgumentError(f"warmups: must be >= 0, got {warmups}")
 
 
 def _round(call: Callable[[int], Any], start: int, repeats: int, queries: int, clock: Callable[[], int]) -> NDArray[np.float64]:
@@ -158,13 +159,13 @@ class Ledger:
         try:
             raw = json.loads(path.read_text())
         except (OSError, ValueError) as err:
-            raise ValueError(f"{path}: not a readable latency ledger ({err})") from None
+            raise ArgumentError(f"{path}: not a readable latency ledger ({err})") from None
         if not isinstance(raw, dict) or raw.get("format") != FORMAT:
-            raise ValueError(f"{path}: format: expected {FORMAT!r}")
+            raise ArgumentError(f"{path}: format: expected {FORMAT!r}")
         try:
             components = {
                 name: Component(**{**c, "round_medians_ms": tuple(c["round_medians_ms"])}) for name, c in raw["components"].items()
             }
         except (KeyError, TypeError) as err:
-            raise ValueError(f"{path}: components: malformed entry ({err})") from None
+            raise ArgumentError(f"{path}: components: malformed entry ({err})") from None
         return cls(components, raw.get("machine", {}))

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from wmaudit import _core
 from wmaudit._schema import Node
+from wmaudit.errors import ArgumentError, ArgumentTypeError, NotReady
 from wmaudit.stats._inputs import as_count, as_float64
 
 PCA_FORMAT = "wmaudit-pca/1"
@@ -46,7 +47,7 @@ __all__ = ["PCA", "PCA_FORMAT", "RIDGE_FORMAT", "Ridge"]
 def _matrix(name: str, values: Any) -> NDArray[np.float64]:
     array = as_float64(name, values)
     if array.ndim != 2:
-        raise ValueError(f"{name}: must be 2-D (n_samples, n_features), got shape {array.shape}")
+        raise ArgumentError(f"{name}: must be 2-D (n_samples, n_features), got shape {array.shape}")
     return array
 
 
@@ -63,33 +64,33 @@ def _parse_floats(name: str, values: Any, shape: tuple[int, ...]) -> NDArray[np.
 
     def parse(item: Any, where: str) -> float:
         if not isinstance(item, str):
-            raise ValueError(f"{where}: expected a float.hex() string, got {type(item).__name__}")
+            raise ArgumentError(f"{where}: expected a float.hex() string, got {type(item).__name__}")
         try:
             value = float.fromhex(item)
         except (ValueError, OverflowError):
-            raise ValueError(f"{where}: not a float.hex() string: {item!r}") from None
+            raise ArgumentError(f"{where}: not a float.hex() string: {item!r}") from None
         if not np.isfinite(value):
-            raise ValueError(f"{where}: is not finite ({item!r})")
+            raise ArgumentError(f"{where}: is not finite ({item!r})")
         return value
 
     def rows(item: Any, where: str) -> Sequence[Any]:
         if isinstance(item, (str, bytes)) or not isinstance(item, Sequence):
-            raise ValueError(f"{where}: expected a list, got {type(item).__name__}")
+            raise ArgumentError(f"{where}: expected a list, got {type(item).__name__}")
         return item
 
     if len(shape) == 1:
         items = rows(values, name)
         if len(items) != shape[0]:
-            raise ValueError(f"{name}: has {len(items)} entries, expected {shape[0]}")
+            raise ArgumentError(f"{name}: has {len(items)} entries, expected {shape[0]}")
         return np.array([parse(v, f"{name}[{i}]") for i, v in enumerate(items)], dtype=np.float64)
     outer = rows(values, name)
     if len(outer) != shape[0]:
-        raise ValueError(f"{name}: has {len(outer)} rows, expected {shape[0]}")
+        raise ArgumentError(f"{name}: has {len(outer)} rows, expected {shape[0]}")
     out = np.empty(shape, dtype=np.float64)
     for i, row in enumerate(outer):
         inner = rows(row, f"{name}[{i}]")
         if len(inner) != shape[1]:
-            raise ValueError(f"{name}[{i}]: has {len(inner)} entries, expected {shape[1]}")
+            raise ArgumentError(f"{name}[{i}]: has {len(inner)} entries, expected {shape[1]}")
         out[i] = [parse(v, f"{name}[{i}][{j}]") for j, v in enumerate(inner)]
     return out
 
@@ -140,21 +141,21 @@ class PCA:
     def mean(self) -> NDArray[np.float64]:
         """Column means of the training data, shape (n_features,)."""
         if self._mean is None:
-            raise RuntimeError("PCA: fit or load it first")
+            raise NotReady("PCA: fit or load it first")
         return self._mean
 
     @property
     def components(self) -> NDArray[np.float64]:
         """Orthonormal rows, shape (k, n_features), signs by the module's convention."""
         if self._components is None:
-            raise RuntimeError("PCA: fit or load it first")
+            raise NotReady("PCA: fit or load it first")
         return self._components
 
     @property
     def explained_variance(self) -> NDArray[np.float64]:
         """Variance along each component (ddof = 1), shape (k,), non-increasing."""
         if self._explained_variance is None:
-            raise RuntimeError("PCA: fit or load it first")
+            raise NotReady("PCA: fit or load it first")
         return self._explained_variance
 
     @property
@@ -196,13 +197,13 @@ class Ridge:
 
     def __init__(self, alpha: float = 1.0) -> None:
         if isinstance(alpha, bool):
-            raise TypeError("alpha: must be a number, got bool")
+            raise ArgumentTypeError("alpha: must be a number, got bool")
         try:
             value = float(alpha)
         except (TypeError, ValueError):
-            raise TypeError(f"alpha: must be a number, got {type(alpha).__name__}") from None
+            raise ArgumentTypeError(f"alpha: must be a number, got {type(alpha).__name__}") from None
         if not (np.isfinite(value) and value >= 0.0):
-            raise ValueError(f"alpha: must be a finite number >= 0, got {value}")
+            raise ArgumentError(f"alpha: must be a finite number >= 0, got {value}")
         self.alpha = value
         self._coef: NDArray[np.float64] | None = None
         self._intercept: NDArray[np.float64] | None = None
@@ -213,7 +214,7 @@ class Ridge:
         xs = _matrix("x", x)
         ys = as_float64("y", y)
         if ys.ndim not in (1, 2):
-            raise ValueError(f"y: must be 1-D (n_samples,) or 2-D (n_samples, n_targets), got shape {ys.shape}")
+            raise ArgumentError(f"y: must be 1-D (n_samples,) or 2-D (n_samples, n_targets), got shape {ys.shape}")
         coef, intercept = _core.ridge_fit(xs, ys, self.alpha)
         self._coef, self._intercept, self._y_ndim = coef, intercept, ys.ndim
         return self
@@ -231,14 +232,14 @@ class Ridge:
     def coef(self) -> NDArray[np.float64]:
         """Shape (n_features, n_targets) — the transpose of scikit-learn's ``coef_``."""
         if self._coef is None:
-            raise RuntimeError("Ridge: fit or load it first")
+            raise NotReady("Ridge: fit or load it first")
         return self._coef
 
     @property
     def intercept(self) -> NDArray[np.float64]:
         """Shape (n_targets,)."""
         if self._intercept is None:
-            raise RuntimeError("Ridge: fit or load it first")
+            raise NotReady("Ridge: fit or load it first")
         return self._intercept
 
     @property
@@ -266,15 +267,15 @@ class Ridge:
         node = _record(record, RIDGE_FORMAT)
         alpha = node["alpha"].value
         if not isinstance(alpha, str):
-            raise ValueError(f"alpha: expected a float.hex() string, got {type(alpha).__name__}")
+            raise ArgumentError(f"alpha: expected a float.hex() string, got {type(alpha).__name__}")
         try:
             alpha_value = float.fromhex(alpha)
         except (ValueError, OverflowError):
-            raise ValueError(f"alpha: not a float.hex() string: {alpha!r}") from None
+            raise ArgumentError(f"alpha: not a float.hex() string: {alpha!r}") from None
         d, m = node["n_features"].integer(1), node["n_targets"].integer(1)
         y_ndim = node["y_ndim"].value
         if isinstance(y_ndim, bool) or y_ndim not in (1, 2) or (y_ndim == 1 and m != 1):
-            raise ValueError(f"y_ndim: must be 1 (with one target) or 2, got {y_ndim!r}")
+            raise ArgumentError(f"y_ndim: must be 1 (with one target) or 2, got {y_ndim!r}")
         ridge = cls(alpha_value)
         ridge._coef = _parse_floats("coef", node["coef"].value, (d, m))
         ridge._intercept = _parse_floats("intercept", node["intercept"].value, (m,))

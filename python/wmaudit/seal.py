@@ -21,7 +21,7 @@ from typing import Any
 from wmaudit._core import __version__
 from wmaudit._files import sha256_file, write_text_atomically
 from wmaudit._json import loads_strict
-from wmaudit.errors import WmauditError
+from wmaudit.errors import AlreadyWritten, ArgumentError, ArgumentTypeError, WmauditError
 
 FORMAT = "wmaudit-seal/1"
 OUTPUT_MARKER = "sealed-by.json"
@@ -60,7 +60,7 @@ class Seal:
 def _relative(run_dir: Path, path: Path, what: str) -> str:
     resolved = Path(path).resolve()
     if not resolved.is_relative_to(run_dir.resolve()):
-        raise ValueError(f"{what}: {path} is outside the run directory {run_dir}")
+        raise ArgumentError(f"{what}: {path} is outside the run directory {run_dir}")
     return resolved.relative_to(run_dir.resolve()).as_posix()
 
 
@@ -92,11 +92,11 @@ def write_seal(
     }
     for t in thresholds:
         if not isinstance(t.threshold, str):
-            raise TypeError(f"thresholds: {t.policy} checkpoint {t.checkpoint} must be a serialized string")
+            raise ArgumentTypeError(f"thresholds: {t.policy} checkpoint {t.checkpoint} must be a serialized string")
     text = json.dumps(record, indent=2, sort_keys=True) + "\n"
     target = run_dir / "seal.json"
     if target.exists():
-        raise FileExistsError(f"{target}: already sealed; a seal is written once")
+        raise AlreadyWritten(f"{target}: already sealed; a seal is written once")
     write_text_atomically(target, text)
     return Seal(target, hashlib.sha256(text.encode()).hexdigest(), record)
 

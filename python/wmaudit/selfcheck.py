@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from wmaudit._core import RNG_IDENTITY, __version__
+from wmaudit.errors import ArgumentError
 from wmaudit.release.verify import verify
 from wmaudit.release.write import ComparisonSpec, GateSpec, PricedPolicy, write_release
 from wmaudit.stats import (
@@ -44,7 +45,7 @@ def synthetic_audit(seed: int, states: int) -> dict[str, Any]:
 
 def run_selfcheck(args: argparse.Namespace) -> dict[str, Any]:
     if args.release is not None and args.release.exists():
-        raise ValueError(f"{args.release}: already exists; a release is written once")
+        raise ArgumentError(f"{args.release}: already exists; a release is written once")
     data = synthetic_audit(args.seed, args.states)
     checks: dict[str, bool] = {}
     report: dict[str, Any] = {"synthetic": True, "seed": args.seed, "states": args.states, "rng": RNG_IDENTITY}

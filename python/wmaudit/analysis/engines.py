@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from wmaudit.errors import ArgumentError, ArgumentTypeError
 
 F64 = NDArray[np.float64]
 
@@ -111,19 +112,19 @@ class ReferenceEngine:
 
         if scheme == "state-clustered":
             if len(banks) != 1:
-                raise ValueError(f"scheme: state-clustered takes one bank, got {len(banks)}")
+                raise ArgumentError(f"scheme: state-clustered takes one bank, got {len(banks)}")
             return float(ref.state_effects(banks[0]).mean())
         if scheme == "bank-stratified":
             return ref.stratified_point(banks)
         if scheme == "crossed-seed-state":
             return ref.crossed_point(banks)
-        raise ValueError(f"scheme: unknown scheme {scheme!r}")
+        raise ArgumentError(f"scheme: unknown scheme {scheme!r}")
 
     def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]:
         from wmaudit.stats import reference as ref
 
         if scores.dtype != np.float32:
-            raise TypeError(f"scores: must be float32, got {scores.dtype}")
+            raise ArgumentTypeError(f"scores: must be float32, got {scores.dtype}")
         return ref.replay_thresholds(scores, threshold)
 
     def digest(self, mask: NDArray[np.bool_]) -> str:
@@ -158,5 +159,5 @@ ENGINES: dict[str, Engine] = {"core": CORE, "reference": ReferenceEngine()}
 
 def engine(name: str) -> Engine:
     if name not in ENGINES:
-        raise ValueError(f"engine: {name!r} is not one of {', '.join(ENGINES)}")
+        raise ArgumentError(f"engine: {name!r} is not one of {', '.join(ENGINES)}")
     return ENGINES[name]

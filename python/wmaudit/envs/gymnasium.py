@@ -34,7 +34,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from wmaudit.envs.base import ExactResetEnv
-from wmaudit.errors import WmauditError
+from wmaudit.errors import ArgumentError, ArgumentTypeError, NotReady, WmauditError
 from wmaudit.seeding import state_seed
 
 F64 = NDArray[np.float64]
@@ -112,7 +112,7 @@ def uniform_candidates(action_space: spaces.Space[Any]) -> CandidatesFn:
         low = np.broadcast_to(action_space.low, action_space.shape).astype(np.float64).ravel()
         high = np.broadcast_to(action_space.high, action_space.shape).astype(np.float64).ravel()
         if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
-            raise TypeError("candidates: the action space is an unbounded Box; pass candidates=(state, seed, count, horizon) -> actions")
+            raise ArgumentTypeError("candidates: the action space is an unbounded Box; pass candidates=(state, seed, count, horizon) -> actions")
 
         def box(state: F64, seed: int, count: int, horizon: int) -> F64:
             return np.random.default_rng([seed, 0x67796D]).uniform(low, high, size=(count, horizon, low.size))
@@ -126,7 +126,7 @@ def uniform_candidates(action_space: spaces.Space[Any]) -> CandidatesFn:
             return draws.astype(np.float64)
 
         return discrete
-    raise TypeError(f"candidates: no default for a {type(action_space).__name__} action space; pass candidates=...")
+    raise ArgumentTypeError(f"candidates: no default for a {type(action_space).__name__} action space; pass candidates=...")
 
 
 class GymnasiumExactEnv:
@@ -150,11 +150,11 @@ class GymnasiumExactEnv:
         version: str | None = None,
     ) -> None:
         if not isinstance(env, gym.Env):
-            raise TypeError(f"env: must be a gymnasium.Env (or an id for gymnasium.make), got {type(env).__name__}")
+            raise ArgumentTypeError(f"env: must be a gymnasium.Env (or an id for gymnasium.make), got {type(env).__name__}")
         if not (isinstance(reset, str) or callable(reset)):
-            raise TypeError("reset: must be the name of a reset option (e.g. 'reset_to_state') or a callback reset(env, state)")
+            raise ArgumentTypeError("reset: must be the name of a reset option (e.g. 'reset_to_state') or a callback reset(env, state)")
         if after_done not in AFTER_DONE:
-            raise ValueError(f"after_done: must be one of {AFTER_DONE}, got {after_done!r}")
+            raise ArgumentError(f"after_done: must be one of {AFTER_DONE}, got {after_done!r}")
         self.env, self._reset_how, self.reset_seed, self.after_done = env, reset, int(reset_seed), after_done
         self._sample_state, self._state_of, self._outcome, self._render = sample_state, state_of, outcome, render
         space = env.action_space
@@ -163,7 +163,7 @@ class GymnasiumExactEnv:
         elif isinstance(space, spaces.Discrete):
             self.action_dim = 1
         else:
-            raise TypeError(f"env: action space {type(space).__name__} is not supported (Box or Discrete)")
+            raise ArgumentTypeError(f"env: action space {type(space).__name__} is not supported (Box or Discrete)")
         self._candidates = candidates if candidates is not None else uniform_candidates(space)
         spec_id = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
         self.name = name or f"gymnasium:{spec_id}"
@@ -176,7 +176,7 @@ class GymnasiumExactEnv:
         if outcome_fields is not None:
             self.outcome_fields: tuple[str, ...] = tuple(str(f) for f in outcome_fields)
             if len(self.outcome_fields) != size:
-                raise ValueError(f"outcome_fields: {len(self.outcome_fields)} names for outcomes of {size} values")
+                raise ArgumentError(f"outcome_fields: {len(self.outcome_fields)} names for outcomes of {size} values")
         elif outcome is None:
             self.outcome_fields = _field_names(env.observation_space, size)
         else:
@@ -189,7 +189,7 @@ class GymnasiumExactEnv:
             return self.env.reset(seed=self.reset_seed, options={self._reset_how: target})
         out = self._reset_how(self.env, target)
         if not (isinstance(out, tuple) and len(out) == 2):
-            raise TypeError("reset: the callback must return (observation, info), as env.reset does")
+            raise ArgumentTypeError("reset: the callback must return (observation, info), as env.reset does")
         return out
 
     def sample_state(self, seed: int) -> F64:
@@ -208,7 +208,7 @@ class GymnasiumExactEnv:
         if isinstance(space, spaces.Discrete):
             value = float(row[0])
             if value != int(value):
-                raise ValueError(f"actions: a Discrete action must be an integer, got {value}")
+                raise ArgumentError(f"actions: a Discrete action must be an integer, got {value}")
             return int(value)
         return np.asarray(row, dtype=np.float64).reshape(space.shape)
 
@@ -232,11 +232,11 @@ class GymnasiumExactEnv:
             self.reset_to(state)
             frame = self.env.render()
             if frame is None:
-                raise ValueError(f"{self.name}: env.render() returned nothing; make the env with render_mode='rgb_array' "
+                raise ArgumentError(f"{self.name}: env.render() returned nothing; make the env with render_mode='rgb_array' "
                                  "or pass render=(env, state, size) -> image")
             image = _resize(np.asarray(frame), size)
         if image.shape != (size, size, 3):
-            raise ValueError(f"render: expected an image of shape {(size, size, 3)}, got {image.shape}")
+            raise ArgumentError(f"render: expected an image of shape {(size, size, 3)}, got {image.shape}")
         return image.astype(np.uint8)
 
     def close(self) -> None:
@@ -256,7 +256,7 @@ def _package_version(env: gym.Env) -> str:
 def _resize(frame: NDArray[Any], size: int) -> NDArray[Any]:
     """Nearest-pixel resampling at pixel centres (deterministic, NumPy only)."""
     if frame.ndim != 3 or frame.shape[2] < 3:
-        raise ValueError(f"render: env.render() gave shape {frame.shape}, not an RGB image")
+        raise ArgumentError(f"render: env.render() gave shape {frame.shape}, not an RGB image")
     rows = ((np.arange(size) + 0.5) * frame.shape[0] / size).astype(int)
     cols = ((np.arange(size) + 0.5) * frame.shape[1] / size).astype(int)
     return frame[rows][:, cols, :3]
@@ -306,7 +306,7 @@ def from_gymnasium(
     if isinstance(env, str):
         env = gym.make(env, **(make_kwargs or {}))
     elif make_kwargs:
-        raise ValueError("make_kwargs: only used when env is an id")
+        raise ArgumentError("make_kwargs: only used when env is an id")
     bridge = GymnasiumExactEnv(
         env, reset=reset, sample_state=sample_state, state_of=state_of, candidates=candidates, outcome=outcome,
         outcome_fields=outcome_fields, render=render, reset_seed=reset_seed, after_done=after_done, name=name,
@@ -339,9 +339,9 @@ class ExactResetGymEnv(gym.Env[F64, Any]):
                  action_space: spaces.Space[Any] | None = None, render_mode: str | None = None,
                  render_size: int = 96) -> None:
         if not isinstance(env, ExactResetEnv):
-            raise TypeError(f"env: must implement wmaudit.envs.ExactResetEnv, got {type(env).__name__}")
+            raise ArgumentTypeError(f"env: must implement wmaudit.envs.ExactResetEnv, got {type(env).__name__}")
         if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode: only 'rgb_array' is supported, got {render_mode!r}")
+            raise ArgumentError(f"render_mode: only 'rgb_array' is supported, got {render_mode!r}")
         self.exact_env, self.horizon, self.reward_fn = env, horizon, reward
         self.render_mode, self.render_size = render_mode, render_size
         self.action_space = action_space or spaces.Box(-np.inf, np.inf, (env.action_dim,), np.float64)
@@ -369,7 +369,7 @@ class ExactResetGymEnv(gym.Env[F64, Any]):
 
     def step(self, action: Any) -> tuple[F64, float, bool, bool, dict[str, Any]]:
         if self._state is None:
-            raise RuntimeError("step: call reset() first")
+            raise NotReady("step: call reset() first")
         self._actions.append(np.asarray(action, dtype=np.float64).reshape(self.exact_env.action_dim))
         observation = self._observe()
         reward = 0.0 if self.reward_fn is None else float(self.reward_fn(observation))

@@ -70,7 +70,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from wmaudit.errors import WmauditError
+from wmaudit.errors import ArgumentError, ArgumentTypeError, WmauditError
 from wmaudit.models.determinism import deterministic
 
 try:
@@ -170,9 +170,9 @@ class Encoder:
         runs under ``torch.inference_mode()``; see the module docstring for determinism."""
         _check_images(images)
         if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
-            raise TypeError(f"batch_size: expected an int, got {type(batch_size).__name__}")
+            raise ArgumentTypeError(f"batch_size: expected an int, got {type(batch_size).__name__}")
         if batch_size < 1:
-            raise ValueError(f"batch_size: must be at least 1, got {batch_size}")
+            raise ArgumentError(f"batch_size: must be at least 1, got {batch_size}")
         n = images.shape[0]
         out = np.empty((n, self.feature_dim), dtype=np.float32)
         self.module.eval()
@@ -181,20 +181,20 @@ class Encoder:
                 chunk = images[start : start + int(batch_size)]
                 feats = self._features(self.preprocess(chunk))
                 if feats.shape != (chunk.shape[0], self.feature_dim):
-                    raise RuntimeError(f"{self.name}: features shaped {tuple(feats.shape)}, expected {(chunk.shape[0], self.feature_dim)}")
+                    raise EncoderWeightsError(f"{self.name}: features shaped {tuple(feats.shape)}, expected {(chunk.shape[0], self.feature_dim)}")
                 out[start : start + chunk.shape[0]] = feats.to(device="cpu", dtype=torch.float32).numpy()
         return out
 
 
 def _check_images(images: Any) -> None:
     if not isinstance(images, np.ndarray):
-        raise TypeError(f"images: expected a numpy uint8 array shaped (N, H, W, 3), got {type(images).__name__}")
+        raise ArgumentTypeError(f"images: expected a numpy uint8 array shaped (N, H, W, 3), got {type(images).__name__}")
     if images.dtype != np.uint8:
-        raise TypeError(f"images: expected dtype uint8, got {images.dtype}")
+        raise ArgumentTypeError(f"images: expected dtype uint8, got {images.dtype}")
     if images.ndim != 4 or images.shape[3] != 3:
-        raise ValueError(f"images: expected shape (N, H, W, 3), got {images.shape}")
+        raise ArgumentError(f"images: expected shape (N, H, W, 3), got {images.shape}")
     if images.shape[1] == 0 or images.shape[2] == 0:
-        raise ValueError(f"images: height and width must be positive, got {images.shape}")
+        raise ArgumentError(f"images: height and width must be positive, got {images.shape}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -207,7 +207,7 @@ def _resolve_device(device: str | None) -> torch.device:
     try:
         return torch.device(device)
     except (RuntimeError, TypeError, ValueError) as exc:
-        raise ValueError(f"device: not a torch device: {device!r}") from exc
+        raise ArgumentError(f"device: not a torch device: {device!r}") from exc
 
 
 def _first_line(exc: BaseException) -> str:
@@ -281,7 +281,7 @@ def _load_strict(
     final = {key: tensor.to(dtype=expected[key].dtype).contiguous() for key, tensor in state.items()}
     module.load_state_dict(final, strict=True, assign=True)
     if any(t.is_meta for t in itertools.chain(module.parameters(), module.buffers())):  # pragma: no cover
-        raise RuntimeError(f"{what}: some tensors of the architecture are not in its state dict")
+        raise EncoderWeightsError(f"{what}: some tensors of the architecture are not in its state dict")
 
 
 def _create(architecture: str, **kwargs: Any) -> nn.Module:
@@ -321,7 +321,7 @@ def _lukemelas_names(module: nn.Module) -> dict[str, str]:
             head, _, leaf = key.partition(".")
             names[key] = f"{top[head]}.{leaf}"
     if len(set(names.values())) != len(names):  # pragma: no cover - a timm change would show here
-        raise RuntimeError("efficientnet-lite0: the lukemelas name mapping is not one to one")
+        raise EncoderWeightsError("efficientnet-lite0: the lukemelas name mapping is not one to one")
     return names
 
 
@@ -352,7 +352,7 @@ def efficientnet_lite0(
     ``weights=None`` loads the packaged ImageNet checkpoint and checks its SHA-256; a path loads
     that file instead (lukemelas or timm naming, same architecture, including the classifier)."""
     if isinstance(input_size, bool) or not isinstance(input_size, int) or input_size < 32:
-        raise ValueError(f"input_size: must be an int >= 32 for {EFFICIENTNET_LITE0}, got {input_size!r}")
+        raise ArgumentError(f"input_size: must be an int >= 32 for {EFFICIENTNET_LITE0}, got {input_size!r}")
     packaged = weights is None
     path = _packaged_efficientnet_lite0() if weights is None else Path(weights)
     state, sha = _read_state_dict(path)
@@ -406,7 +406,7 @@ def _resample_pos_embed(pos_embed: torch.Tensor, grid: int) -> torch.Tensor:
         patch_pos.reshape(1, side, side, dim).permute(0, 3, 1, 2), scale_factor=(scale, scale), mode="bicubic", antialias=False
     )
     if resized.shape[-2:] != (grid, grid):  # pragma: no cover - the +0.1 offset guarantees this
-        raise RuntimeError(f"pos_embed resampled to {tuple(resized.shape[-2:])}, expected {(grid, grid)}")
+        raise EncoderWeightsError(f"pos_embed resampled to {tuple(resized.shape[-2:])}, expected {(grid, grid)}")
     patch_pos = resized.permute(0, 2, 3, 1).reshape(1, grid * grid, dim)
     return torch.cat((cls_pos, patch_pos.to(pos_embed.dtype)), dim=1)
 
@@ -415,7 +415,7 @@ def dinov2_vits14(weights: str | os.PathLike[str] | None, *, device: str | None 
     """DINOv2 ViT-S/14 (timm ``vit_small_patch14_dinov2``) from a local weights file; 384-D
     features, the final-LayerNorm CLS token. ``input_size`` must be a multiple of 14."""
     if isinstance(input_size, bool) or not isinstance(input_size, int) or input_size < _DINOV2_PATCH or input_size % _DINOV2_PATCH:
-        raise ValueError(f"input_size: must be a positive multiple of {_DINOV2_PATCH} for {DINOV2_VITS14}, got {input_size!r}")
+        raise ArgumentError(f"input_size: must be a positive multiple of {_DINOV2_PATCH} for {DINOV2_VITS14}, got {input_size!r}")
     if weights is None:
         raise EncoderWeightsError(
             f"{DINOV2_VITS14}: needs a local weights file (weights=PATH), e.g. the official dinov2_vits14_pretrain.pth"
@@ -476,7 +476,7 @@ def load_encoder(
     224 for ``dinov2-vits14``)."""
     builder = _BUILDERS.get(name)
     if builder is None:
-        raise ValueError(f"name: unknown encoder {name!r}; known: {', '.join(ENCODERS)}")
+        raise ArgumentError(f"name: unknown encoder {name!r}; known: {', '.join(ENCODERS)}")
     if input_size is None:
         return builder(weights, device=device)
     return builder(weights, device=device, input_size=input_size)

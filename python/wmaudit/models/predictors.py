@@ -58,6 +58,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from wmaudit._files import write_bytes_atomically
+from wmaudit.errors import ArgumentError, ArgumentTypeError
 from wmaudit.models.determinism import deterministic
 
 __all__ = [
@@ -90,7 +91,7 @@ MAX_SEED = 2**128
 
 def _positive_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name}: must be a positive integer, got {value!r}")
+        raise ArgumentError(f"{name}: must be a positive integer, got {value!r}")
     return value
 
 
@@ -112,11 +113,11 @@ class PredictorSpec:
         from wmaudit import plugins
 
         if self.architecture not in ARCHITECTURES and not plugins.is_plugin(self.architecture):
-            raise ValueError(f"architecture: expected one of {ARCHITECTURES} or 'module:object', got {self.architecture!r}")
+            raise ArgumentError(f"architecture: expected one of {ARCHITECTURES} or 'module:object', got {self.architecture!r}")
         for name in ("width", "layers", "action_dim", "latent_dim"):
             _positive_int(name, getattr(self, name))
         if isinstance(self.context_dim, bool) or not isinstance(self.context_dim, int) or self.context_dim < 0:
-            raise ValueError(f"context_dim: must be a non-negative integer, got {self.context_dim!r}")
+            raise ArgumentError(f"context_dim: must be a non-negative integer, got {self.context_dim!r}")
         if plugins.is_plugin(self.architecture):
             plugins.check_name(self.architecture, "architecture")
             if self.heads is not None:
@@ -124,19 +125,19 @@ class PredictorSpec:
             return
         if self.architecture == "residual-mlp":
             if self.heads is not None:
-                raise ValueError(f"heads: only residual-transformer has heads, got {self.heads!r} for residual-mlp")
+                raise ArgumentError(f"heads: only residual-transformer has heads, got {self.heads!r} for residual-mlp")
             return
         heads = _positive_int("heads", self.heads)
         if self.width % heads:
-            raise ValueError(f"heads: width {self.width} is not divisible by {heads} heads")
+            raise ArgumentError(f"heads: width {self.width} is not divisible by {heads} heads")
         if self.latent_dim % LATENT_TOKEN_DIM:
-            raise ValueError(f"latent_dim: must be a multiple of {LATENT_TOKEN_DIM} for residual-transformer, got {self.latent_dim}")
+            raise ArgumentError(f"latent_dim: must be a multiple of {LATENT_TOKEN_DIM} for residual-transformer, got {self.latent_dim}")
 
     @property
     def tokens(self) -> int:
         """Transformer sequence length: latent tokens, the action token, the context token."""
         if self.architecture != "residual-transformer":
-            raise ValueError(f"tokens: {self.architecture} is not a token model")
+            raise ArgumentError(f"tokens: {self.architecture} is not a token model")
         return self.latent_dim // LATENT_TOKEN_DIM + 1 + (1 if self.context_dim else 0)
 
     def to_dict(self) -> dict[str, Any]:
@@ -147,11 +148,11 @@ class PredictorSpec:
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(raw) - names)
         if unknown:
-            raise ValueError(f"spec: unknown field(s) {unknown}")
+            raise ArgumentError(f"spec: unknown field(s) {unknown}")
         try:
             return cls(**dict(raw))
         except TypeError as err:
-            raise ValueError(f"spec: {err}") from None
+            raise ArgumentError(f"spec: {err}") from None
 
 
 def preset_spec(environment: str, capacity: str, *, action_dim: int, context_dim: int = 0, latent_dim: int = 64) -> PredictorSpec:
@@ -163,7 +164,7 @@ def preset_spec(environment: str, capacity: str, *, action_dim: int, context_dim
     world = load_world(environment if plugins.is_plugin(environment) else environment.lower())
     preset = world.presets.get(capacity.lower())
     if preset is None:
-        raise ValueError(f"environment/capacity: {world.name} has presets {sorted(world.presets)}, not {capacity!r}")
+        raise ArgumentError(f"environment/capacity: {world.name} has presets {sorted(world.presets)}, not {capacity!r}")
     return PredictorSpec(architecture=preset.architecture, width=preset.width, layers=preset.layers,  # type: ignore[arg-type]
                          heads=preset.heads, action_dim=action_dim, latent_dim=latent_dim, context_dim=context_dim)
 
@@ -221,10 +222,10 @@ class ResidualTransformer(nn.Module):
         tokens = [self.latent_embed(z.reshape(n, self.latent_tokens, LATENT_TOKEN_DIM)), self.action_embed(a).unsqueeze(1)]
         if self.context_embed is not None:
             if context is None:
-                raise ValueError(f"context: this predictor has context_dim {self.spec.context_dim}; a context is required")
+                raise ArgumentError(f"context: this predictor has context_dim {self.spec.context_dim}; a context is required")
             tokens.append(self.context_embed(context).unsqueeze(1))
         elif context is not None:
-            raise ValueError("context: this predictor was built with context_dim 0; pass no context")
+            raise ArgumentError("context: this predictor was built with context_dim 0; pass no context")
         x = torch.cat(tokens, dim=1) + self.position
         for block in self.blocks:
             x = block(x)
@@ -298,16 +299,16 @@ def default_device() -> str:
 def _float32_matrix(name: str, values: Any, rows: int | None = None, cols: int | None = None) -> NDArray[np.float32]:
     array = np.asarray(values)
     if array.dtype != np.float32:
-        raise TypeError(f"{name}: must be float32, got {array.dtype}")
+        raise ArgumentTypeError(f"{name}: must be float32, got {array.dtype}")
     if array.ndim != 2:
-        raise ValueError(f"{name}: must be 2-D (rows x features), got shape {array.shape}")
+        raise ArgumentError(f"{name}: must be 2-D (rows x features), got shape {array.shape}")
     if rows is not None and array.shape[0] != rows:
-        raise ValueError(f"{name}: has {array.shape[0]} rows, expected {rows}")
+        raise ArgumentError(f"{name}: has {array.shape[0]} rows, expected {rows}")
     if cols is not None and array.shape[1] != cols:
-        raise ValueError(f"{name}: has {array.shape[1]} columns, expected {cols}")
+        raise ArgumentError(f"{name}: has {array.shape[1]} columns, expected {cols}")
     if not np.isfinite(array).all():
         bad = int(np.flatnonzero(~np.isfinite(array.ravel()))[0])
-        raise ValueError(f"{name}: contains a non-finite value ({array.ravel()[bad]}) at flat index {bad}")
+        raise ArgumentError(f"{name}: contains a non-finite value ({array.ravel()[bad]}) at flat index {bad}")
     return np.ascontiguousarray(array)
 
 
@@ -324,7 +325,7 @@ class PredictorData:
     def __post_init__(self) -> None:
         z = _float32_matrix("z", self.z)
         if z.shape[0] < 1:
-            raise ValueError("z: has no rows")
+            raise ArgumentError("z: has no rows")
         object.__setattr__(self, "z", z)
         object.__setattr__(self, "a", _float32_matrix("a", self.a, rows=z.shape[0]))
         object.__setattr__(self, "z_next", _float32_matrix("z_next", self.z_next, rows=z.shape[0], cols=z.shape[1]))
@@ -337,12 +338,12 @@ class PredictorData:
     def check(self, name: str, spec: PredictorSpec) -> None:
         """Refuse data whose widths do not match ``spec``."""
         if self.z.shape[1] != spec.latent_dim:
-            raise ValueError(f"{name}: z has {self.z.shape[1]} columns, the spec's latent_dim is {spec.latent_dim}")
+            raise ArgumentError(f"{name}: z has {self.z.shape[1]} columns, the spec's latent_dim is {spec.latent_dim}")
         if self.a.shape[1] != spec.action_dim:
-            raise ValueError(f"{name}: a has {self.a.shape[1]} columns, the spec's action_dim is {spec.action_dim}")
+            raise ArgumentError(f"{name}: a has {self.a.shape[1]} columns, the spec's action_dim is {spec.action_dim}")
         width = 0 if self.context is None else self.context.shape[1]
         if width != spec.context_dim:
-            raise ValueError(f"{name}: context has {width} columns, the spec's context_dim is {spec.context_dim}")
+            raise ArgumentError(f"{name}: context has {width} columns, the spec's context_dim is {spec.context_dim}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -366,7 +367,7 @@ class Checkpoint:
 def _seeds(seed: int) -> tuple[int, int]:
     """Independent 63-bit seeds for initialisation and shuffling, derived from ``seed``."""
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < MAX_SEED:
-        raise ValueError(f"seed: must be an integer in [0, 2**128), got {seed!r}")
+        raise ArgumentError(f"seed: must be an integer in [0, 2**128), got {seed!r}")
     state = np.random.SeedSequence(seed).generate_state(2, dtype=np.uint64)
     return int(state[0] >> np.uint64(1)), int(state[1] >> np.uint64(1))
 
@@ -395,11 +396,11 @@ def _check_budget(epochs: int, batch_size: int, patience: int, lr: float, weight
     _positive_int("epochs", epochs)
     _positive_int("batch_size", batch_size)
     if isinstance(patience, bool) or not isinstance(patience, int) or patience < 0:
-        raise ValueError(f"patience: must be a non-negative integer, got {patience!r}")
+        raise ArgumentError(f"patience: must be a non-negative integer, got {patience!r}")
     if not (math.isfinite(lr) and lr > 0):
-        raise ValueError(f"lr: must be a positive finite number, got {lr!r}")
+        raise ArgumentError(f"lr: must be a positive finite number, got {lr!r}")
     if not (math.isfinite(weight_decay) and weight_decay >= 0):
-        raise ValueError(f"weight_decay: must be a non-negative finite number, got {weight_decay!r}")
+        raise ArgumentError(f"weight_decay: must be a non-negative finite number, got {weight_decay!r}")
 
 
 def _train_epoch(module: nn.Module, optimizer: torch.optim.Optimizer, tensors: tuple[Any, ...],
@@ -494,7 +495,7 @@ def _plain(name: str, value: Mapping[str, Any]) -> dict[str, Any]:
     try:
         return cast(dict[str, Any], json.loads(json.dumps(dict(value), allow_nan=False)))
     except (TypeError, ValueError) as err:
-        raise ValueError(f"{name}: must hold only JSON values ({err})") from None
+        raise ArgumentError(f"{name}: must hold only JSON values ({err})") from None
 
 
 def save_checkpoint(checkpoint: Checkpoint, path: str | os.PathLike[str]) -> str:
@@ -523,10 +524,10 @@ def _read_safetensors(path: Path, data: bytes) -> tuple[dict[str, Any], dict[str
     from safetensors.torch import load
 
     if len(data) < 8:
-        raise ValueError("too short")
+        raise ArgumentError("too short")
     size = int.from_bytes(data[:8], "little")
     if size > len(data) - 8 or size > 1 << 24:
-        raise ValueError("header size out of range")
+        raise ArgumentError("header size out of range")
     header = json.loads(data[8:8 + size])
     record = json.loads(header.get("__metadata__", {}).get("wmaudit", "null"))
     return record, load(data)
@@ -540,22 +541,22 @@ def load_checkpoint(path: str | os.PathLike[str], expected_sha256: str | None = 
     not listed in ``plugins`` (reading a checkpoint imports no module the caller did not name)."""
     path = Path(path)
     if path.suffix in (".pt", ".pth"):
-        raise ValueError(f"{path}: a torch-pickle checkpoint from an older wmaudit; predictor checkpoints are "
+        raise ArgumentError(f"{path}: a torch-pickle checkpoint from an older wmaudit; predictor checkpoints are "
                          "safetensors files now and pickles are never opened — develop the run again")
     try:
         data = path.read_bytes()
     except OSError as err:
-        raise ValueError(f"{path}: cannot read checkpoint ({err.strerror or err})") from None
+        raise ArgumentError(f"{path}: cannot read checkpoint ({err.strerror or err})") from None
     if expected_sha256 is not None:
         actual = hashlib.sha256(data).hexdigest()
         if actual != expected_sha256.strip().lower():
-            raise ValueError(f"{path}: sha256 {actual} does not match the expected {expected_sha256}")
+            raise ArgumentError(f"{path}: sha256 {actual} does not match the expected {expected_sha256}")
     try:
         raw, state = _read_safetensors(path, data)
     except Exception as err:  # corrupt headers, truncated files
-        raise ValueError(f"{path}: not a wmaudit predictor checkpoint ({type(err).__name__}: {err})") from None
+        raise ArgumentError(f"{path}: not a wmaudit predictor checkpoint ({type(err).__name__}: {err})") from None
     if not isinstance(raw, dict) or raw.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a wmaudit predictor checkpoint (format is not {CHECKPOINT_FORMAT!r})")
+        raise ArgumentError(f"{path}: not a wmaudit predictor checkpoint (format is not {CHECKPOINT_FORMAT!r})")
     try:
         spec = PredictorSpec.from_dict(raw["spec"])
         seed, selected = raw["seed"], raw["selected_epoch"]
@@ -563,20 +564,20 @@ def load_checkpoint(path: str | os.PathLike[str], expected_sha256: str | None = 
         validation_mse = tuple(float(x) for x in raw["validation_mse"])
         training = dict(raw.get("training", {}))
     except (KeyError, TypeError, ValueError) as err:
-        raise ValueError(f"{path}: malformed predictor checkpoint ({err})") from None
+        raise ArgumentError(f"{path}: malformed predictor checkpoint ({err})") from None
     if ":" in spec.architecture and spec.architecture not in plugins:
-        raise ValueError(f"{path}: its architecture {spec.architecture!r} is a user module the caller did not name; "
+        raise ArgumentError(f"{path}: its architecture {spec.architecture!r} is a user module the caller did not name; "
                          "not importing it")
     if not isinstance(seed, int) or not isinstance(selected, int) or not 1 <= selected <= len(validation_mse):
-        raise ValueError(f"{path}: malformed predictor checkpoint (seed/selected_epoch)")
+        raise ArgumentError(f"{path}: malformed predictor checkpoint (seed/selected_epoch)")
     with torch.device("meta"):
         expected = build_predictor(spec).state_dict()
     if set(state) != set(expected):
         missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
-        raise ValueError(f"{path}: state dict does not match its spec (missing {missing}, unexpected {extra})")
+        raise ArgumentError(f"{path}: state dict does not match its spec (missing {missing}, unexpected {extra})")
     for key, tensor in state.items():
         if tensor.shape != expected[key].shape or tensor.dtype != torch.float32:
-            raise ValueError(f"{path}: state dict entry {key!r} does not match its spec")
+            raise ArgumentError(f"{path}: state dict entry {key!r} does not match its spec")
     return Checkpoint(spec, seed, selected, train_mse, validation_mse, state, training)
 
 
@@ -603,10 +604,10 @@ class FrozenPredictor:
     def _context(self, context: Any, rows: int) -> NDArray[np.float32] | None:
         if self.spec.context_dim == 0:
             if context is not None:
-                raise ValueError("context: this predictor has context_dim 0; pass no context")
+                raise ArgumentError("context: this predictor has context_dim 0; pass no context")
             return None
         if context is None:
-            raise ValueError(f"context: this predictor has context_dim {self.spec.context_dim}; a context is required")
+            raise ArgumentError(f"context: this predictor has context_dim {self.spec.context_dim}; a context is required")
         return _float32_matrix("context", context, rows=rows, cols=self.spec.context_dim)
 
     def predict(self, z: Any, a: Any, context: Any = None, batch_size: int = 4096) -> NDArray[np.float32]:
@@ -642,7 +643,7 @@ class FrozenPredictor:
         z_arr = _float32_matrix("z", z, cols=self.spec.latent_dim)
         a_arr = np.asarray(a_candidates)
         if a_arr.ndim != 3 or a_arr.shape[0] != z_arr.shape[0] or a_arr.shape[2] != self.spec.action_dim:
-            raise ValueError(f"a_candidates: expected shape ({z_arr.shape[0]}, k, {self.spec.action_dim}), got {a_arr.shape}")
+            raise ArgumentError(f"a_candidates: expected shape ({z_arr.shape[0]}, k, {self.spec.action_dim}), got {a_arr.shape}")
         _float32_matrix("a_candidates", a_arr.reshape(-1, a_arr.shape[2]))
         c_arr = self._context(context, z_arr.shape[0])
         zt = _tensor(z_arr, self.device)

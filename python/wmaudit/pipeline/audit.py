@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from wmaudit._files import write_text_atomically
 from wmaudit.adapters import Adapter
+from wmaudit.errors import ArgumentError
 from wmaudit.evaluation.bank_data import BankArrays
 from wmaudit.evaluation.interface_rows import margin_scores, router_rows
 from wmaudit.evaluation.model_views import ModelView, latents, model_view, true_losses
@@ -45,7 +46,7 @@ def _load_json(path: Path, expected: str) -> Any:
 
     data = path.read_bytes()
     if hashlib.sha256(data).hexdigest() != expected:
-        raise ValueError(f"{path}: changed since the seal")
+        raise ArgumentError(f"{path}: changed since the seal")
     return json.loads(data)
 
 

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from wmaudit._files import sha256_file, write_text_atomically
 from wmaudit.adapters import Adapter
+from wmaudit.errors import ArgumentError
 from wmaudit.evaluation.bank_data import BankArrays
 from wmaudit.evaluation.interface_rows import margin_scores, router_rows
 from wmaudit.evaluation.model_views import (
@@ -98,7 +99,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     need = protocol.training_states + protocol.validation_states
     for bank in banks:
         if bank.states < need:
-            raise ValueError(f"bank {bank.name}: {bank.states} development states, the splits need {need}")
+            raise ArgumentError(f"bank {bank.name}: {bank.states} development states, the splits need {need}")
     d = Development(protocol, adapter, banks, out, log, device, protocol.splits, executor=executor or LocalExecutor())
     _fit_latents(d)
     checkpoints = _train_predictors(d)

@@ -14,6 +14,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from wmaudit.errors import MissingExtra
+
 
 def threads() -> dict[str, int]:
     """This process's torch and BLAS thread counts, for tasks to run with."""
@@ -59,7 +61,7 @@ class RayExecutor:
         try:
             import ray
         except ImportError:
-            raise RuntimeError("--ray: Ray is not installed (pip install 'wmaudit[ray]')") from None
+            raise MissingExtra("--ray: Ray is not installed (pip install 'wmaudit[ray]')") from None
         if not ray.is_initialized():
             if self.address == "local":
                 ray.init(include_dashboard=False, log_to_driver=False)

@@ -26,8 +26,8 @@ import numpy as np
 from numpy.typing import NDArray
 from sklearn.preprocessing import StandardScaler
 
+from wmaudit.errors import ArgumentError, NotReady, WmauditError
 from wmaudit.linalg import PCA
-from wmaudit.errors import WmauditError
 
 FORBIDDEN_GROUPS = frozenset(
     {"simulator_state", "true_future", "future_latent", "realized_losses", "regret", "oracle_action", "full_prediction",
@@ -72,7 +72,7 @@ def _checked(interface: Interface, inputs: Mapping[str, Any]) -> dict[str, NDArr
             raise InformationRestrictionError(f"interface {interface.name}: unknown input group {group!r}")
     missing = [g for g in interface.groups if g not in inputs and g != "context"]
     if missing:
-        raise ValueError(f"interface {interface.name}: input group {missing[0]!r} missing")
+        raise ArgumentError(f"interface {interface.name}: input group {missing[0]!r} missing")
     return {g: np.asarray(inputs[g], dtype=np.float64) for g in interface.groups if g in inputs}
 
 
@@ -97,13 +97,13 @@ class StateProjection:
 
     def transform(self, latent: NDArray[np.float64], actions: NDArray[np.float64]) -> NDArray[np.float64]:
         if self.scaler is None or self.pca is None:
-            raise RuntimeError("StateProjection: fit or load it first")
+            raise NotReady("StateProjection: fit or load it first")
         x = self._stack(np.asarray(latent, np.float64), np.asarray(actions, np.float64))
         return self.pca.transform(self.scaler.transform(x))
 
     def to_dict(self) -> dict[str, Any]:
         if self.scaler is None or self.pca is None:
-            raise RuntimeError("StateProjection: fit it first")
+            raise NotReady("StateProjection: fit it first")
         return {"dim": self.dim, "scaler_mean": [float(v).hex() for v in self.scaler.mean_],
                 "scaler_scale": [float(v).hex() for v in self.scaler.scale_], "pca": self.pca.to_dict()}
 
@@ -137,13 +137,13 @@ def build_rows(
         per_row.extend([by_row, (ordered[:, 1] - ordered[:, 0])[:, None], ordered[:, :1], by_row.mean(axis=1, keepdims=True)])
     if interface.name == CURRENT_STATE_ACTIONS.name:
         if projection is None:
-            raise ValueError("interface current-state-actions: needs its fitted StateProjection")
+            raise ArgumentError("interface current-state-actions: needs its fitted StateProjection")
         per_state.append(projection.transform(groups["current_latent"], groups["candidate_actions"]))
     if "context" in groups:
         per_state.append(groups["context"])
     for block in per_state:
         if block.shape[0] != states:
-            raise ValueError(f"interface {interface.name}: an input group has {block.shape[0]} states, expected {states}")
+            raise ArgumentError(f"interface {interface.name}: an input group has {block.shape[0]} states, expected {states}")
     blocks = [np.tile(task, (states, 1))]
     blocks += [np.repeat(a, n_tasks, axis=0) for a in per_state]
     blocks += per_row

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from wmaudit.errors import ArgumentError
 from wmaudit.stats._inputs import as_float64, as_mask
 
 PRICE_GRID = (0.0, 0.002, 0.005, 0.01, 0.025, 0.05)
@@ -102,7 +103,7 @@ class Latencies:
         for name in ("medium", "full", "sequential", "escalation"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
-                raise ValueError(f"latencies.{name}: must be a finite number of milliseconds >= 0, got {value!r}")
+                raise ArgumentError(f"latencies.{name}: must be a finite number of milliseconds >= 0, got {value!r}")
 
     @property
     def kappa(self) -> float:
@@ -149,7 +150,7 @@ def paths(policy: str, components: Mapping[str, float]) -> Paths:
     if policy in ("task-only-router", "current-state-actions-router"):
         r = components[f"router:{SCORE_ROUTERS[policy]}"]
         return Paths(r + c_m, r + c_f)
-    raise ValueError(f"policy: unknown policy {policy!r}")
+    raise ArgumentError(f"policy: unknown policy {policy!r}")
 
 
 def path_costs(
@@ -174,10 +175,10 @@ def policy_cost(
         return np.minimum(default, escalated)
     if policy == "matched-random":
         if rate is None:
-            raise ValueError("matched-random: needs the candidate's escalation rate")
+            raise ArgumentError("matched-random: needs the candidate's escalation rate")
         return rate * escalated + (1 - rate) * default  # type: ignore[no-any-return]
     if mask is None:
-        raise ValueError(f"{policy}: needs an escalation mask")
+        raise ArgumentError(f"{policy}: needs an escalation mask")
     return routed_cost(mask, escalated, default)
 
 
@@ -208,7 +209,7 @@ def price_rows(rule: str, regret_medium: NDArray[np.float64], regret_full: NDArr
     lm, lf, d, e = regret_medium, regret_full, default_ms, escalated_ms
     if rule == "matched":
         if rate is None:
-            raise ValueError("matched: needs the candidate's escalation rate")
+            raise ArgumentError("matched: needs the candidate's escalation rate")
         regret, latency = rate * lf + (1 - rate) * lm, rate * e + (1 - rate) * d
         return PricedRows(None, regret, latency, regret + price * latency)
     if rule == "medium":
@@ -218,9 +219,9 @@ def price_rows(rule: str, regret_medium: NDArray[np.float64], regret_full: NDArr
     elif rule == "cheaper":
         mask = (lf + price * e) < (lm + price * d)
     elif rule != "threshold":
-        raise ValueError(f"rule: {rule!r} is not one of {', '.join(RULES)}")
+        raise ArgumentError(f"rule: {rule!r} is not one of {', '.join(RULES)}")
     elif mask is None:
-        raise ValueError("threshold: needs an escalation mask")
+        raise ArgumentError("threshold: needs an escalation mask")
     regret, latency = np.where(mask, lf, lm), np.where(mask, e, d)
     return PricedRows(mask, regret, latency, regret + price * latency)
 
@@ -230,17 +231,17 @@ def price_rows(rule: str, regret_medium: NDArray[np.float64], regret_full: NDArr
 
 def _price(price: float) -> float:
     if not (isinstance(price, (int, float)) and np.isfinite(price) and price >= 0):
-        raise ValueError(f"price: must be a finite number >= 0, got {price!r}")
+        raise ArgumentError(f"price: must be a finite number >= 0, got {price!r}")
     return float(price)
 
 
 def _regrets(regret_medium: ArrayLike, regret_full: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     lm, lf = as_float64("regret_medium", regret_medium), as_float64("regret_full", regret_full)
     if lm.shape != lf.shape:
-        raise ValueError(f"regret_full: shape {lf.shape} differs from regret_medium {lm.shape}")
+        raise ArgumentError(f"regret_full: shape {lf.shape} differs from regret_medium {lm.shape}")
     for name, values in (("regret_medium", lm), ("regret_full", lf)):
         if not np.all(np.isfinite(values)):
-            raise ValueError(f"{name}: contains NaN or infinite values")
+            raise ArgumentError(f"{name}: contains NaN or infinite values")
     return lm, lf
 
 
@@ -257,7 +258,7 @@ def sequential_cost(
     lm, lf = _regrets(regret_medium, regret_full)
     mask = as_mask("escalate", escalate)
     if mask.shape != lm.shape:
-        raise ValueError(f"escalate: shape {mask.shape} differs from the regrets {lm.shape}")
+        raise ArgumentError(f"escalate: shape {mask.shape} differs from the regrets {lm.shape}")
     sequential = Paths(latencies.sequential, latencies.sequential + latencies.escalation)
     return policy_cost("prediction-router", *path_costs(lm, lf, sequential, _price(price)), mask=mask)
 

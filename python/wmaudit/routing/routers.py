@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from wmaudit._files import write_bytes_atomically
 from wmaudit._schema import Node
+from wmaudit.errors import ArgumentError
 
 FORMAT = "wmaudit-router/1"
 
@@ -44,7 +45,7 @@ class Router:
     def from_pipeline(cls, model: Any) -> Router:
         scaler, mlp = model[0], model[-1]
         if mlp.activation != "relu" or mlp.out_activation_ != "identity":
-            raise ValueError("router: only relu hidden layers with an identity output are frozen")
+            raise ArgumentError("router: only relu hidden layers with an identity output are frozen")
         return cls(np.array(scaler.mean_, dtype=np.float64), np.array(scaler.scale_, dtype=np.float64),
                    tuple(np.array(w, dtype=np.float64) for w in mlp.coefs_),
                    tuple(np.array(b, dtype=np.float64) for b in mlp.intercepts_))
@@ -53,7 +54,7 @@ class Router:
         """The regression output per row (what ``Pipeline.predict`` returns)."""
         h = np.array(features, dtype=np.float64, order="C")
         if h.ndim != 2 or h.shape[1] != self.mean.size:
-            raise ValueError(f"features: expected (rows, {self.mean.size}), got {h.shape}")
+            raise ArgumentError(f"features: expected (rows, {self.mean.size}), got {h.shape}")
         h -= self.mean
         h /= self.scale
         for k, (w, b) in enumerate(zip(self.weights, self.biases)):
@@ -117,7 +118,7 @@ def fit_router(
     x = np.asarray(features, dtype=np.float64)
     y = np.asarray(target, dtype=np.float64)
     if x.ndim != 2 or y.shape != (x.shape[0],):
-        raise ValueError(f"fit_router: features {x.shape} and target {y.shape} do not match")
+        raise ArgumentError(f"fit_router: features {x.shape} and target {y.shape} do not match")
     model = make_pipeline(
         StandardScaler(),
         MLPRegressor(hidden_layer_sizes=tuple(hidden), activation="relu", random_state=seed, max_iter=max_iter,
@@ -146,17 +147,17 @@ def load_router(path: str | os.PathLike[str], expected_sha256: str) -> Router:
     reading it runs nothing."""
     path = Path(path)
     if path.suffix == ".pkl":
-        raise ValueError(f"{path}: a pickled router from an older wmaudit; routers are data-only "
+        raise ArgumentError(f"{path}: a pickled router from an older wmaudit; routers are data-only "
                          f"{FORMAT} JSON now and pickles are never opened — develop the run again")
     try:
         data = path.read_bytes()
     except OSError as err:
-        raise ValueError(f"{path}: cannot read router ({err.strerror or err})") from None
+        raise ArgumentError(f"{path}: cannot read router ({err.strerror or err})") from None
     digest = hashlib.sha256(data).hexdigest()
     if digest != expected_sha256:
-        raise ValueError(f"{path}: router hash {digest[:12]}… differs from the recorded {expected_sha256[:12]}…")
+        raise ArgumentError(f"{path}: router hash {digest[:12]}… differs from the recorded {expected_sha256[:12]}…")
     try:
         record = json.loads(data)
     except ValueError as err:
-        raise ValueError(f"{path}: not a router record ({err})") from None
+        raise ArgumentError(f"{path}: not a router record ({err})") from None
     return Router.from_dict(record, where=str(path))

@@ -16,7 +16,7 @@ from typing import Any, NamedTuple, TypeAlias
 import numpy as np
 from numpy.typing import NDArray
 
-from wmaudit.errors import WmauditError
+from wmaudit.errors import ArgumentError, ArgumentTypeError, WmauditError
 
 MAX_SEED = 2**128
 #: The most elements one array argument may hold (2**28 float64 values are 2 GiB).
@@ -82,7 +82,7 @@ def as_float64(name: str, values: Any) -> NDArray[np.float64]:
     """Real-valued input as a C-contiguous float64 array (ints and float32 widen exactly)."""
     array = as_array(name, values)
     if array.dtype == np.bool_ or array.dtype.kind not in "fiu":
-        raise TypeError(f"{name}: expected a real numeric array, got dtype {array.dtype}")
+        raise ArgumentTypeError(f"{name}: expected a real numeric array, got dtype {array.dtype}")
     return np.ascontiguousarray(array, dtype=np.float64)
 
 
@@ -90,31 +90,31 @@ def as_float32_scores(name: str, values: Any) -> NDArray[np.float32]:
     """Router scores must already be float32: rounding them here would change decisions."""
     array = as_array(name, values)
     if array.dtype != np.float32:
-        raise TypeError(
+        raise ArgumentTypeError(
             f"{name}: must be float32 (got {array.dtype}); round with np.float32(...) first "
             "if that is what the study did"
         )
     if array.ndim != 1:
-        raise ValueError(f"{name}: must be 1-D (one score per row), got shape {array.shape}")
+        raise ArgumentError(f"{name}: must be 1-D (one score per row), got shape {array.shape}")
     return np.ascontiguousarray(array)
 
 
 def as_mask(name: str, values: Any) -> NDArray[np.bool_]:
     array = as_array(name, values)
     if array.dtype != np.bool_:
-        raise TypeError(f"{name}: must be a boolean array, got dtype {array.dtype}")
+        raise ArgumentTypeError(f"{name}: must be a boolean array, got dtype {array.dtype}")
     return np.ascontiguousarray(array)
 
 
 def as_seed(name: str, seed: Any) -> int:
     if isinstance(seed, bool):
-        raise TypeError(f"{name}: must be an integer, got bool")
+        raise ArgumentTypeError(f"{name}: must be an integer, got bool")
     try:
         value = operator.index(seed)
     except TypeError:
-        raise TypeError(f"{name}: must be an integer, got {type(seed).__name__}") from None
+        raise ArgumentTypeError(f"{name}: must be an integer, got {type(seed).__name__}") from None
     if not 0 <= value < MAX_SEED:
-        raise ValueError(f"{name}: must lie in [0, 2**128), got {value}")
+        raise ArgumentError(f"{name}: must lie in [0, 2**128), got {value}")
     return value
 
 
@@ -125,16 +125,16 @@ def as_seed_spec(name: str, seed: Any) -> SeedSpec:
     if isinstance(seed, np.random.SeedSequence):
         entropy = seed.entropy
         if isinstance(entropy, (bool, np.bool_)) or not isinstance(entropy, (int, np.integer)):
-            raise TypeError(
+            raise ArgumentTypeError(
                 f"{name}: a SeedSequence is recorded by its integer entropy and spawn key; this one has "
                 f"{type(entropy).__name__} entropy ({entropy!r}); build it from one integer"
             )
         if seed.pool_size != 4:
-            raise ValueError(f"{name}: only SeedSequences with the default pool_size 4 are supported, got {seed.pool_size}")
+            raise ArgumentError(f"{name}: only SeedSequences with the default pool_size 4 are supported, got {seed.pool_size}")
         words = tuple(int(w) for w in seed.pool)
         return SeedSpec(int(entropy), tuple(int(k) for k in seed.spawn_key), (words[0], words[1], words[2], words[3]))
     if isinstance(seed, (np.random.Generator, np.random.BitGenerator, np.random.RandomState)):
-        raise TypeError(
+        raise ArgumentTypeError(
             f"{name}: got a {type(seed).__module__}.{type(seed).__name__}, whose state moves as it is used, so it "
             "cannot be recorded and replayed; pass an int or a numpy.random.SeedSequence (for a Generator made by "
             "default_rng(s), its rng.bit_generator.seed_seq, which restarts its stream)"
@@ -146,13 +146,13 @@ def as_count(name: str, value: Any, minimum: int = 1, maximum: int | None = None
     """An integer count of at least ``minimum`` and at most ``maximum`` (by default the maximum
     this argument name has, if any: ``reps`` and ``draws`` at most :data:`MAX_REPLICATES`)."""
     if isinstance(value, bool):
-        raise TypeError(f"{name}: must be an integer, got bool")
+        raise ArgumentTypeError(f"{name}: must be an integer, got bool")
     try:
         count = operator.index(value)
     except TypeError:
-        raise TypeError(f"{name}: must be an integer, got {type(value).__name__}") from None
+        raise ArgumentTypeError(f"{name}: must be an integer, got {type(value).__name__}") from None
     if count < minimum:
-        raise ValueError(f"{name}: must be at least {minimum}, got {count}")
+        raise ArgumentError(f"{name}: must be at least {minimum}, got {count}")
     maximum = _COUNT_MAXIMA.get(name) if maximum is None else maximum
     if maximum is not None and count > maximum:
         raise ArgumentTooLarge(f"{name}: must be at most {maximum}, got {count}")
@@ -163,13 +163,13 @@ def as_level(name: str, value: Any) -> float:
     try:
         level = float(value)
     except (TypeError, ValueError):
-        raise TypeError(f"{name}: must be a number, got {type(value).__name__}") from None
+        raise ArgumentTypeError(f"{name}: must be a number, got {type(value).__name__}") from None
     return level
 
 
 def as_interval(interval: Any) -> tuple[float, float]:
     if isinstance(interval, (str, bytes)) or not isinstance(interval, Sequence) or len(interval) != 2:
-        raise ValueError(f"interval: must be a pair (low, high) of quantile levels, got {interval!r}")
+        raise ArgumentError(f"interval: must be a pair (low, high) of quantile levels, got {interval!r}")
     return as_level("interval", interval[0]), as_level("interval", interval[1])
 
 
@@ -181,12 +181,12 @@ def per_bank(name: str, banks: Any, *, min_ndim: int = 2) -> list[Any]:
     if isinstance(banks, np.ndarray):
         banks = as_array(name, banks)  # before it is split into one view per bank
         if banks.ndim < min_ndim:
-            raise TypeError(f"{expected}; got one array of shape {banks.shape} (pass [array] for a single bank)")
+            raise ArgumentTypeError(f"{expected}; got one array of shape {banks.shape} (pass [array] for a single bank)")
         return [banks[i] for i in range(banks.shape[0])]
     if isinstance(banks, Mapping):
         return list(banks.values())
     if isinstance(banks, (str, bytes)) or not isinstance(banks, Sequence):
-        raise TypeError(f"{expected}; got {type(banks).__name__}")
+        raise ArgumentTypeError(f"{expected}; got {type(banks).__name__}")
     return list(banks)
 
 
@@ -201,20 +201,20 @@ def as_thresholds(name: str, thresholds: Any, rows: int) -> str | list[str]:
     if isinstance(thresholds, np.ndarray):
         thresholds = as_array(name, thresholds)  # before tolist() makes one string per entry
         if thresholds.ndim != 1:
-            raise ValueError(f"{name}: must be one string or a 1-D sequence of strings, got shape {thresholds.shape}")
+            raise ArgumentError(f"{name}: must be one string or a 1-D sequence of strings, got shape {thresholds.shape}")
         thresholds = thresholds.tolist()
     if isinstance(thresholds, Sequence) and not isinstance(thresholds, bytes):
         texts = list(thresholds)
         for i, text in enumerate(texts):
             if not isinstance(text, str):
-                raise TypeError(
+                raise ArgumentTypeError(
                     f"{name}[{i}]: thresholds are serialized strings (see serialize_threshold), "
                     f"got {type(text).__name__}"
                 )
         if len(texts) != rows:
-            raise ValueError(f"{name}: has {len(texts)} entries but there are {rows} scores")
+            raise ArgumentError(f"{name}: has {len(texts)} entries but there are {rows} scores")
         return texts
-    raise TypeError(
+    raise ArgumentTypeError(
         f"{name}: thresholds are serialized strings (see serialize_threshold), "
         f"got {type(thresholds).__name__}"
     )

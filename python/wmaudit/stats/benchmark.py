@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wmaudit import _core
+from wmaudit.errors import ArgumentError, ArgumentTypeError
 from wmaudit.stats._inputs import Seed, as_array, as_count, as_float64, as_seed_spec
 
 
@@ -46,17 +47,17 @@ def _per_seed(name: str, arrays: Any) -> list[NDArray[np.float64]]:
     if isinstance(arrays, np.ndarray):
         arrays = as_array(name, arrays)  # its size, before it is split into one view per seed
         if arrays.ndim != 2:
-            raise ValueError(f"{name}: a single array must be 2-D (n_seeds, n_rows), got shape {arrays.shape}")
+            raise ArgumentError(f"{name}: a single array must be 2-D (n_seeds, n_rows), got shape {arrays.shape}")
         arrays = list(arrays)
     if isinstance(arrays, Mapping):
         arrays = list(arrays.values())
     if isinstance(arrays, (str, bytes)) or not isinstance(arrays, Sequence):
-        raise TypeError(f"{name}: must be a list, tuple or dict with one cost array per checkpoint seed, or one 2-D array")
+        raise ArgumentTypeError(f"{name}: must be a list, tuple or dict with one cost array per checkpoint seed, or one 2-D array")
     out = []
     for r, a in enumerate(arrays):
         a = as_float64(f"{name}[{r}]", a)
         if a.ndim != 1:
-            raise ValueError(f"{name}[{r}]: must be 1-D (one cost per query-task row), got shape {a.shape}")
+            raise ArgumentError(f"{name}[{r}]: must be 1-D (one cost per query-task row), got shape {a.shape}")
         out.append(a)
     return out
 
@@ -85,18 +86,18 @@ def matched_count_benchmark(
     keyed = [(name, list(a.keys())) for name, a in arguments if isinstance(a, Mapping)]
     for name, k in keyed[1:]:
         if k != keyed[0][1]:
-            raise ValueError(f"{name}: keys {k} differ from those of {keyed[0][0]} ({keyed[0][1]})")
+            raise ArgumentError(f"{name}: keys {k} differ from those of {keyed[0][0]} ({keyed[0][1]})")
     medium = _per_seed("cost_medium", cost_medium)
     full = _per_seed("cost_full", cost_full)
     if isinstance(counts, Mapping):
         counts = list(counts.values())
     if isinstance(counts, (str, bytes)) or not isinstance(counts, (Sequence, np.ndarray)):
-        raise TypeError("counts: must be a sequence or dict with one escalation count per seed")
+        raise ArgumentTypeError("counts: must be a sequence or dict with one escalation count per seed")
     count_list = [as_count(f"counts[{r}]", c, minimum=0) for r, c in enumerate(counts)]
     try:
         candidate = float(candidate_cost)
     except (TypeError, ValueError):
-        raise TypeError(f"candidate_cost: must be a number, got {type(candidate_cost).__name__}") from None
+        raise ArgumentTypeError(f"candidate_cost: must be a number, got {type(candidate_cost).__name__}") from None
     spec = as_seed_spec("seed", seed)
     raw = _core.matched_count_benchmark(
         medium, full, count_list, candidate, as_count("draws", draws), spec.seed if spec.pool is None else 0, spec.pool

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wmaudit import _core
+from wmaudit.errors import ArgumentError, ArgumentTypeError
 from wmaudit.stats._inputs import (
     Seed,
     SeedSpec,
@@ -229,7 +230,7 @@ def scheme_name(scheme: str) -> str:
         return scheme
     if isinstance(scheme, str) and scheme in SHORT_NAMES:
         return SHORT_NAMES[scheme]
-    raise ValueError(f"scheme: {scheme!r} is not one of {', '.join(SCHEMES)} (or {', '.join(SHORT_NAMES)})")
+    raise ArgumentError(f"scheme: {scheme!r} is not one of {', '.join(SCHEMES)} (or {', '.join(SHORT_NAMES)})")
 
 
 def bootstrap(
@@ -250,7 +251,7 @@ def bootstrap(
     arrays = as_bank_list("banks", banks)
     if scheme == CLUSTERED:
         if len(arrays) != 1:
-            raise ValueError(f"scheme: {CLUSTERED} takes one bank, got {len(arrays)}")
+            raise ArgumentError(f"scheme: {CLUSTERED} takes one bank, got {len(arrays)}")
         return bootstrap_clustered(arrays[0], reps=reps, seed=seed, interval=interval, alpha=alpha,
                                    family_size=family_size, keep_replicates=keep_replicates)
     kind = "stratified" if scheme == STRATIFIED else "crossed"
@@ -272,7 +273,7 @@ def _as_polars(df: Any) -> pl.DataFrame:
             return pl.from_pandas(df)
         except ImportError:  # string columns need pyarrow there; go through NumPy column by column
             return pl.DataFrame([pl.Series(str(c), df[c].to_numpy()) for c in df.columns])
-    raise TypeError(f"df: must be a polars or pandas DataFrame, got {type(df).__name__}")
+    raise ArgumentTypeError(f"df: must be a polars or pandas DataFrame, got {type(df).__name__}")
 
 
 def frame_banks(
@@ -290,26 +291,26 @@ def frame_banks(
     keys = [bank, checkpoint, state, task]
     for column in (value, *keys):
         if column not in frame.columns:
-            raise ValueError(f"{column}: no such column (columns: {', '.join(frame.columns)})")
+            raise ArgumentError(f"{column}: no such column (columns: {', '.join(frame.columns)})")
     if len(set(keys + [value])) != 5:
-        raise ValueError(f"value, bank, checkpoint, state and task must name five different columns, got {[value, *keys]}")
+        raise ArgumentError(f"value, bank, checkpoint, state and task must name five different columns, got {[value, *keys]}")
     for column in (value, *keys):
         nulls = frame[column].null_count()
         if nulls:
-            raise ValueError(f"{column}: {nulls} null value(s)")
+            raise ArgumentError(f"{column}: {nulls} null value(s)")
     values = frame[value]
     if not (values.dtype.is_integer() or values.dtype.is_float()):
-        raise TypeError(f"{value}: expected a real numeric column, got dtype {values.dtype}")
+        raise ArgumentTypeError(f"{value}: expected a real numeric column, got dtype {values.dtype}")
     floats = values.cast(pl.Float64).to_numpy()
     bad = np.flatnonzero(~np.isfinite(floats))
     if bad.size:
-        raise ValueError(f"{value}: contains a non-finite value ({floats[bad[0]]}) at row {bad[0]}")
+        raise ArgumentError(f"{value}: contains a non-finite value ({floats[bad[0]]}) at row {bad[0]}")
     frame = frame.select(*keys, pl.col(value).cast(pl.Float64))
     counts = frame.group_by(keys, maintain_order=True).len(name="__rows").filter(pl.col("__rows") > 1)
     if counts.height:
         row = counts.row(0, named=True)
         where = ", ".join(f"{k}={row[k]!r}" for k in keys)
-        raise ValueError(f"{', '.join(keys)}: duplicated design: {row['__rows']} rows for {where}")
+        raise ArgumentError(f"{', '.join(keys)}: duplicated design: {row['__rows']} rows for {where}")
     out: dict[Any, NDArray[np.float64]] = {}
     first: tuple[Any, list[Any]] | None = None
     for name in frame[bank].unique(maintain_order=True).to_list():
@@ -319,15 +320,15 @@ def frame_banks(
             if first is None:
                 first = (name, levels[0])
             elif levels[0] != first[1]:
-                raise ValueError(f"{checkpoint}: {bank} {name!r} has checkpoints {levels[0]} but {bank} {first[0]!r} has "
+                raise ArgumentError(f"{checkpoint}: {bank} {name!r} has checkpoints {levels[0]} but {bank} {first[0]!r} has "
                                  f"{first[1]} (the crossed scheme pairs checkpoints across banks)")
         shape = tuple(len(level) for level in levels)
         if rows.height != shape[0] * shape[1] * shape[2]:
-            raise ValueError(_missing(rows, name, bank, (checkpoint, state, task), levels))
+            raise ArgumentError(_missing(rows, name, bank, (checkpoint, state, task), levels))
         ordered = rows.sort([checkpoint, state, task])
         out[name] = np.ascontiguousarray(ordered[value].to_numpy().reshape(shape), dtype=np.float64)
     if not out:
-        raise ValueError(f"{bank}: the frame has no rows")
+        raise ArgumentError(f"{bank}: the frame has no rows")
     return out
 
 

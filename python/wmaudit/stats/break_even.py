@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wmaudit import _core
+from wmaudit.errors import ArgumentError
 from wmaudit.stats._inputs import as_bank_list, as_count, as_interval, as_seed
 from wmaudit.stats.bootstrap import DEFAULT_INTERVAL, SCHEMES
 
@@ -76,7 +77,7 @@ def break_even(
     scheme takes them (``(n_seeds, n_states, n_tasks)`` per bank; one bank for the
     state-clustered scheme)."""
     if scheme not in SCHEMES:
-        raise ValueError(f"scheme: {scheme!r} is not one of {', '.join(SCHEMES)}")
+        raise ArgumentError(f"scheme: {scheme!r} is not one of {', '.join(SCHEMES)}")
     raw = _core.break_even(scheme, as_bank_list("regret", regret), as_bank_list("latency", latency),
                            as_count("reps", reps), as_seed("seed", seed), as_interval(interval))
     dr, dl = float(raw["regret"]["point"]), float(raw["latency"]["point"])

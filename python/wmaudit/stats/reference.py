@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
+from wmaudit.errors import ArgumentError
 
 
 def state_effects(effects: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -121,13 +122,13 @@ def threshold_float64(text: str, argument: str = "threshold") -> float:
     ``inf``; anything else is refused with a ValueError naming ``argument``."""
     match = THRESHOLD.fullmatch(text)
     if match is None:
-        raise ValueError(f"{argument}: {ascii(text)} is not a threshold (a decimal number or inf, optionally signed)")
+        raise ArgumentError(f"{argument}: {ascii(text)} is not a threshold (a decimal number or inf, optionally signed)")
     wide = float(text)
     with np.errstate(over="ignore"):
         narrow = np.float32(wide)
     if np.isinf(narrow) and match.group(1) != "inf":
         sign = "-" if wide < 0 else ""
-        raise ValueError(f"{argument}: {ascii(text)} overflows float32 (write {sign}inf for an infinite threshold)")
+        raise ArgumentError(f"{argument}: {ascii(text)} overflows float32 (write {sign}inf for an infinite threshold)")
     return wide
 
 

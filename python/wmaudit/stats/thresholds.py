@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from wmaudit import _core
+from wmaudit.errors import ArgumentError
 from wmaudit.stats._inputs import as_count, as_float32_scores, as_float64, as_mask, as_thresholds
 
 
@@ -67,7 +68,7 @@ def select_threshold(
     default = as_float64("cost_default", cost_default)
     for name, costs in (("cost_escalated", escalated), ("cost_default", default)):
         if costs.ndim != 1:
-            raise ValueError(f"{name}: must be 1-D (one cost per row), got shape {costs.shape}")
+            raise ArgumentError(f"{name}: must be 1-D (one cost per row), got shape {costs.shape}")
     raw = _core.select_threshold(s, escalated, default, as_count("quantiles", quantiles, minimum=0))
     texts = tuple(serialize_threshold(v) for v in raw["candidates"])
     k = raw["chosen"]
@@ -87,7 +88,7 @@ def serialize_threshold(value: float | np.floating) -> str:
     """
     narrow = np.float32(value)
     if np.isnan(narrow):
-        raise ValueError("value: a threshold cannot be NaN")
+        raise ArgumentError("value: a threshold cannot be NaN")
     return repr(float(narrow))
 
 
@@ -106,11 +107,11 @@ def replay_per_checkpoint(
     if isinstance(thresholds, str):
         return replay_thresholds(scores, thresholds)
     if checkpoint is None:
-        raise ValueError("checkpoint: per-checkpoint thresholds need the checkpoint column")
+        raise ArgumentError("checkpoint: per-checkpoint thresholds need the checkpoint column")
     s = as_float32_scores("scores", scores)
     index = np.asarray(checkpoint)
     if index.shape != s.shape:
-        raise ValueError(f"checkpoint: shape {index.shape} differs from the scores {s.shape}")
+        raise ArgumentError(f"checkpoint: shape {index.shape} differs from the scores {s.shape}")
     mask = np.zeros(s.shape, dtype=np.bool_)
     for r, text in enumerate(thresholds):
         rows = index == r

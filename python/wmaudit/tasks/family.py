@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from wmaudit.errors import ArgumentError
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class TaskFamily:
         shaped ``(..., state_dim)``: returns ``(..., candidates, tasks)``."""
         outcomes = np.asarray(outcomes, dtype=np.float64)
         if outcomes.shape[-1] != len(self.outcome_fields):
-            raise ValueError(f"outcomes: last axis must hold {len(self.outcome_fields)} fields {self.outcome_fields}, got {outcomes.shape}")
+            raise ArgumentError(f"outcomes: last axis must hold {len(self.outcome_fields)} fields {self.outcome_fields}, got {outcomes.shape}")
         states = np.asarray(states, dtype=np.float64)[..., None, :]
         return self.loss(outcomes, states)
 

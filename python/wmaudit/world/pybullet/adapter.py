@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit.envs.base import ExactResetEnv
+from wmaudit.errors import ArgumentError
 from wmaudit.world.adapter import Adapter
 from wmaudit.world.pybullet.regimes import REGIMES
 from wmaudit.world.pybullet.tasks import FAMILY
@@ -46,7 +47,7 @@ def decode(consequence: F64, base: F64) -> F64:
 
 def context(regime: str | None) -> F64:
     if regime not in REGIMES:
-        raise ValueError(f"regime: {regime!r} is not one of {', '.join(REGIMES)}")
+        raise ArgumentError(f"regime: {regime!r} is not one of {', '.join(REGIMES)}")
     return REGIMES[regime].descriptor
 
 

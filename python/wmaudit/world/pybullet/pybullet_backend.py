@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from wmaudit.errors import ArgumentError
 from wmaudit.world.pybullet.regimes import MAX_OBSTACLES, REGIMES
 from wmaudit.world.pybullet.tasks import OUTCOME_FIELDS
 
@@ -57,9 +58,9 @@ class PyBulletPush:
         from pybullet_utils import bullet_client
 
         if regime not in REGIMES:
-            raise ValueError(f"regime: {regime!r} is not one of {', '.join(REGIMES)}")
+            raise ArgumentError(f"regime: {regime!r} is not one of {', '.join(REGIMES)}")
         if reset_method not in ("restore", "rebuild"):
-            raise ValueError(f"reset_method: must be 'restore' or 'rebuild', got {reset_method!r}")
+            raise ArgumentError(f"reset_method: must be 'restore' or 'rebuild', got {reset_method!r}")
         self.regime = REGIMES[regime]
         self.substeps = substeps
         self.reset_method = reset_method
