@@ -73,3 +73,26 @@ def test_non_contiguous_and_narrow_inputs_are_converted_explicitly():
     np.testing.assert_array_equal(a.bootstrap_distribution, d.bootstrap_distribution)
     scores = np.arange(10, dtype=np.float32)[::2]
     np.testing.assert_array_equal(wmaudit.replay_thresholds(scores, "3"), [False, False, True, True, True])
+
+
+def test_every_error_raised_on_purpose_is_a_wmaudit_error() -> None:
+    """No module raises a bare built-in exception: what wmaudit refuses is a WmauditError (and
+    still the built-in kind, so ``except ValueError`` works); only AssertionError marks a bug."""
+    import ast
+    import builtins
+    from pathlib import Path
+
+    root = Path(wmaudit.__file__).parent
+    builtin_errors = {name for name in dir(builtins) if isinstance(getattr(builtins, name), type)
+                      and issubclass(getattr(builtins, name), BaseException)} - {"AssertionError", "NotImplementedError"}
+    protocol_methods = {"__getitem__", "__getattr__", "__next__"}  # KeyError etc. are their contract
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        exempt = {id(n) for f in ast.walk(tree) if isinstance(f, ast.FunctionDef) and f.name in protocol_methods
+                  for n in ast.walk(f)}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call) and isinstance(node.exc.func, ast.Name) \
+                    and node.exc.func.id in builtin_errors and id(node) not in exempt:
+                found.append(f"{path.relative_to(root)}:{node.lineno} raises {node.exc.func.id}")
+    assert not found, "\n".join(found)

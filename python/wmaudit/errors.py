@@ -26,7 +26,7 @@ class NotReady(WmauditError, RuntimeError):
     environment stepped before it is reset."""
 
 
-class MissingExtra(WmauditError, RuntimeError):
+class MissingExtra(WmauditError, ImportError):
     """A feature whose optional dependencies are not installed; the message names the pip extra."""
 
 

@@ -121,17 +121,17 @@ class Compared(Protocol):
 
 @dataclass(frozen=True)
 class ComparisonSpec:
-    """A comparison as inference declares it from a protocol (the release records the same fields)."""
+    """A comparison: its two policies and how it is bootstrapped (a release records the same fields)."""
 
     name: str
     candidate: str
     reference: str
     scheme: str
     seed: int
-    reps: int
-    interval: tuple[float, float]
-    alpha: float
-    family_size: int
+    reps: int = 20_000
+    interval: tuple[float, float] = (0.025, 0.975)
+    alpha: float = 0.05
+    family_size: int = 1
 
 
 def profile_names(profiles: Sequence[str] | None) -> list[str]:

@@ -70,7 +70,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from wmaudit.errors import ArgumentError, ArgumentTypeError, WmauditError
+from wmaudit.errors import ArgumentError, ArgumentTypeError, MissingExtra, WmauditError
 from wmaudit.models.determinism import deterministic
 
 try:
@@ -79,7 +79,7 @@ try:
     import torch.nn.functional as F
     from torch import nn
 except ImportError as exc:  # pragma: no cover - exercised only without the extra
-    raise ImportError(f"wmaudit.models.encoders needs torch and timm (pip install 'wmaudit[models]'): {exc}") from exc
+    raise MissingExtra(f"wmaudit.models.encoders needs torch and timm (pip install 'wmaudit[models]'): {exc}") from exc
 
 __all__ = [
     "DEFAULT_ENCODER",

@@ -1,40 +1,52 @@
-"""The release manifest (``wmaudit-release/2``, and the older ``/1``): its schema, and validation
-of an untrusted one.
+"""The release manifest ``wmaudit-release/3``, defined once, as typed records
+(:mod:`wmaudit._records`): they read and check an untrusted manifest, the writer builds the
+manifest it writes from them, and they generate ``release/schema.json`` and the field tables of
+``docs/release-format.md`` (``python -m wmaudit.release.manifest --schema --docs``).
 
 A manifest is data, never code: it is read by handle with a size limit and parsed as strict JSON
-(:mod:`wmaudit.release.untrusted`), every field is type-checked before it is used, every path
-is a plain relative path (opened later by :mod:`wmaudit.release.files`, inside the release
-only), and the design, the policies, comparisons and gates are bounded in number. Anything
-else is a :class:`ManifestError` naming the file and field. The work it asks of ``verify`` is
-counted by :mod:`wmaudit.release.work` before any is done. ``docs/release-format.md`` documents
-the format and ``release/schema.json`` is its JSON Schema.
+(:mod:`wmaudit.release.untrusted`); its records refuse unknown keys, bound every list, object and
+string, match names, digests, paths and thresholds in full and type-check every field before
+anything uses it, and their ``check`` methods then check what spans fields (listed files, policy
+links, one entry per checkpoint pair, unique names, the design's size). Anything else is a
+:class:`ManifestError` naming the file and field. The work it asks of ``verify`` is counted by
+:mod:`wmaudit.release.work` before any is done.
 """
 
 from __future__ import annotations
 
-import re
+import argparse
+import json
+import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+from wmaudit._records import (
+    NO_NULL,
+    NONEMPTY,
+    Keys,
+    MappingRecord,
+    OneOf,
+    Pattern,
+    Range,
+    Reading,
+    Record,
+    Size,
+    Valid,
+    When,
+    json_schema,
+    render_tables,
+    whole,
+)
+from wmaudit._schema import Node
 from wmaudit.gates import GATE_KINDS
 from wmaudit.release.files import ReleaseDirectory, ReleaseFile, check_relative
-from wmaudit.release.untrusted import (
-    NAME,
-    SHA256,
-    ManifestError,
-    check_float,
-    check_int,
-    check_list,
-    check_object,
-    check_optional_float,
-    check_string,
-    fail,
-    parse_json,
-)
+from wmaudit.release.untrusted import MAX_ENTRIES, NAME, SHA256, ManifestError, fail, parse_json
 from wmaudit.routing.policies import RULES
 from wmaudit.stats.bootstrap import SCHEMES
-from wmaudit.stats.reference import parse_threshold
+from wmaudit.stats.reference import THRESHOLD, parse_threshold
 
 FORMAT = "wmaudit-release/3"
 MAX_MANIFEST_BYTES = 4 * 2**20
@@ -43,125 +55,426 @@ MAX_FILE_BYTES = 8 * 2**30
 MAX_POLICIES = 64
 MAX_COMPARISONS = 256
 MAX_GATES = 1024
+MAX_SENSITIVITY = 256
+#: Characters of any string in a manifest, unless its field says fewer.
+MAX_CHARS = 4096
 #: Rows of the rows table (checkpoints × states × tasks): the largest shipped protocol's release,
 #: V104E, has 2,916,000.
 MAX_ROWS = 2**25
 KEY_COLUMNS = ("bank", "checkpoint", "state", "task")
-_PRICE = re.compile(r"[0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?")
+VERDICTS = ("pass", "fail")
+SENSITIVITY_THRESHOLDS = ("frozen", "reselected")
+
+#: ``python -m wmaudit.release.manifest --schema`` writes it; a test checks it is up to date.
+SCHEMA_FILE = Path(__file__).with_name("schema.json")
+#: The format's documentation in a source checkout (``--docs`` rewrites its field tables).
+DOC_FILE = Path(__file__).resolve().parents[3] / "docs" / "release-format.md"
+
+#: How every record of a manifest reads: hostile input.
+UNTRUSTED = Reading(closed=True, entries=MAX_ENTRIES, chars=MAX_CHARS, floats=True)
 
 
-@dataclass(frozen=True)
-class FileEntry:
-    path: str
-    bytes: int
-    sha256: str
+def _relative(node: Node, text: str) -> None:
+    check_relative(node.name, text)
 
 
-@dataclass(frozen=True)
-class Policy:
-    """A released policy, priced from the release's own columns: both capacities' regrets, its
-    two paths' latencies (``default_ms``, ``escalated_ms``) and, by its ``rule``, its mask
-    (``threshold``: its float32 ``score`` column against one threshold string per checkpoint
-    pair) or rate (``matched``: that of the threshold policy ``rate_of``). ``regret``,
-    ``latency`` and ``cost`` are its released columns at the primary price."""
+def _value_column(node: Node, name: str) -> None:
+    if name in KEY_COLUMNS:
+        raise node.fail(f"{name!r} is a key column, not a value column")
 
-    name: str
-    rule: str
-    cost: str
-    regret: str
-    latency: str
-    default_ms: str
-    escalated_ms: str
-    score: str | None = None
-    #: One threshold string per checkpoint pair, at the primary price.
-    threshold: tuple[str, ...] | None = None
-    mask_sha256: str | None = None
-    escalations: int | None = None
-    rate_of: str | None = None
-    #: Per-checkpoint thresholds at other declared prices (the re-selected sensitivity).
-    thresholds_by_price: dict[float, tuple[str, ...]] = field(default_factory=dict)
+
+def _format(node: Node, text: str) -> None:
+    if text != FORMAT:
+        raise node.fail(f"expected {FORMAT}, got {text[:40]!r}")
+
+
+def _threshold(node: Node, text: str) -> None:
+    try:
+        parse_threshold(text)
+    except ValueError:
+        raise node.fail(f"{text!r} is not a threshold (a decimal number or inf, optionally signed; "
+                        "docs/release-format.md gives the grammar)") from None
+
+
+# A relative POSIX path: non-empty components, none of them "." or "..", without backslash or NUL.
+_COMPONENT = r"(?![.][.]?(?:/|(?![\s\S])))[^/\\\x00]+"
+_PATH = f"{_COMPONENT}(?:/{_COMPONENT})*"
+
+Name = Annotated[str, Pattern(NAME.pattern, "name")]
+Sha256 = Annotated[str, Pattern(SHA256.pattern, "SHA-256")]
+Column = Annotated[str, Pattern(NAME.pattern), Valid(_value_column, {"not": {"enum": list(KEY_COLUMNS)}}, "column name")]
+RelativePath = Annotated[str, Valid(_relative, {"minLength": 1, "pattern": whole(_PATH)}, "relative path")]
+Threshold = Annotated[str, Size(64), Valid(_threshold, {"pattern": whole(THRESHOLD.pattern)}, "threshold string")]
+Thresholds = Annotated[tuple[Threshold, ...], NONEMPTY, Size(1024)]
+Seed = Annotated[int, Range(0, 2**128 - 1)]
+Replicates = Annotated[int, Range(0, 10_000_000)]
+PRICES = Keys(r"[0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?", "is not a price (a non-negative decimal number)")
+ROUTER = When("rule", ("threshold",))
+SEED = "the checkpoint pair's seed (one of `design.checkpoint_seeds`, in their order)"
+
+
+class _Untrusted(Record):
+    reading = UNTRUSTED
+
+
+class _UntrustedObject(MappingRecord):
+    reading = UNTRUSTED
+
+
+@dataclass(frozen=True, kw_only=True)
+class CreatedBy(_UntrustedObject):
+    """What wrote the release."""
+
+    package: Annotated[str | None, NO_NULL, Size(256), "`\"wmaudit\"`"] = None
+    version: Annotated[str | None, NO_NULL, Size(256), "its version"] = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class FileEntry(_Untrusted):
+    """A file of the release, by path, size and hash."""
+
+    path: Annotated[RelativePath, "a relative POSIX path inside the release directory: no absolute path, no `.` or "
+                                  "`..` components, no backslash (and no symbolic link on the way, which verify "
+                                  "checks)"]
+    bytes: Annotated[int, Range(0, MAX_FILE_BYTES), "its size"]
+    sha256: Annotated[Sha256, "SHA-256 of its bytes, lowercase hex"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Bank(_Untrusted):
+    """One bank of physical states."""
+
+    name: Annotated[Name, "bank name, as the rows' `bank` column holds it"]
+    states: Annotated[int, Range(1, 2**31), "its physical states"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Design(_Untrusted):
+    """The design the rows table follows: checkpoints × Σ states × tasks rows (at most 2²⁵). Bank names and
+    checkpoint seeds are unique, and there is one profile per task and one seed per checkpoint pair (checked by
+    verify)."""
+
+    checkpoints: Annotated[int, Range(1, 1024), "checkpoint pairs `R`"]
+    tasks: Annotated[int, Range(1, 100_000), "tasks `T` per state"]
+    banks: Annotated[tuple[Bank, ...], NONEMPTY, Size(1024), "the banks `{name, states}`, in row order"]
+    profiles: Annotated[tuple[Name, ...] | None, NO_NULL, Size(100_000),
+                        "each task's weight profile, in task order (per-profile rows and gates need them)"] = None
+    checkpoint_seeds: Annotated[tuple[Annotated[int, Range(0, 2**63)], ...], Size(1024),
+                                "the seed of each checkpoint pair, in row order: rows, thresholds and the seal name "
+                                "checkpoint pairs by seed"]
+
+    def check(self, node: Node) -> None:
+        if len({b.name for b in self.banks}) != len(self.banks):
+            raise node["banks"].fail("names a bank twice")
+        rows = self.checkpoints * sum(b.states for b in self.banks) * self.tasks
+        if rows > MAX_ROWS:
+            raise node.fail(f"needs a rows table of {rows} rows (checkpoints × states × tasks), more than the limit of "
+                            f"{MAX_ROWS}")
+        if self.profiles is not None and len(self.profiles) != self.tasks:
+            raise node["profiles"].fail(f"lists {len(self.profiles)} profiles for {self.tasks} tasks")
+        if len(self.checkpoint_seeds) != self.checkpoints:
+            raise node["checkpoint_seeds"].fail(f"lists {len(self.checkpoint_seeds)} seeds for {self.checkpoints} "
+                                                "checkpoints")
+        if len(set(self.checkpoint_seeds)) != len(self.checkpoint_seeds):
+            raise node["checkpoint_seeds"].fail("names a seed twice")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Policy(_Untrusted):
+    """A released policy, priced from the release's own columns: both capacities' regrets, its two paths' latencies
+    and, by its rule, its mask (threshold: its float32 score column against one threshold string per checkpoint pair)
+    or rate (matched: that of the threshold policy rate_of names). Its regret, latency and cost columns are its
+    released pricing at the primary price."""
+
+    name: Annotated[Name, "identifier, unique among the policies"]
+    rule: Annotated[str, OneOf(RULES), f"how its mask is made: {', '.join(f'`{r}`' for r in RULES)} (below)"]
+    regret: Annotated[Column, "the column of its regret per row"]
+    latency: Annotated[Column, "the column of its latency per row, ms"]
+    cost: Annotated[Column, "the column of its decision cost `regret + price · latency` per row"]
+    default_ms: Annotated[Column, "the column of its default path's latency per row, ms (constant within a checkpoint "
+                                  "pair)"]
+    escalated_ms: Annotated[Column, "the column of its escalated (Full) path's latency per row, ms"]
+    score: Annotated[Column | None, NO_NULL, ROUTER, "the float32 column of its router score"] = None
+    threshold: Annotated[Thresholds | None, NO_NULL, ROUTER,
+                         "one threshold string (at most 64 characters) per checkpoint pair, at the primary price"] = None
+    mask_sha256: Annotated[Sha256 | None, NO_NULL, ROUTER,
+                           "`sha256(mask.astype(np.uint8).tobytes())` over all rows in table order, at the primary "
+                           "price"] = None
+    escalations: Annotated[int | None, Range(0, 2**63), NO_NULL, ROUTER, "`mask.sum()`"] = None
+    thresholds_by_price: Annotated[dict[float, Thresholds], PRICES, Size(64), When("rule", ("threshold",), False),
+                                   "price (a non-negative decimal number, each price once) → the thresholds the study "
+                                   "selected on validation at that declared price, one per checkpoint pair"] = field(
+        default_factory=dict)
+    rate_of: Annotated[Name | None, NO_NULL, When("rule", ("matched",)),
+                       "the threshold policy whose per-checkpoint escalation rate it takes"] = None
 
     @property
     def thresholded(self) -> bool:
         return self.threshold is not None
 
 
-@dataclass(frozen=True)
-class Comparison:
-    name: str
-    candidate: str
-    reference: str
-    scheme: str
-    seed: int
-    reps: int
-    interval: tuple[float, float]
-    alpha: float
-    family_size: int
-    rng: str
-    recorded: dict[str, float]
-    #: Recorded robustness rows: ``per_checkpoint``, ``per_bank``, ``per_profile``.
-    rows: dict[str, tuple[dict[str, Any], ...]] = field(default_factory=dict)
-    break_even: dict[str, Any] | None = None
+@dataclass(frozen=True, kw_only=True)
+class Recorded(_UntrustedObject):
+    """A comparison's recorded statistics."""
+
+    point: Annotated[float, "the mean difference"]
+    low: Annotated[float, "`np.quantile(replicates, interval[0])`"]
+    high: Annotated[float, "`np.quantile(replicates, interval[1])`"]
+    upper: Annotated[float, "`np.quantile(replicates, 1 - alpha / family_size)`, the one-sided upper bound"]
 
 
-@dataclass(frozen=True)
-class Gate:
-    name: str
-    comparison: str
-    kind: str
-    bound: float
-    verdict: str
+@dataclass(frozen=True, kw_only=True)
+class CheckpointRow(_UntrustedObject):
+    """A comparison within one checkpoint pair."""
+
+    checkpoint: Annotated[int, Range(0, 2**63), SEED]
+    point: Annotated[float, "mean over banks of `D_b[r].mean(axis=1).mean()`"]
+    low: Annotated[float, "the unadjusted interval of the comparison's scheme on that checkpoint pair alone"]
+    high: Annotated[float, "the unadjusted interval of the comparison's scheme on that checkpoint pair alone"]
 
 
-@dataclass(frozen=True)
-class Sensitivity:
-    price: float
-    thresholds: str  # "frozen" (primary-price thresholds) or "reselected"
-    costs: dict[str, float]
-    differences: dict[str, dict[str, float]]
+@dataclass(frozen=True, kw_only=True)
+class BankRow(_UntrustedObject):
+    """A comparison within one bank."""
+
+    bank: Annotated[Name, "bank name, in `design.banks` order"]
+    point: Annotated[float, "`D_b.mean(axis=2).mean(axis=1).mean()`"]
+    low: Annotated[float, "the state-clustered interval within the bank"]
+    high: Annotated[float, "the state-clustered interval within the bank"]
 
 
-@dataclass(frozen=True)
-class MatchedCount:
-    candidate: str
-    policy: str
-    draws: int
-    seed: int
-    counts: tuple[int, ...]
-    candidate_cost: float
-    random_mean: float
-    p_bench: float
+@dataclass(frozen=True, kw_only=True)
+class ProfileRow(_UntrustedObject):
+    """A comparison over the tasks of one task profile."""
+
+    profile: Annotated[Name, "profile name, in first-seen task order"]
+    point: Annotated[float, "mean over banks of `D_b[:, :, profile].mean()`"]
+    low: Annotated[float, "the comparison's scheme on the profile's tasks"]
+    high: Annotated[float, "the comparison's scheme on the profile's tasks"]
 
 
-@dataclass(frozen=True)
-class Manifest:
-    root: Path
-    format: str
-    files: tuple[FileEntry, ...]
-    rows: str
-    checkpoints: int
-    tasks: int
-    banks: tuple[tuple[str, int], ...]
-    policies: tuple[Policy, ...]
-    comparisons: tuple[Comparison, ...]
-    gates: tuple[Gate, ...]
-    study: dict[str, str]
-    created_by: dict[str, str]
-    #: The checkpoint pairs' seeds: how rows, thresholds and the seal name them.
-    checkpoint_seeds: tuple[int, ...]
-    #: The primary compute price (per ms), and the columns of Medium's and Full's regrets.
-    price: float
-    regrets: dict[str, str]
-    #: Each task's weight profile, when the release records them (per-profile rows and gates need them).
-    profiles: tuple[str, ...] | None = None
-    sensitivity: tuple[Sensitivity, ...] = ()
-    matched_count: MatchedCount | None = None
-    seal: str | None = None
-    protocol: str | None = None
+@dataclass(frozen=True, kw_only=True)
+class RecordedRows(_UntrustedObject):
+    """Robustness rows of a comparison, with its seed, replicates and interval levels."""
+
+    per_checkpoint: Annotated[tuple[CheckpointRow, ...], Size(100_000),
+                              "`{checkpoint, point, low, high}` per checkpoint pair, in seed order"] = ()
+    per_bank: Annotated[tuple[BankRow, ...], Size(100_000), "`{bank, point, low, high}` per bank, in order"] = ()
+    per_profile: Annotated[tuple[ProfileRow, ...], Size(100_000),
+                           "`{profile, point, low, high}` per task profile (the design needs `profiles`)"] = ()
+
+
+@dataclass(frozen=True, kw_only=True)
+class BreakEven(_UntrustedObject):
+    """The break-even price of a comparison with its thresholds frozen at the primary price, `D(λ) = ΔR + λ·ΔL`."""
+
+    regret_difference: Annotated[float, "`ΔR`, candidate minus reference mean regret"]
+    latency_difference_ms: Annotated[float, "`ΔL`, candidate minus reference mean latency, ms"]
+    status: Annotated[str, Size(128), "`crossing` when `ΔL > 0` and `ΔR < 0`; otherwise which condition fails"]
+    price: Annotated[float | None, "`λ* = −ΔR/ΔL` on a crossing; null otherwise"]
+    root: Annotated[float | None, "`−ΔR/ΔL` whenever `ΔL > 0`; null otherwise"]
+    low: Annotated[float | None, "percentile interval of the replicate roots `−ΔR_b/ΔL_b`; null unless every "
+                                 "replicate has `ΔL_b > 0`"]
+    high: Annotated[float | None, "percentile interval of the replicate roots `−ΔR_b/ΔL_b`; null unless every "
+                                  "replicate has `ΔL_b > 0`"]
+    replicates_slower: Annotated[Replicates, "replicates with `ΔL_b > 0`"]
+    replicates_crossing: Annotated[Replicates, "replicates that cross zero at a positive price"]
+    reps: Annotated[Replicates, "bootstrap replicates (the comparison's)"]
+    seed: Annotated[Seed, "bootstrap seed (the comparison's)"]
+    scheme: Annotated[str, Size(64), "the comparison's scheme"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Comparison(_Untrusted):
+    """A paired comparison of two released policies, `D = cost[candidate] − cost[reference]` per row. Its candidate and
+    reference are listed policies and its name is unique among the comparisons (checked by verify)."""
+
+    name: Annotated[Name, "identifier, unique among the comparisons"]
+    candidate: Annotated[str, "a listed policy"]
+    reference: Annotated[str, "a listed policy"]
+    scheme: Annotated[str, OneOf(SCHEMES), f"resampling scheme: {', '.join(f'`{s}`' for s in SCHEMES)} (below)"]
+    seed: Annotated[Seed, "bootstrap seed: `rng = np.random.default_rng(seed)`"]
+    reps: Annotated[int, Range(1, 10_000_000), "bootstrap replicates"]
+    interval: Annotated[tuple[Annotated[float, Range(0.0, 1.0)], Annotated[float, Range(0.0, 1.0)]],
+                        "quantile levels `[low, high]` of the interval, `low ≤ high`"]
+    alpha: Annotated[float, Range(0.0, 1.0, open=True), "the family's level"]
+    family_size: Annotated[int, Range(1, 100_000), "size of the Bonferroni family"]
+    rng: Annotated[Name, "the RNG identity, `numpy-pcg64`"]
+    recorded: Annotated[Recorded, "`{point, low, high, upper}` (below)"]
+    rows: Annotated[RecordedRows, "robustness rows (below)"] = field(default_factory=RecordedRows.of)
+    break_even: Annotated[BreakEven | None, "the frozen-threshold break-even price (below)"] = None
+
+    def check(self, node: Node) -> None:
+        if not self.interval[0] <= self.interval[1]:
+            raise node["interval"].fail(f"must be quantile levels 0 <= low <= high <= 1, got {list(self.interval)}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Gate(_Untrusted):
+    """A declared gate and its verdict; its comparison is a listed one (checked by verify)."""
+
+    name: Annotated[Name, "identifier"]
+    comparison: Annotated[str, "a listed comparison"]
+    kind: Annotated[str, OneOf(GATE_KINDS), "one of the kinds below (`wmaudit.gates.GATE_KINDS`)"]
+    bound: Annotated[float, "the bound the statistic is held below"]
+    verdict: Annotated[str, OneOf(VERDICTS), "`pass` or `fail`"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Regrets(_UntrustedObject):
+    """The columns of both capacities' decision regret per row."""
+
+    medium: Annotated[Column, "Medium's"]
+    full: Annotated[Column, "Full's"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Difference(_UntrustedObject):
+    """A comparison's point and unadjusted interval (family size 1)."""
+
+    point: Annotated[float, "the mean difference"]
+    low: Annotated[float, "the unadjusted interval"]
+    high: Annotated[float, "the unadjusted interval"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sensitivity(_Untrusted):
+    """Every priced policy and non-crossed comparison re-priced at another declared price; the keys of costs and
+    differences are listed policies and comparisons (checked by verify)."""
+
+    price: Annotated[float, Range(0.0), "the price λ, per ms"]
+    thresholds: Annotated[str, OneOf(SENSITIVITY_THRESHOLDS),
+                          "`frozen` (masks at the primary thresholds) or `reselected` (at `thresholds_by_price`)"]
+    costs: Annotated[dict[str, float], "policy name → its mean cost at `price`"]
+    differences: Annotated[dict[str, Difference], "comparison name → `{point, low, high}` at `price` (below)"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class MatchedCount(_Untrusted):
+    """The matched-count random-routing benchmark; candidate and policy are listed policies (checked by verify)."""
+
+    candidate: Annotated[str, "the router whose escalation counts the draws match"]
+    policy: Annotated[str, "the policy whose two paths' costs the draws price"]
+    draws: Annotated[int, Range(1, 10_000_000), "random routings"]
+    seed: Annotated[Seed, "`rng = np.random.default_rng(seed)`, one for every checkpoint and draw"]
+    counts: Annotated[tuple[Annotated[int, Range(0, 2**40)], ...], Size(1024),
+                      "the candidate's escalations per checkpoint pair"]
+    candidate_cost: Annotated[float, "the candidate's mean cost"]
+    random_mean: Annotated[float, "the mean draw cost"]
+    p_bench: Annotated[float, "`(1 + #{draw cost ≤ candidate_cost}) / (draws + 1)`"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Manifest(_Untrusted):
+    """The manifest of a release (format wmaudit-release/3): how every recorded statistic follows from the release's
+    arrays. Unknown keys are errors. What a schema cannot say is checked by wmaudit verify: paths stay inside the
+    release and the listed files exist with these sizes and hashes; rows, seal and protocol are listed files; names of
+    files, banks, policies and comparisons and checkpoint seeds are unique; per-checkpoint lists have one entry per
+    checkpoint pair; profiles one per task; the design has at most 2^25 rows; policies, comparisons and gates named by
+    others are listed (rate_of a threshold policy); thresholds follow the grammar of
+    wmaudit.stats.reference.parse_threshold; and the work asked of verify is within its budget."""
+
+    format: Annotated[str, Valid(_format, {"const": FORMAT}), f"exactly `\"{FORMAT}\"`"]
+    created_by: Annotated[CreatedBy, "`{package, version}`: what wrote the release"] = field(
+        default_factory=CreatedBy.of)
+    study: Annotated[dict[str, str], Keys(NAME.pattern, "is not a name (keys are names)"), Size(256),
+                     "name → string: `protocol`, `protocol_sha256`, `seal_sha256` (checked against the released "
+                     "protocol and seal), `price`, `results_sha256`"] = field(default_factory=dict)
+    files: Annotated[tuple[FileEntry, ...], Size(MAX_FILES),
+                     "every file of the release but `manifest.json` and `SHA256SUMS`, each path once (below)"]
+    rows: Annotated[RelativePath, "the listed file that is the rows table"]
+    design: Annotated[Design, "the rows table's design (below)"]
+    policies: Annotated[tuple[Policy, ...], Size(MAX_POLICIES), "every released policy (below)"]
+    comparisons: Annotated[tuple[Comparison, ...], Size(MAX_COMPARISONS), "paired comparisons (below)"]
+    gates: Annotated[tuple[Gate, ...], Size(MAX_GATES), "declared gates and their verdicts (below)"]
+    price: Annotated[float, Range(0.0), "the primary compute price λ, per ms"]
+    regrets: Annotated[Regrets, "the columns of Medium's and Full's decision regret per row"]
+    sensitivity: Annotated[tuple[Sensitivity, ...], Size(MAX_SENSITIVITY), "price sensitivity points (below)"] = ()
+    matched_count: Annotated[MatchedCount | None, "the matched-count benchmark (below); null when not run"] = None
+    seal: Annotated[RelativePath | None, NO_NULL,
+                    "the listed file that is the study's `wmaudit-seal/1` record"] = None
+    protocol: Annotated[RelativePath | None, NO_NULL,
+                        "the listed file that is the declared protocol the seal hashes"] = None
+    _root: Path = field(default=Path("."), repr=False, compare=False)
+
+    @property
+    def root(self) -> Path:
+        """The release directory the manifest describes."""
+        return self._root
+
+    @property
+    def checkpoints(self) -> int:
+        return self.design.checkpoints
+
+    @property
+    def tasks(self) -> int:
+        return self.design.tasks
+
+    @cached_property
+    def banks(self) -> tuple[tuple[str, int], ...]:
+        """``(name, states)`` of each bank, in row order."""
+        return tuple((b.name, b.states) for b in self.design.banks)
+
+    @property
+    def profiles(self) -> tuple[str, ...] | None:
+        return self.design.profiles
+
+    @property
+    def checkpoint_seeds(self) -> tuple[int, ...]:
+        return self.design.checkpoint_seeds
 
     @property
     def states(self) -> int:
         return sum(n for _, n in self.banks)
+
+    def check(self, node: Node) -> None:
+        listed = [f.path for f in self.files]
+        if len(set(listed)) != len(listed):
+            raise fail("files", "lists a path twice")
+        for key, path in (("rows", self.rows), ("seal", self.seal), ("protocol", self.protocol)):
+            if path is not None and path not in listed:
+                raise fail(key, f"{path[:80]!r} is not one of the listed files")
+        policies = [p.name for p in self.policies]
+        if len(set(policies)) != len(policies):
+            raise fail("policies", "names a policy twice")
+        self._check_policy_links()
+        for k, c in enumerate(self.comparisons):
+            for role, name in (("candidate", c.candidate), ("reference", c.reference)):
+                if name not in policies:
+                    raise fail(f"comparisons[{k}].{role}", f"{name[:80]!r} is not a listed policy")
+        compared = [c.name for c in self.comparisons]
+        if len(set(compared)) != len(compared):
+            raise fail("comparisons", "names a comparison twice")
+        for k, g in enumerate(self.gates):
+            if g.comparison not in compared:
+                raise fail(f"gates[{k}].comparison", f"{g.comparison[:80]!r} is not a listed comparison")
+        for k, pt in enumerate(self.sensitivity):
+            for key, names, known in (("costs", pt.costs, policies), ("differences", pt.differences, compared)):
+                unknown = sorted(set(names) - set(known))
+                if unknown:
+                    raise fail(f"sensitivity[{k}].{key}", f"unknown key {unknown[0][:80]!r}")
+        if self.matched_count is not None:
+            for role, name in (("candidate", self.matched_count.candidate), ("policy", self.matched_count.policy)):
+                if name not in policies:
+                    raise fail(f"matched_count.{role}", f"{name[:80]!r} is not a listed policy")
+
+    def _check_policy_links(self) -> None:
+        by_name = {p.name: p for p in self.policies}
+        for k, p in enumerate(self.policies):
+            for where, value in ((f"policies[{k}].threshold", p.threshold),
+                                 *((f"policies[{k}].thresholds_by_price", v) for v in p.thresholds_by_price.values())):
+                if value is not None and len(value) != self.checkpoints:
+                    raise fail(where, f"lists {len(value)} thresholds for {self.checkpoints} checkpoints")
+            if p.rule == "matched":
+                target = by_name.get(p.rate_of or "")
+                if target is None or target.rule != "threshold":
+                    raise fail(f"policies[{k}].rate_of", f"{str(p.rate_of)[:80]!r} is not a released threshold policy")
+
+
+#: Every record of the format by name, as the ``<!-- fields: NAME -->`` markers of the doc name them.
+RECORDS: dict[str, type[Record]] = {cls.__name__: cls for cls in (
+    Manifest, CreatedBy, FileEntry, Design, Bank, Regrets, Policy, Comparison, Recorded, RecordedRows, CheckpointRow,
+    BankRow, ProfileRow, BreakEven, Gate, Sensitivity, Difference, MatchedCount)}
 
 
 def read_manifest(directory: ReleaseDirectory, name: str = "manifest.json") -> tuple[Manifest, ReleaseFile]:
@@ -171,14 +484,15 @@ def read_manifest(directory: ReleaseDirectory, name: str = "manifest.json") -> t
     data = directory.read(where, name, MAX_MANIFEST_BYTES)
     raw = parse_json(data.data, where)
     try:
-        return _validate(directory.root, raw), data
+        return validate_manifest(raw, directory.root), data
     except ManifestError as err:
         raise ManifestError(f"{where}: {err}") from None
 
 
 def validate_manifest(raw: Any, root: Path = Path(".")) -> Manifest:
     """A manifest from its parsed JSON (``root``: the release directory it describes)."""
-    return _validate(root, raw)
+    manifest = Manifest.from_node(Node(raw, label="manifest", error=ManifestError))
+    return manifest.replace(_root=root.resolve())
 
 
 def load_manifest(path: str | Path) -> Manifest:
@@ -190,291 +504,44 @@ def load_manifest(path: str | Path) -> Manifest:
         return read_manifest(directory, name)[0]
 
 
-def _validate(root: Path, raw: Any) -> Manifest:
-    top = check_object("manifest", raw, {"format", "files", "rows", "design", "policies", "comparisons", "gates", "price",
-                                         "regrets"},
-                       {"study", "created_by", "sensitivity", "matched_count", "seal", "protocol"})
-    if top["format"] != FORMAT:
-        raise fail("format", f"expected {FORMAT}, got {str(top['format'])[:40]!r}")
-    files = _files(top["files"])
-    listed = [f.path for f in files]
-    rows = check_string("rows", top["rows"])
-    if rows not in listed:
-        raise fail("rows", f"{rows[:80]!r} is not one of the listed files")
-    design = _design(top["design"])
-    policies = [_policy(k, p) for k, p in enumerate(check_list("policies", top["policies"], MAX_POLICIES))]
-    names = [p.name for p in policies]
-    if len(set(names)) != len(names):
-        raise fail("policies", "names a policy twice")
-    _check_policy_links(policies, design["checkpoints"])
-    comparisons = [_comparison(k, c, set(names), design["checkpoint_seeds"])
-                   for k, c in enumerate(check_list("comparisons", top["comparisons"], MAX_COMPARISONS))]
-    compared = [c.name for c in comparisons]
-    if len(set(compared)) != len(compared):
-        raise fail("comparisons", "names a comparison twice")
-    gates = [_gate(k, g, set(compared)) for k, g in enumerate(check_list("gates", top["gates"], MAX_GATES))]
-    regrets = check_object("regrets", top["regrets"], {"medium", "full"})
-    return Manifest(root=root.resolve(), format=FORMAT, files=tuple(files), rows=rows, policies=tuple(policies),
-                    comparisons=tuple(comparisons), gates=tuple(gates), study=_study(top.get("study", {})),
-                    created_by=_created_by(top.get("created_by", {})), price=check_float("price", top["price"], 0.0),
-                    regrets={k: _column(f"regrets.{k}", regrets[k]) for k in ("medium", "full")},
-                    **design, **_optional_parts(top, listed, set(names), set(compared)))
+def schema() -> dict[str, Any]:
+    """The JSON Schema of ``wmaudit-release/3``, generated from the records."""
+    return json_schema(Manifest, title=f"wmaudit-release manifest (format {FORMAT})",
+                       schema_id="https://wmaudit.invalid/schemas/wmaudit-release.json")
 
 
-def _files(raw: Any) -> list[FileEntry]:
-    files = []
-    for k, entry in enumerate(check_list("files", raw, MAX_FILES)):
-        entry = check_object(f"files[{k}]", entry, {"path", "bytes", "sha256"})
-        check_relative(f"files[{k}].path", entry["path"])
-        files.append(FileEntry(entry["path"], check_int(f"files[{k}].bytes", entry["bytes"], 0, MAX_FILE_BYTES),
-                               check_string(f"files[{k}].sha256", entry["sha256"], SHA256)))
-    listed = [f.path for f in files]
-    if len(set(listed)) != len(listed):
-        raise fail("files", "lists a path twice")
-    return files
+def schema_text() -> str:
+    """:func:`schema` as ``release/schema.json`` holds it."""
+    return json.dumps(schema(), indent=2, ensure_ascii=False) + "\n"
 
 
-def _design(raw: Any) -> dict[str, Any]:
-    design = check_object("design", raw, {"checkpoints", "tasks", "banks", "checkpoint_seeds"}, {"profiles"})
-    banks = []
-    for k, bank in enumerate(check_list("design.banks", design["banks"], 1024)):
-        bank = check_object(f"design.banks[{k}]", bank, {"name", "states"})
-        banks.append((check_string(f"design.banks[{k}].name", bank["name"], NAME), check_int(f"design.banks[{k}].states", bank["states"], 1, 2**31)))
-    if not banks:
-        raise fail("design.banks", "needs at least one bank")
-    if len({b[0] for b in banks}) != len(banks):
-        raise fail("design.banks", "names a bank twice")
-    checkpoints = check_int("design.checkpoints", design["checkpoints"], 1, 1024)
-    tasks = check_int("design.tasks", design["tasks"], 1, 100_000)
-    rows = checkpoints * sum(n for _, n in banks) * tasks
-    if rows > MAX_ROWS:
-        raise fail("design", f"needs a rows table of {rows} rows (checkpoints × states × tasks), more than the limit of "
-                             f"{MAX_ROWS}")
-    profiles = None
-    if "profiles" in design:
-        entries = check_list("design.profiles", design["profiles"], 100_000)
-        if len(entries) != tasks:
-            raise fail("design.profiles", f"lists {len(entries)} profiles for {tasks} tasks")
-        profiles = tuple(check_string(f"design.profiles[{k}]", v, NAME) for k, v in enumerate(entries))
-    entries = check_list("design.checkpoint_seeds", design["checkpoint_seeds"], 1024)
-    if len(entries) != checkpoints:
-        raise fail("design.checkpoint_seeds", f"lists {len(entries)} seeds for {checkpoints} checkpoints")
-    seeds = tuple(check_int(f"design.checkpoint_seeds[{k}]", v, 0, 2**63) for k, v in enumerate(entries))
-    if len(set(seeds)) != len(seeds):
-        raise fail("design.checkpoint_seeds", "names a seed twice")
-    return {"banks": tuple(banks), "checkpoints": checkpoints, "tasks": tasks, "profiles": profiles, "checkpoint_seeds": seeds}
+def render_docs(text: str) -> str:
+    """``docs/release-format.md``'s text with every field table regenerated from the records."""
+    return render_tables(text, RECORDS)
 
 
-def _column(where: str, value: Any) -> str:
-    name = check_string(where, value, NAME)
-    if name in KEY_COLUMNS:
-        raise fail(where, f"{name!r} is a key column, not a value column")
-    return name
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m wmaudit.release.manifest",
+                                     description=f"Regenerate what the {FORMAT} records define.")
+    parser.add_argument("--schema", nargs="?", const=SCHEMA_FILE, type=Path, metavar="PATH",
+                        help=f"write the JSON Schema (default {SCHEMA_FILE})")
+    parser.add_argument("--docs", nargs="?", const=DOC_FILE, type=Path, metavar="PATH",
+                        help=f"rewrite the field tables of the format's documentation (default {DOC_FILE})")
+    args = parser.parse_args(argv)
+    if args.schema is None and args.docs is None:
+        parser.error("nothing to do: give --schema, --docs or both")
+    if args.schema is not None:
+        args.schema.write_text(schema_text(), encoding="utf-8")
+    if args.docs is not None:
+        args.docs.write_text(render_docs(args.docs.read_text(encoding="utf-8")), encoding="utf-8")
+    return 0
 
 
-def _threshold_text(where: str, value: Any) -> str:
-    text = check_string(where, value, longest=64)
-    try:
-        parse_threshold(text)
-    except ValueError:
-        raise fail(where, f"{text!r} is not a threshold (a decimal number or inf, optionally signed; "
-                          "docs/release-format.md gives the grammar)") from None
-    return text
+__all__ = ["FORMAT", "KEY_COLUMNS", "MAX_COMPARISONS", "MAX_FILES", "MAX_FILE_BYTES", "MAX_GATES", "MAX_MANIFEST_BYTES",
+           "MAX_POLICIES", "MAX_ROWS", "MAX_SENSITIVITY", "RECORDS", "BankRow", "BreakEven", "CheckpointRow", "Comparison",
+           "CreatedBy", "Design", "Difference", "FileEntry", "Gate", "Manifest", "ManifestError", "MatchedCount", "Policy",
+           "ProfileRow", "Recorded", "RecordedRows", "Regrets", "Sensitivity", "load_manifest", "read_manifest",
+           "render_docs", "schema", "schema_text", "validate_manifest"]
 
-
-def _thresholds(where: str, value: Any) -> tuple[str, ...]:
-    """One threshold string per checkpoint pair."""
-    items = check_list(where, value, 1024)
-    if not items:
-        raise fail(where, "needs one threshold string per checkpoint pair")
-    return tuple(_threshold_text(f"{where}[{k}]", v) for k, v in enumerate(items))
-
-
-_PRICED = {"name", "rule", "cost", "regret", "latency", "default_ms", "escalated_ms"}
-_ROUTER = {"score", "threshold", "mask_sha256", "escalations"}
-
-
-def _policy(k: int, raw: Any) -> Policy:
-    where = f"policies[{k}]"
-    rule = raw.get("rule") if isinstance(raw, dict) else None
-    if rule not in RULES:
-        raise fail(f"{where}.rule", f"must be one of {', '.join(RULES)}, got {str(rule)[:40]!r}")
-    router = rule == "threshold"
-    required = _PRICED | (_ROUTER if router else set()) | ({"rate_of"} if rule == "matched" else set())
-    p = check_object(where, raw, required, {"thresholds_by_price"} if router else set())
-    by_price: dict[float, tuple[str, ...]] = {}
-    raw_by_price = check_object(f"{where}.thresholds_by_price", p.get("thresholds_by_price", {}), set(), strict=False)
-    if len(raw_by_price) > 64:
-        raise fail(f"{where}.thresholds_by_price", "lists more than 64 prices")
-    for key, value in raw_by_price.items():
-        if not _PRICE.fullmatch(key):
-            raise fail(f"{where}.thresholds_by_price", f"key {key[:32]!r} is not a price (a non-negative decimal number)")
-        price = float(key)
-        if price in by_price:
-            raise fail(f"{where}.thresholds_by_price", f"key {key[:32]!r} names a price listed already")
-        by_price[price] = _thresholds(f"{where}.thresholds_by_price[{key!r}]", value)
-    return Policy(
-        name=check_string(f"{where}.name", p["name"], NAME), rule=rule, cost=_column(f"{where}.cost", p["cost"]),
-        regret=_column(f"{where}.regret", p["regret"]), latency=_column(f"{where}.latency", p["latency"]),
-        default_ms=_column(f"{where}.default_ms", p["default_ms"]), escalated_ms=_column(f"{where}.escalated_ms", p["escalated_ms"]),
-        score=_column(f"{where}.score", p["score"]) if router else None,
-        threshold=_thresholds(f"{where}.threshold", p["threshold"]) if router else None,
-        mask_sha256=check_string(f"{where}.mask_sha256", p["mask_sha256"], SHA256) if router else None,
-        escalations=check_int(f"{where}.escalations", p["escalations"], 0, 2**63) if router else None,
-        rate_of=check_string(f"{where}.rate_of", p["rate_of"], NAME) if rule == "matched" else None,
-        thresholds_by_price=by_price,
-    )
-
-
-def _check_policy_links(policies: list[Policy], checkpoints: int) -> None:
-    by_name = {p.name: p for p in policies}
-    for k, p in enumerate(policies):
-        for where, value in ((f"policies[{k}].threshold", p.threshold),
-                             *((f"policies[{k}].thresholds_by_price", v) for v in p.thresholds_by_price.values())):
-            if value is not None and len(value) != checkpoints:
-                raise fail(where, f"lists {len(value)} thresholds for {checkpoints} checkpoints")
-        if p.rule == "matched":
-            target = by_name.get(p.rate_of or "")
-            if target is None or target.rule != "threshold":
-                raise fail(f"policies[{k}].rate_of", f"{str(p.rate_of)[:80]!r} is not a released threshold policy")
-
-
-def _recorded_rows(where: str, raw: Any, seeds: tuple[int, ...]) -> dict[str, tuple[dict[str, Any], ...]]:
-    rows = check_object(where, raw, set(), {"per_checkpoint", "per_bank", "per_profile"})
-    out = {}
-    for key, label in (("per_checkpoint", "checkpoint"), ("per_bank", "bank"), ("per_profile", "profile")):
-        if key not in rows:
-            continue
-        entries = []
-        for j, row in enumerate(check_list(f"{where}.{key}", rows[key], 100_000)):
-            row = check_object(f"{where}.{key}[{j}]", row, {label, "point", "low", "high"})
-            value = check_int(f"{where}.{key}[{j}].{label}", row[label], 0, 2**63) if label == "checkpoint" \
-                else check_string(f"{where}.{key}[{j}].{label}", row[label], NAME)
-            entries.append({label: value, **{s: check_float(f"{where}.{key}[{j}].{s}", row[s]) for s in ("point", "low", "high")}})
-        out[key] = tuple(entries)
-    return out
-
-
-_BREAK_EVEN = {"regret_difference", "latency_difference_ms", "status", "price", "root", "low", "high",
-               "replicates_slower", "replicates_crossing", "reps", "seed", "scheme"}
-
-
-def _break_even(where: str, raw: Any) -> dict[str, Any] | None:
-    if raw is None:
-        return None
-    b = check_object(where, raw, _BREAK_EVEN)
-    out: dict[str, Any] = {key: check_float(f"{where}.{key}", b[key]) for key in ("regret_difference", "latency_difference_ms")}
-    out |= {key: check_optional_float(f"{where}.{key}", b[key]) for key in ("price", "root", "low", "high")}
-    out |= {key: check_int(f"{where}.{key}", b[key], 0, 10_000_000) for key in ("replicates_slower", "replicates_crossing", "reps")}
-    out |= {"status": check_string(f"{where}.status", b["status"], longest=128), "seed": check_int(f"{where}.seed", b["seed"]),
-            "scheme": check_string(f"{where}.scheme", b["scheme"], longest=64)}
-    return out
-
-
-def _comparison(k: int, raw: Any, policies: set[str], seeds: tuple[int, ...]) -> Comparison:
-    where = f"comparisons[{k}]"
-    c = check_object(where, raw, {"name", "candidate", "reference", "scheme", "seed", "reps", "interval", "alpha", "family_size", "rng",
-                             "recorded"}, {"rows", "break_even"})
-    for role in ("candidate", "reference"):
-        if check_string(f"{where}.{role}", c[role]) not in policies:
-            raise fail(f"{where}.{role}", f"{c[role][:80]!r} is not a listed policy")
-    if c["scheme"] not in SCHEMES:
-        raise fail(f"{where}.scheme", f"must be one of {', '.join(SCHEMES)}, got {str(c['scheme'])[:40]!r}")
-    interval = check_list(f"{where}.interval", c["interval"], 2)
-    if len(interval) != 2:
-        raise fail(f"{where}.interval", "must be a pair [low, high]")
-    levels = (check_float(f"{where}.interval[0]", interval[0]), check_float(f"{where}.interval[1]", interval[1]))
-    if not 0 <= levels[0] <= levels[1] <= 1:
-        raise fail(f"{where}.interval", f"must be quantile levels 0 <= low <= high <= 1, got {list(levels)}")
-    alpha = check_float(f"{where}.alpha", c["alpha"])
-    if not 0 < alpha < 1:
-        raise fail(f"{where}.alpha", f"must lie in (0, 1), got {alpha!r}")
-    recorded = check_object(f"{where}.recorded", c["recorded"], {"point", "low", "high", "upper"})
-    return Comparison(
-        name=check_string(f"{where}.name", c["name"], NAME),
-        candidate=c["candidate"],
-        reference=c["reference"],
-        scheme=c["scheme"],
-        seed=check_int(f"{where}.seed", c["seed"]),
-        reps=check_int(f"{where}.reps", c["reps"], 1, 10_000_000),
-        interval=levels,
-        alpha=alpha,
-        family_size=check_int(f"{where}.family_size", c["family_size"], 1, 100_000),
-        rng=check_string(f"{where}.rng", c["rng"], NAME),
-        recorded={key: check_float(f"{where}.recorded.{key}", recorded[key]) for key in ("point", "low", "high", "upper")},
-        rows=_recorded_rows(f"{where}.rows", c.get("rows", {}), seeds),
-        break_even=_break_even(f"{where}.break_even", c.get("break_even")),
-    )
-
-
-def _gate(k: int, raw: Any, comparisons: set[str]) -> Gate:
-    where = f"gates[{k}]"
-    g = check_object(where, raw, {"name", "comparison", "kind", "bound", "verdict"})
-    if check_string(f"{where}.comparison", g["comparison"]) not in comparisons:
-        raise fail(f"{where}.comparison", f"{g['comparison'][:80]!r} is not a listed comparison")
-    if g["kind"] not in GATE_KINDS:
-        raise fail(f"{where}.kind", f"must be one of {', '.join(GATE_KINDS)}, got {str(g['kind'])[:40]!r}")
-    if g["verdict"] not in ("pass", "fail"):
-        raise fail(f"{where}.verdict", f"must be 'pass' or 'fail', got {str(g['verdict'])[:40]!r}")
-    return Gate(check_string(f"{where}.name", g["name"], NAME), g["comparison"], g["kind"], check_float(f"{where}.bound", g["bound"]), g["verdict"])
-
-
-def _optional_parts(top: dict[str, Any], listed: list[str], policies: set[str], comparisons: set[str]) -> dict[str, Any]:
-    """The seal and protocol the release carries, its sensitivity points and its benchmark."""
-    out: dict[str, Any] = {"sensitivity": (), "matched_count": None, "seal": None, "protocol": None}
-    for key in ("seal", "protocol"):
-        if key in top:
-            out[key] = check_string(key, top[key])
-            check_relative(key, out[key])
-            if out[key] not in listed:
-                raise fail(key, f"{out[key][:80]!r} is not one of the listed files")
-    points = []
-    for k, raw in enumerate(check_list("sensitivity", top.get("sensitivity", []), 256)):
-        where = f"sensitivity[{k}]"
-        pt = check_object(where, raw, {"price", "thresholds", "costs", "differences"})
-        if pt["thresholds"] not in ("frozen", "reselected"):
-            raise fail(f"{where}.thresholds", "must be 'frozen' or 'reselected'")
-        costs = {_policy_name(f"{where}.costs", n, policies): check_float(f"{where}.costs[{n!r}]", v)
-                 for n, v in check_object(f"{where}.costs", pt["costs"], set(), policies).items()}
-        differences = {}
-        for name, d in check_object(f"{where}.differences", pt["differences"], set(), comparisons).items():
-            d = check_object(f"{where}.differences[{name!r}]", d, {"point", "low", "high"})
-            differences[name] = {s: check_float(f"{where}.differences[{name!r}].{s}", d[s]) for s in ("point", "low", "high")}
-        price = check_float(f"{where}.price", pt["price"])
-        if price < 0:
-            raise fail(f"{where}.price", "must be >= 0")
-        points.append(Sensitivity(price, pt["thresholds"], costs, differences))
-    out["sensitivity"] = tuple(points)
-    if top.get("matched_count") is not None:
-        out["matched_count"] = _matched_count(top["matched_count"], policies)
-    return out
-
-
-def _policy_name(where: str, name: str, policies: set[str]) -> str:
-    if name not in policies:
-        raise fail(where, f"{name[:80]!r} is not a listed policy")
-    return name
-
-
-def _matched_count(raw: Any, policies: set[str]) -> MatchedCount:
-    m = check_object("matched_count", raw, {"candidate", "policy", "draws", "seed", "counts", "candidate_cost", "random_mean", "p_bench"})
-    return MatchedCount(
-        candidate=_policy_name("matched_count.candidate", check_string("matched_count.candidate", m["candidate"]), policies),
-        policy=_policy_name("matched_count.policy", check_string("matched_count.policy", m["policy"]), policies),
-        draws=check_int("matched_count.draws", m["draws"], 1, 10_000_000), seed=check_int("matched_count.seed", m["seed"]),
-        counts=tuple(check_int(f"matched_count.counts[{k}]", v, 0, 2**40) for k, v in enumerate(check_list("matched_count.counts", m["counts"], 1024))),
-        candidate_cost=check_float("matched_count.candidate_cost", m["candidate_cost"]),
-        random_mean=check_float("matched_count.random_mean", m["random_mean"]),
-        p_bench=check_float("matched_count.p_bench", m["p_bench"]),
-    )
-
-
-def _study(raw: Any) -> dict[str, str]:
-    if not isinstance(raw, dict) or len(raw) > 256:
-        raise fail("study", "must be an object of at most 256 string entries")
-    return {check_string("study key", key, NAME): check_string(f"study.{key}", value) for key, value in raw.items()}
-
-
-def _created_by(raw: Any) -> dict[str, str]:
-    created = check_object("created_by", raw, set(), {"package", "version"})
-    return {k: check_string(f"created_by.{k}", v, longest=256) for k, v in created.items()}
+if __name__ == "__main__":
+    sys.exit(main())

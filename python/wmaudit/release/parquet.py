@@ -38,7 +38,8 @@ from __future__ import annotations
 from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass
 
-from wmaudit.release.manifest import ManifestError
+from wmaudit.errors import ArgumentTypeError
+from wmaudit.release.untrusted import ManifestError
 
 MAGIC = b"PAR1"
 ENCRYPTED_MAGIC = b"PARE"
@@ -99,7 +100,7 @@ def inspect_parquet(data: bytes | memoryview, *, where: str, columns: Collection
     self-consistent Parquet table.
     """
     if isinstance(columns, str):
-        raise TypeError("columns must be a collection of column names, not one string")
+        raise ArgumentTypeError("columns: must be a collection of column names, not one string")
     view = memoryview(data).cast("B")
     footer = _read_footer(view, where)
     leaves = _leaves(footer.schema, where)

@@ -23,9 +23,36 @@ from numpy.typing import ArrayLike
 
 from wmaudit._core import __version__
 from wmaudit._files import sha256_file, staged_directory
+from wmaudit._records import Record
+from wmaudit.analysis.design import ComparisonSpec as Compared
 from wmaudit.analysis.engines import CORE
+from wmaudit.errors import AlreadyWritten, ArgumentError
 from wmaudit.release import work
-from wmaudit.release.manifest import FORMAT, KEY_COLUMNS, Manifest, ManifestError, load_manifest, validate_manifest
+from wmaudit.release.manifest import (
+    FORMAT,
+    KEY_COLUMNS,
+    Bank,
+    BankRow,
+    BreakEven,
+    CheckpointRow,
+    Comparison,
+    CreatedBy,
+    Design,
+    Difference,
+    FileEntry,
+    Gate,
+    Manifest,
+    ManifestError,
+    MatchedCount,
+    Policy,
+    ProfileRow,
+    Recorded,
+    RecordedRows,
+    Regrets,
+    Sensitivity,
+    load_manifest,
+    validate_manifest,
+)
 from wmaudit.release.recompute import priced_columns, record, release_analysis
 from wmaudit.stats import serialize_threshold
 
@@ -57,16 +84,9 @@ class PricedPolicy:
 
 
 @dataclass(frozen=True)
-class ComparisonSpec:
-    name: str
-    candidate: str
-    reference: str
-    scheme: str
-    seed: int
-    reps: int = 20_000
-    interval: tuple[float, float] = (0.025, 0.975)
-    alpha: float = 0.05
-    family_size: int = 1
+class ComparisonSpec(Compared):
+    """A comparison to release, and what it records beside its point, interval and bound."""
+
     #: Also record per-checkpoint, per-bank and (with profiles) per-profile points and intervals.
     rows: bool = False
     #: Also record the frozen-threshold break-even price (both policies priced from columns).
@@ -127,30 +147,27 @@ def write_release(
     against its preregistration. ``out_dir`` must not exist yet."""
     out = Path(out_dir)
     if out.exists():
-        raise FileExistsError(f"{out}: already exists; a release is written once")
+        raise AlreadyWritten(f"{out}: already exists; a release is written once")
     if profiles is not None and len(profiles) != tasks:
-        raise ValueError(f"profiles: {len(profiles)} names for {tasks} tasks")
+        raise ArgumentError(f"profiles: {len(profiles)} names for {tasks} tasks")
     rows = _rows_table(expected_keys(banks, len(checkpoints), tasks), columns)
-    manifest: dict[str, Any] = {
-        "format": FORMAT,
-        "created_by": {"package": "wmaudit", "version": __version__},
-        "study": dict(study or {}),
-        "files": [],
-        "rows": ROWS_FILE,
-        "design": _design(banks, checkpoints, tasks, profiles),
-        "policies": [_policy_entry(p, len(checkpoints)) for p in policies],
-        "comparisons": [_comparison_entry(c) for c in comparisons],
-        "gates": [{"name": g.name, "comparison": g.comparison, "kind": g.kind, "bound": g.bound, "verdict": "pass"}
-                  for g in gates],
-        "price": price,
-        "regrets": {"medium": regrets[0], "full": regrets[1]},
-    }
-    manifest["sensitivity"] = [{"price": s.price, "thresholds": s.thresholds, "costs": {}, "differences": {}} for s in sensitivity]
+    optional: dict[str, Any] = {}
+    if sensitivity:
+        optional["sensitivity"] = tuple(Sensitivity.of(price=s.price, thresholds=s.thresholds, costs={}, differences={})
+                                        for s in sensitivity)
     if matched_count is not None:
-        manifest["matched_count"] = {"candidate": matched_count.candidate, "policy": matched_count.policy,
-                                     "draws": matched_count.draws, "seed": matched_count.seed, "counts": [],
-                                     "candidate_cost": 0.0, "random_mean": 0.0, "p_bench": 1.0}
-    return _write_directory(out, rows, manifest, {c.name: (c.rows, c.break_even) for c in comparisons}, seal, protocol)
+        optional["matched_count"] = MatchedCount.of(candidate=matched_count.candidate, policy=matched_count.policy,
+                                                    draws=matched_count.draws, seed=matched_count.seed, counts=(),
+                                                    candidate_cost=0.0, random_mean=0.0, p_bench=1.0)
+    draft = Manifest.of(
+        format=FORMAT, created_by=CreatedBy.of(package="wmaudit", version=__version__), study=dict(study or {}),
+        files=(), rows=ROWS_FILE, design=_design(banks, checkpoints, tasks, profiles),
+        policies=tuple(_policy_entry(p, len(checkpoints)) for p in policies),
+        comparisons=tuple(_comparison_entry(c) for c in comparisons),
+        gates=tuple(Gate.of(name=g.name, comparison=g.comparison, kind=g.kind, bound=g.bound, verdict="pass")
+                    for g in gates),
+        price=price, regrets=Regrets.of(medium=regrets[0], full=regrets[1]), **optional)
+    return _write_directory(out, rows, draft, {c.name: (c.rows, c.break_even) for c in comparisons}, seal, protocol)
 
 
 def expected_keys(banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int) -> pl.DataFrame:
@@ -166,88 +183,94 @@ def _rows_table(keys: pl.DataFrame, columns: Mapping[str, ArrayLike]) -> pl.Data
     rows = keys
     for name, values in columns.items():
         if name in KEY_COLUMNS:
-            raise ValueError(f"columns: {name!r} is a key column")
+            raise ArgumentError(f"columns: {name!r} is a key column")
         array = np.asarray(values)
         if array.shape != (rows.height,):
-            raise ValueError(f"columns[{name!r}]: needs one value per row ({rows.height}), got shape {array.shape}")
+            raise ArgumentError(f"columns[{name!r}]: needs one value per row ({rows.height}), got shape {array.shape}")
         rows = rows.with_columns(pl.Series(name, array))
     return rows
 
 
-def _design(banks: Sequence[tuple[str, int]], seeds: Sequence[int], tasks: int, profiles: Sequence[str] | None) -> dict[str, Any]:
-    design: dict[str, Any] = {"checkpoints": len(seeds), "tasks": tasks, "banks": [{"name": n, "states": s} for n, s in banks]}
-    if profiles is not None:
-        design["profiles"] = list(profiles)
-    design["checkpoint_seeds"] = [int(s) for s in seeds]
-    return design
+def _design(banks: Sequence[tuple[str, int]], seeds: Sequence[int], tasks: int, profiles: Sequence[str] | None) -> Design:
+    return Design.of(checkpoints=len(seeds), tasks=tasks, banks=tuple(Bank.of(name=n, states=s) for n, s in banks),
+                     **({} if profiles is None else {"profiles": tuple(profiles)}),
+                     checkpoint_seeds=tuple(int(s) for s in seeds))
 
 
-def _thresholds(name: str, value: Sequence[str], checkpoints: int) -> list[str]:
+def _thresholds(name: str, value: Sequence[str], checkpoints: int) -> tuple[str, ...]:
     if isinstance(value, str):
-        raise ValueError(f"policy {name}: give one threshold string per checkpoint pair, not one string")
-    texts = [t if isinstance(t, str) else serialize_threshold(t) for t in value]
+        raise ArgumentError(f"policy {name}: give one threshold string per checkpoint pair, not one string")
+    texts = tuple(t if isinstance(t, str) else serialize_threshold(t) for t in value)
     if len(texts) != checkpoints:
-        raise ValueError(f"policy {name}: {len(texts)} thresholds for {checkpoints} checkpoints")
+        raise ArgumentError(f"policy {name}: {len(texts)} thresholds for {checkpoints} checkpoints")
     return texts
 
 
-def _policy_entry(p: PricedPolicy, checkpoints: int) -> dict[str, Any]:
+def _policy_entry(p: PricedPolicy, checkpoints: int) -> Policy:
     """The manifest entry, with placeholders for what the recomputation fills in."""
     entry: dict[str, Any] = {"name": p.name, "rule": p.rule, "regret": f"{p.name}.regret", "latency": f"{p.name}.latency",
                              "cost": f"{p.name}.cost", "default_ms": p.default_ms, "escalated_ms": p.escalated_ms}
     if p.rule == "threshold":
         if p.score is None or p.threshold is None:
-            raise ValueError(f"policy {p.name}: a threshold policy needs its score column and thresholds")
+            raise ArgumentError(f"policy {p.name}: a threshold policy needs its score column and thresholds")
         entry |= {"score": p.score, "threshold": _thresholds(p.name, p.threshold, checkpoints), "mask_sha256": "0" * 64,
                   "escalations": 0}
         if p.thresholds_by_price:
-            entry["thresholds_by_price"] = {repr(float(k)): _thresholds(p.name, v, checkpoints)
+            entry["thresholds_by_price"] = {float(k): _thresholds(p.name, v, checkpoints)
                                             for k, v in sorted(p.thresholds_by_price.items())}
     if p.rule == "matched":
         entry["rate_of"] = p.rate_of
-    return entry
+    return Policy.of(**entry)
 
 
-def _comparison_entry(c: ComparisonSpec) -> dict[str, Any]:
-    entry: dict[str, Any] = {"name": c.name, "candidate": c.candidate, "reference": c.reference, "scheme": c.scheme,
-                             "seed": c.seed, "reps": c.reps, "interval": list(c.interval), "alpha": c.alpha,
-                             "family_size": c.family_size, "rng": "numpy-pcg64",
-                             "recorded": {"point": 0.0, "low": 0.0, "high": 0.0, "upper": 0.0}}
-    return entry
+def _comparison_entry(c: ComparisonSpec) -> Comparison:
+    return Comparison.of(name=c.name, candidate=c.candidate, reference=c.reference, scheme=c.scheme, seed=c.seed,
+                         reps=c.reps, interval=tuple(c.interval), alpha=c.alpha, family_size=c.family_size,
+                         rng="numpy-pcg64", recorded=Recorded.of(point=0.0, low=0.0, high=0.0, upper=0.0))
 
 
-def _placeholders(draft: dict[str, Any], extras: dict[str, tuple[bool, bool]]) -> None:
-    """Give the draft every recorded field at its final shape, zeros for numbers: the rows,
+_ROW_RECORDS: dict[str, type[Record]] = {"per_checkpoint": CheckpointRow, "per_bank": BankRow, "per_profile": ProfileRow}
+
+
+def _rows(rows: Mapping[str, Sequence[Mapping[str, Any]]]) -> RecordedRows:
+    return RecordedRows.of(**{kind: tuple(_ROW_RECORDS[kind].of(**row) for row in entries) for kind, entries in rows.items()})
+
+
+def _placeholders(draft: Manifest, extras: dict[str, tuple[bool, bool]]) -> Manifest:
+    """The draft with every recorded field at its final shape, zeros for numbers: the rows,
     break-even prices, sensitivity costs and differences the release will record. The work
     schedule of the draft (:func:`wmaudit.release.work.schedule`) is then exactly what fills them
     in, and what ``verify`` reruns."""
-    m = load_manifest_text(draft)
+    m = _checked(draft)
     zero = {"point": 0.0, "low": 0.0, "high": 0.0}
-    for entry in draft["comparisons"]:
-        rows, break_even = extras[entry["name"]]
+    comparisons = []
+    for c in draft.comparisons:
+        rows, break_even = extras[c.name]
+        changes: dict[str, Any] = {}
         if rows:
             kinds = ["per_checkpoint", "per_bank"] + (["per_profile"] if m.profiles is not None else [])
-            entry["rows"] = {kind: [{kind.removeprefix("per_"): label, **zero} for label in work.row_labels(m, kind)]
-                             for kind in kinds}
+            changes["rows"] = _rows({kind: [{kind.removeprefix("per_"): label, **zero} for label in work.row_labels(m, kind)]
+                                     for kind in kinds})
         if break_even:
-            entry["break_even"] = {"regret_difference": 0.0, "latency_difference_ms": 0.0, "status": "", "price": None,
-                                   "root": None, "low": None, "high": None, "replicates_slower": 0,
-                                   "replicates_crossing": 0, "reps": 0, "seed": 0, "scheme": ""}
-    policies, comparisons = work.priced(m), work.sensitivity_comparisons(m)
-    for point in draft.get("sensitivity", []):
-        point["costs"] = dict.fromkeys(policies, 0.0)
-        point["differences"] = {name: dict(zero) for name in comparisons}
+            changes["break_even"] = BreakEven.of(regret_difference=0.0, latency_difference_ms=0.0, status="", price=None,
+                                                 root=None, low=None, high=None, replicates_slower=0,
+                                                 replicates_crossing=0, reps=0, seed=0, scheme="")
+        comparisons.append(c.replace(**changes))
+    policies, compared = work.priced(m), work.sensitivity_comparisons(m)
+    points = tuple(pt.replace(costs=dict.fromkeys(policies, 0.0), differences={name: Difference.of(**zero) for name in compared})
+                   for pt in draft.sensitivity)
+    return draft.replace(comparisons=tuple(comparisons), **({"sensitivity": points} if points else {}))
 
 
-def load_manifest_text(draft: dict[str, Any]) -> Manifest:
-    """A draft manifest validated as a release's would be (what we write must pass our own reader)."""
+def _checked(draft: Manifest) -> Manifest:
+    """The draft read back as a release's manifest is (what we write must pass our own reader)."""
     try:
-        return validate_manifest(json.loads(json.dumps(draft)))
+        return validate_manifest(json.loads(json.dumps(draft.to_dict())))
     except ManifestError as err:
-        raise ValueError(f"release: {err}") from None
+        raise ArgumentError(f"release: {err}") from None
 
 
-def _write_directory(out: Path, rows: pl.DataFrame, draft: dict[str, Any], extras: dict[str, tuple[bool, bool]],
+def _write_directory(out: Path, rows: pl.DataFrame, draft: Manifest, extras: dict[str, tuple[bool, bool]],
                      seal: Any, protocol: Any) -> Path:
     """Assemble the release in a staging directory: copy the preregistration in, let the
     recomputation add the priced columns and fill in every recorded number, write the rows,
@@ -258,41 +281,49 @@ def _write_directory(out: Path, rows: pl.DataFrame, draft: dict[str, Any], extra
         for key, source, name in (("seal", seal, SEAL_FILE), ("protocol", protocol, PROTOCOL_FILE)):
             if source is not None:
                 shutil.copyfile(source, staging / name)
-                draft[key] = name
+                draft = draft.replace(**{key: name})
                 listed.append(name)
-        draft["files"] = [{"path": p, "bytes": 0, "sha256": "0" * 64} for p in listed]
-        if not draft["sensitivity"]:
-            draft.pop("sensitivity")
-        _placeholders(draft, extras)
-        manifest = load_manifest_text(draft)
+        draft = draft.replace(files=tuple(FileEntry.of(path=p, bytes=0, sha256="0" * 64) for p in listed))
+        draft = _placeholders(draft, extras)
+        manifest = _checked(draft)
         plan = work.check_budget(manifest)
         added = priced_columns(manifest, release_analysis(manifest, rows, CORE, plan))
         rows = rows.with_columns(*(pl.Series(name, values) for name, values in added.items()))
         recorded = record(manifest, release_analysis(manifest, rows, CORE, plan))
         (staging / "arrays").mkdir()
         rows.write_parquet(staging / ROWS_FILE)
-        draft["files"] = [{"path": p, "bytes": (staging / p).stat().st_size, "sha256": sha256_file(staging / p)} for p in listed]
-        (staging / "manifest.json").write_text(json.dumps(_fill(draft, recorded), indent=2) + "\n")
+        draft = draft.replace(files=tuple(FileEntry.of(path=p, bytes=(staging / p).stat().st_size,
+                                                       sha256=sha256_file(staging / p)) for p in listed))
+        (staging / "manifest.json").write_text(json.dumps(_fill(draft, recorded).to_dict(), indent=2) + "\n")
         load_manifest(staging / "manifest.json")  # what we write must pass our own reader
         sums = [f"{sha256_file(staging / p)}  {p}" for p in [*listed, "manifest.json"]]
         (staging / SUMS_FILE).write_text("\n".join(sums) + "\n")
     return out / "manifest.json"
 
 
-def _fill(draft: dict[str, Any], recorded: Mapping[str, Any]) -> dict[str, Any]:
+def _fill(draft: Manifest, recorded: Mapping[str, Any]) -> Manifest:
     """The draft manifest with every recomputed number written in."""
-    out = json.loads(json.dumps(draft))
-    for entry in out["policies"]:
-        entry.update(recorded["policies"].get(entry["name"], {}))
-    for entry in out["comparisons"]:
-        entry.update(recorded["comparisons"][entry["name"]])
-    for entry in out["gates"]:
-        entry["verdict"] = recorded["gates"][entry["name"]]
-    for entry, values in zip(out.get("sensitivity", []), recorded["sensitivity"]):
-        entry.update(values)
-    if out.get("matched_count") is not None:
-        out["matched_count"].update(recorded["matched_count"])
-    return out
+    policies = tuple(p.replace(**recorded["policies"].get(p.name, {})) for p in draft.policies)
+    comparisons = []
+    for c in draft.comparisons:
+        values = recorded["comparisons"][c.name]
+        changes: dict[str, Any] = {"scheme": values["scheme"], "recorded": Recorded.of(**values["recorded"])}
+        if "rows" in values:
+            changes["rows"] = _rows(values["rows"])
+        if "break_even" in values:
+            changes["break_even"] = BreakEven.of(**values["break_even"])
+        comparisons.append(c.replace(**changes))
+    gates = tuple(g.replace(verdict=recorded["gates"][g.name]) for g in draft.gates)
+    points = tuple(pt.replace(costs=values["costs"], differences={name: Difference.of(**d) for name, d in
+                                                                  values["differences"].items()})
+                   for pt, values in zip(draft.sensitivity, recorded["sensitivity"]))
+    changes = {"policies": policies, "comparisons": tuple(comparisons), "gates": gates}
+    if points:
+        changes["sensitivity"] = points
+    if draft.matched_count is not None:
+        values = recorded["matched_count"]
+        changes["matched_count"] = draft.matched_count.replace(**{**values, "counts": tuple(values["counts"])})
+    return draft.replace(**changes)
 
 
 __all__ = ["ComparisonSpec", "GateSpec", "ManifestError", "MatchedCountSpec", "PricedPolicy", "SensitivitySpec",
