@@ -57,8 +57,8 @@ class CountingEngine:
     @staticmethod
     def _bootstrap_units(scheme: str, banks: list[np.ndarray], reps: int) -> int:
         states = sum(b.shape[1] for b in banks)
-        seeds = banks[0].shape[0] if scheme == "crossed-seed-state" else 0
-        return reps * (states + seeds) + sum(b.size for b in banks)
+        per_replicate = banks[0].shape[0] * (states + 1) if scheme == "crossed-seed-state" else states
+        return reps * per_replicate + sum(b.size for b in banks)
 
     def bootstrap(self, scheme: str, banks: list[np.ndarray], *, reps: int, **kw: object) -> object:
         self.units += self._bootstrap_units(scheme, banks, reps)

@@ -99,10 +99,8 @@ class ReferenceEngine:
         point = self._point(scheme, banks)
         if scheme == "state-clustered":
             replicates = ref.clustered_replicates(banks[0], reps, seed, chunk=500)
-        elif scheme == "bank-stratified":
-            replicates = ref.stratified_replicates(banks, reps, seed)
         else:
-            replicates = ref.crossed_replicates(banks, reps, seed)
+            replicates = ref.scheme_replicates(scheme, banks, reps, seed)
         s = ref.summarize(point, replicates, interval, alpha, family_size)
         return Summary(s["point"], s["low"], s["high"], s["upper"], scheme)
 

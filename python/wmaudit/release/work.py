@@ -8,8 +8,8 @@ the same jobs as the recorded per-bank rows. ``verify`` runs exactly these jobs 
 refuses any other), and the writer fills a release's recorded numbers from the same schedule of
 its draft, so the budget below is the work that runs.
 
-Work is counted in units of one resampled index (a bootstrap replicate of ``n`` states costs
-``n``; of ``n`` states and ``R`` seeds in the crossed scheme ``n + R``), one row of a column pass
+Work is counted in units of one value a bootstrap replicate averages (a replicate of ``n``
+states costs ``n``; of ``n`` states and ``R`` seeds in the crossed scheme ``R·n + R``), one row of a column pass
 (pricing a policy, a difference, a bootstrap's input reduced to states) and one row drawn by the
 matched-count benchmark (``draws × rows``). The memory verify needs is estimated from the same
 manifest: the columns it reads and the per-row arrays it keeps.
@@ -160,9 +160,13 @@ def _part_size(m: Manifest, part: Part) -> tuple[int, int, int]:
 
 
 def bootstrap_units(m: Manifest, scheme: str, part: Part, reps: int) -> int:
-    """Resampled indices plus values reduced: what the engine is handed."""
+    """What the engine is handed: per replicate, every value it averages (a state mean per
+    resampled state; in the crossed scheme a seed-by-state mean for each of the resampled seeds
+    at each resampled state) and every seed index it draws; plus the values reduced to states
+    once."""
     states, seeds, values = _part_size(m, part)
-    return reps * (states + (seeds if scheme == CROSSED else 0)) + values
+    per_replicate = seeds * states + seeds if scheme == CROSSED else states
+    return reps * per_replicate + values
 
 
 def cost(m: Manifest, job: Job) -> int:

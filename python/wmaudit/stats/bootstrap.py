@@ -254,8 +254,11 @@ def bootstrap(
             raise ArgumentError(f"scheme: {CLUSTERED} takes one bank, got {len(arrays)}")
         return bootstrap_clustered(arrays[0], reps=reps, seed=seed, interval=interval, alpha=alpha,
                                    family_size=family_size, keep_replicates=keep_replicates)
-    kind = "stratified" if scheme == STRATIFIED else "crossed"
-    return _bank_scheme(kind, arrays, reps, seed, interval, alpha, family_size, keep_replicates)
+    return _bank_scheme(_BANK_SCHEMES[scheme], arrays, reps, seed, interval, alpha, family_size, keep_replicates)
+
+
+#: The core's name of each scheme over several banks (``_core.bootstrap_banks``).
+_BANK_SCHEMES = {STRATIFIED: "stratified", CROSSED: "crossed"}
 
 
 # -- long-format frames ------------------------------------------------------------------------

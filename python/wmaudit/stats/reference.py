@@ -180,7 +180,9 @@ def scheme_replicates(scheme: str, banks: Sequence[NDArray[np.float64]], reps: i
         return clustered_replicates(banks[0], reps, seed)
     if scheme == "bank-stratified":
         return stratified_replicates(banks, reps, seed)
-    return crossed_replicates(banks, reps, seed)
+    if scheme == "crossed-seed-state":
+        return crossed_replicates(banks, reps, seed)
+    raise ArgumentError(f"scheme: unknown scheme {scheme!r}")
 
 
 def break_even(
