@@ -458,14 +458,15 @@ def _inference(inf: Node, schemes: tuple[str, ...]) -> dict[str, Any]:
     return out
 
 
-def _comparisons(entries: Node, draws: int) -> tuple[Comparison, ...]:
+def _comparisons(entries: Node, draws: int, policy_names: tuple[str, ...] = POLICIES) -> tuple[Comparison, ...]:
+    """The declared comparisons, between policies of ``policy_names``."""
     if not isinstance(entries.value, list) or not entries.value:
         raise ProtocolError("comparisons: needs at least one [[comparisons]] entry")
     comparisons = []
     for c in entries.items():
         c.object()
-        comparison = Comparison(c["name"].string(), c["candidate"].string(POLICIES), c["reference"].string(POLICIES),
-                                c["primary"].boolean())
+        comparison = Comparison(c["name"].string(), c["candidate"].string(policy_names),
+                                c["reference"].string(policy_names), c["primary"].boolean())
         c.done()
         if comparison.candidate == comparison.reference:
             raise ProtocolError(f"{c.where}.reference: compares {comparison.candidate!r} with itself")

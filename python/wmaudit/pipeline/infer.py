@@ -12,7 +12,9 @@ comparisons use the Bonferroni quantile ``1 − α/m``. The results follow ``wma
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
+from typing import Protocol as TypingProtocol
 
 import numpy as np
 import polars as pl
@@ -24,7 +26,7 @@ from wmaudit.analysis.design import ComparisonSpec, Design
 from wmaudit.analysis.engines import CORE
 from wmaudit.analysis.jobs import FROZEN, RESELECTED
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
-from wmaudit.protocol import Comparison, Protocol
+from wmaudit.protocol import Comparison, Gate, Protocol
 from wmaudit.results import FORMAT
 from wmaudit.routing.policies import LABELS, KINDS, THRESHOLD_POLICIES, component_totals
 from wmaudit.stats import replay_divergence
@@ -35,11 +37,105 @@ def _interval(result: Any) -> dict[str, float]:
     return {"point": result.point, "low": result.low, "high": result.high, "upper": result.upper}
 
 
-def comparison_specs(protocol: Protocol) -> list[ComparisonSpec]:
+class Declared(TypingProtocol):
+    """What inference reads of a protocol (a simulator's, :class:`wmaudit.protocol.Protocol`, or
+    a table audit's, :class:`wmaudit.table_protocol.TableProtocol`)."""
+
+    @property
+    def id(self) -> str: ...
+    @property
+    def price_grid(self) -> tuple[float, ...]: ...
+    @property
+    def primary_price(self) -> float: ...
+    @property
+    def scheme(self) -> str: ...
+    @property
+    def reps(self) -> int: ...
+    @property
+    def bootstrap_seed(self) -> int: ...
+    @property
+    def interval(self) -> tuple[float, float]: ...
+    @property
+    def alpha(self) -> float: ...
+    @property
+    def family_size(self) -> int: ...
+    @property
+    def crossed_sensitivity(self) -> bool: ...
+    @property
+    def matched_count_draws(self) -> int: ...
+    @property
+    def router_candidate(self) -> str: ...
+    @property
+    def comparisons(self) -> tuple[Comparison, ...]: ...
+    @property
+    def gates(self) -> tuple[Gate, ...]: ...
+    @property
+    def checkpoint_seeds(self) -> tuple[int, ...]: ...
+
+
+@dataclass(frozen=True)
+class Context:
+    """What the results report beside the analysis of the audit's design: the protocol's summary,
+    the latency ledger (totals per checkpoint seed), the frozen models and their quality on the
+    audit states, the threshold replay audit, each policy's label and kind, and the design priced
+    at p90 latencies with its totals (the p90 sensitivity; None when not measured)."""
+
+    protocol: dict[str, Any]
+    latency: dict[str, Any]
+    latency_check: dict[str, Any] | None
+    models: list[dict[str, Any]]
+    model_quality: Any
+    serialization_audit: list[dict[str, Any]]
+    labels: Mapping[str, str]
+    kinds: Mapping[str, str]
+    p90: tuple[Design, dict[str, Any]] | None = None
+
+
+def comparison_specs(protocol: Declared) -> list[ComparisonSpec]:
     """The protocol's comparisons as the analysis takes them (Bonferroni family for primary ones)."""
     return [ComparisonSpec(c.name, c.candidate, c.reference, protocol.scheme, protocol.bootstrap_seed, protocol.reps,
                            tuple(protocol.interval), protocol.alpha, protocol.family_size if c.primary else 1)  # type: ignore[arg-type]
             for c in protocol.comparisons]
+
+
+def compared(protocol: Declared, order: Sequence[str]) -> list[str]:
+    """Every policy a comparison names, in ``order``."""
+    names = {c.candidate for c in protocol.comparisons} | {c.reference for c in protocol.comparisons}
+    return [name for name in order if name in names]
+
+
+def results(protocol: Declared, design: Design, context: Context, policies: Sequence[str], log: Any) -> dict[str, Any]:
+    """``wmaudit-results/1`` of an audit's design: every statistic through the analysis, the
+    ``policies`` (those the comparisons name, in table order) described by ``context``."""
+    analysis = Analysis(design, CORE, comparison_specs(protocol))
+    comparisons = [_comparison(protocol, analysis, c, log) for c in protocol.comparisons]
+    recorded_gates = _gates(protocol, comparisons)
+    return {
+        "format": FORMAT,
+        "created_by": {"package": "wmaudit", "version": __version__, "rng": RNG_IDENTITY},
+        "protocol": context.protocol,
+        "design": {"states": design.states, "tasks": design.tasks, "checkpoints": list(protocol.checkpoint_seeds),
+                   "banks": [{"name": n, "states": s} for n, s in design.banks],
+                   "task_profiles": list(dict.fromkeys(design.profiles or ()))},
+        "primary_price": protocol.primary_price,
+        "price_grid": list(protocol.price_grid),
+        "latency": context.latency,
+        "latency_check": context.latency_check,
+        "policies": _policy_rows(protocol, analysis, policies, context),
+        "candidate": protocol.router_candidate,
+        "comparisons": comparisons,
+        "gates": recorded_gates,
+        "decision": _decision(recorded_gates),
+        "price_sensitivity": _price_sensitivity(protocol, analysis, policies, RESELECTED),
+        "frozen_price_sensitivity": _price_sensitivity(protocol, analysis, policies, FROZEN),
+        "p90_sensitivity": _p90_sensitivity(protocol, context, policies),
+        "matched_count": _matched_count(protocol, analysis),
+        "capacity": _capacity(analysis),
+        "model_quality": context.model_quality,
+        "clairvoyant": _clairvoyant(analysis, protocol.router_candidate),
+        "serialization_audit": context.serialization_audit,
+        "models": context.models,
+    }
 
 
 def _units(protocol: Protocol) -> str:
@@ -63,45 +159,28 @@ def _design(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, A
 
 def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any], develop_record: Mapping[str, Any],
           thresholds: Sequence[Mapping[str, Any]], protocol_sha256: str, log: Any) -> dict[str, Any]:
+    """The results of a simulator audit: its sealed audit rows priced with the latency ledger."""
     components = develop_record["latency"]
     by_key = threshold_keys(thresholds)
     design = _design(protocol, rows, audit_record, components, by_key)
-    analysis = Analysis(design, CORE, comparison_specs(protocol))
-    policies = compared_policies(protocol)
-    comparisons = [_comparison(protocol, analysis, c, log) for c in protocol.comparisons]
-    recorded_gates = _gates(protocol, comparisons)
-    return {
-        "format": FORMAT,
-        "created_by": {"package": "wmaudit", "version": __version__, "rng": RNG_IDENTITY},
-        "protocol": {"id": protocol.id, "description": protocol.description, "environment": protocol.environment,
-                     "backend": protocol.backend, "sha256": protocol_sha256, "candidates": protocol.candidates,
-                     "task_family": protocol.task_family, "units": _units(protocol)},
-        "design": {"states": design.states, "tasks": design.tasks, "checkpoints": list(protocol.checkpoint_seeds),
-                   "banks": [{"name": n, "states": s} for n, s in design.banks],
-                   "task_profiles": list(dict.fromkeys(design.profiles or ()))},
-        "primary_price": protocol.primary_price,
-        "price_grid": list(protocol.price_grid),
-        "latency": {seed: component_totals(components[seed]) for seed in components},
-        "latency_check": latency_check(develop_record),
-        "policies": _policy_rows(protocol, analysis, policies),
-        "candidate": protocol.router_candidate,
-        "comparisons": comparisons,
-        "gates": recorded_gates,
-        "decision": _decision(recorded_gates),
-        "price_sensitivity": _price_sensitivity(protocol, analysis, policies, RESELECTED),
-        "frozen_price_sensitivity": _price_sensitivity(protocol, analysis, policies, FROZEN),
-        "p90_sensitivity": _p90_sensitivity(protocol, rows, audit_record, by_key, develop_record, policies),
-        "matched_count": _matched_count(protocol, analysis),
-        "capacity": _capacity(analysis),
-        "model_quality": audit_record.get("model_quality"),
-        "clairvoyant": _clairvoyant(analysis, protocol.router_candidate),
-        "serialization_audit": _serialization_audit(protocol, rows, design, thresholds),
-        "models": [{k: m[k] for k in ("capacity", "architecture", "parameters", "macs_per_candidate", "checkpoints", "training")
-                    if k in m} for m in develop_record["models"]],
-    }
+    p90 = develop_record.get("latency_p90")
+    context = Context(
+        protocol={"id": protocol.id, "description": protocol.description, "environment": protocol.environment,
+                  "backend": protocol.backend, "sha256": protocol_sha256, "candidates": protocol.candidates,
+                  "task_family": protocol.task_family, "units": _units(protocol)},
+        latency={seed: component_totals(components[seed]) for seed in components},
+        latency_check=latency_check(develop_record),
+        models=[{k: m[k] for k in ("capacity", "architecture", "parameters", "macs_per_candidate", "checkpoints", "training")
+                 if k in m} for m in develop_record["models"]],
+        model_quality=audit_record.get("model_quality"),
+        serialization_audit=serialization_audit(protocol, rows, design, thresholds),
+        labels=LABELS, kinds=KINDS,
+        p90=(_design(protocol, rows, audit_record, p90, by_key), {seed: component_totals(p90[seed]) for seed in p90})
+        if p90 else None)
+    return results(protocol, design, context, compared_policies(protocol), log)
 
 
-def _comparison(protocol: Protocol, analysis: Analysis, c: Comparison, log: Any) -> dict[str, Any]:
+def _comparison(protocol: Declared, analysis: Analysis, c: Comparison, log: Any) -> dict[str, Any]:
     spec = analysis.comparisons[c.name]
     result = analysis.primary(spec)
     crossed = _interval(analysis.under(spec, CROSSED)) if protocol.crossed_sensitivity else None
@@ -127,7 +206,7 @@ def _gate_detail(kind: str, by_name: Mapping[str, Mapping[str, Any]], names: Seq
     return ", ".join(f"{n} {unit} {row[unit]} {field} {row[field]:+.6f}" for n in names for row in by_name[n][key])
 
 
-def _gates(protocol: Protocol, comparisons: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def _gates(protocol: Declared, comparisons: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     by_name = {c["name"]: c for c in comparisons}
     out = []
     for g in protocol.gates:
@@ -164,27 +243,28 @@ def _decision(recorded: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
             "verdict": "pass" if all(g["verdict"] == "pass" for g in required) else "fail"}
 
 
-def _policy_rows(protocol: Protocol, analysis: Analysis, policies: Sequence[str]) -> list[dict[str, Any]]:
+def _policy_rows(protocol: Declared, analysis: Analysis, policies: Sequence[str], context: Context) -> list[dict[str, Any]]:
     d = analysis.design
     out = []
     for name in policies:
         p = analysis.primary_pricing(name)
         rates: list[float | None] = [None] * len(d.checkpoints)
         rate = None
-        if name in THRESHOLD_POLICIES or name == "matched-random":
-            mask = p.mask if name in THRESHOLD_POLICIES else analysis.primary_pricing(protocol.router_candidate).mask
+        column = d.policies[name]
+        if column.rule in ("threshold", "matched"):
+            mask = p.mask if column.rule == "threshold" else analysis.primary_pricing(column.rate_of or "").mask
             assert mask is not None
             rates, rate = list(d.checkpoint_means(mask)), float(mask.mean())
         per = [{"checkpoint": seed, "regret": regret, "latency_ms": latency, "cost": cost, "escalation_rate": r}
                for seed, regret, latency, cost, r in zip(d.checkpoints, d.checkpoint_means(p.regret),
                                                          d.checkpoint_means(p.latency), d.checkpoint_means(p.cost), rates)]
-        out.append({"name": name, "label": LABELS[name], "kind": KINDS[name], "regret": float(p.regret.mean()),
-                    "latency_ms": float(p.latency.mean()), "cost": float(p.cost.mean()), "escalation_rate": rate,
-                    "per_checkpoint": per})
+        out.append({"name": name, "label": context.labels[name], "kind": context.kinds[name],
+                    "regret": float(p.regret.mean()), "latency_ms": float(p.latency.mean()), "cost": float(p.cost.mean()),
+                    "escalation_rate": rate, "per_checkpoint": per})
     return out
 
 
-def _price_sensitivity(protocol: Protocol, analysis: Analysis, policies: Sequence[str], thresholds: str,
+def _price_sensitivity(protocol: Declared, analysis: Analysis, policies: Sequence[str], thresholds: str,
                        prices: Sequence[float] | None = None) -> list[dict[str, Any]]:
     names = [c.name for c in protocol.comparisons]
     return [{"price": price, "thresholds_reselected": thresholds == RESELECTED,
@@ -192,34 +272,33 @@ def _price_sensitivity(protocol: Protocol, analysis: Analysis, policies: Sequenc
             for price in (protocol.price_grid if prices is None else prices)]
 
 
-def _p90_sensitivity(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any],
-                     by_key: Mapping[tuple[str, int, float], str], develop_record: Mapping[str, Any],
-                     policies: Sequence[str]) -> dict[str, Any] | None:
+def _p90_sensitivity(protocol: Declared, context: Context, policies: Sequence[str]) -> dict[str, Any] | None:
     """Costs and differences at the primary price and thresholds with every component at its
     p90 latency instead of its median (the protocol's sealed sensitivity)."""
-    p90 = develop_record.get("latency_p90")
-    if not p90:
+    if context.p90 is None:
         return None
-    analysis = Analysis(_design(protocol, rows, audit_record, p90, by_key), CORE, comparison_specs(protocol))
+    design, totals = context.p90
+    analysis = Analysis(design, CORE, comparison_specs(protocol))
     point = _price_sensitivity(protocol, analysis, policies, FROZEN, [protocol.primary_price])[0]
-    return {**point, "latency": {seed: component_totals(p90[seed]) for seed in p90}}
+    return {**point, "latency": totals}
 
 
-def _matched_count(protocol: Protocol, analysis: Analysis) -> dict[str, Any] | None:
-    candidate = protocol.router_candidate
-    if not protocol.matched_count_draws or candidate not in THRESHOLD_POLICIES:
+def _matched_count(protocol: Declared, analysis: Analysis) -> dict[str, Any] | None:
+    candidate = analysis.design.policies.get(protocol.router_candidate)
+    if not protocol.matched_count_draws or candidate is None or candidate.rule != "threshold" \
+            or "matched-random" not in analysis.design.policies:
         return None
-    bench = analysis.matched_count(candidate, "matched-random", protocol.matched_count_draws, protocol.bootstrap_seed)
+    bench = analysis.matched_count(candidate.name, "matched-random", protocol.matched_count_draws, protocol.bootstrap_seed)
     return {"draws": protocol.matched_count_draws, **{k: bench[k] for k in ("candidate_cost", "random_mean", "p_bench", "counts")}}
 
 
-def _serialization_audit(protocol: Protocol, rows: pl.DataFrame, design: Design,
-                         thresholds: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def serialization_audit(protocol: Declared, rows: pl.DataFrame, design: Design,
+                        thresholds: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """For every sealed threshold of a router whose scores the audit recorded: score–threshold
     equalities and the decisions the float64 path would flip."""
     out = []
     for t in thresholds:
-        if t["policy"] not in THRESHOLD_POLICIES or f"score.{t['policy']}" not in rows.columns:
+        if f"score.{t['policy']}" not in rows.columns:
             continue
         scores = rows[f"score.{t['policy']}"].to_numpy()
         part = design.checkpoint_rows[protocol.checkpoint_seeds.index(int(t["checkpoint"]))]

@@ -11,25 +11,36 @@ all of it against the study's seal and protocol, which the release carries.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
 from wmaudit._files import sha256_file
+from wmaudit.analysis.design import Design
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
+from wmaudit.pipeline.infer import Declared
 from wmaudit.protocol import Protocol
 from wmaudit.release.write import ComparisonSpec, GateSpec, MatchedCountSpec, PricedPolicy, SensitivitySpec, write_release
 from wmaudit.stats.bootstrap import CROSSED
 
 
 def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256: str) -> Path:
+    """The release of a simulator run: its audit rows priced with the run's latency ledger."""
     rows = pl.read_parquet(run_dir / "audit" / "rows.parquet")
     develop = json.loads((run_dir / "develop" / "develop.json").read_text())
     thresholds = threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text()))
     policies = compared_policies(protocol)
     design = audit_design(protocol, rows, json.loads((run_dir / "audit" / "audit.json").read_text()), develop["latency"],
                           thresholds, policies)
+    return write_design_release(protocol, design, policies, run_dir, out, seal_sha256)
+
+
+def write_design_release(protocol: Declared, design: Design, policies: Sequence[str], run_dir: Path, out: Path,
+                         seal_sha256: str) -> Path:
+    """The release of an audit's ``design``: the ``policies`` priced from their own columns, the
+    protocol's comparisons and gates, and the run directory's seal, protocol and results."""
     price = protocol.primary_price
     columns: dict[str, Any] = {"regret_medium": design.regret_medium, "regret_full": design.regret_full}
     released = []
@@ -60,7 +71,7 @@ def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256:
     )
 
 
-def _comparisons(protocol: Protocol) -> list[ComparisonSpec]:
+def _comparisons(protocol: Declared) -> list[ComparisonSpec]:
     out = []
     for c in protocol.comparisons:
         family = protocol.family_size if c.primary else 1
@@ -73,4 +84,4 @@ def _comparisons(protocol: Protocol) -> list[ComparisonSpec]:
     return out
 
 
-__all__ = ["write_run_release"]
+__all__ = ["write_design_release", "write_run_release"]
