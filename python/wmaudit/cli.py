@@ -193,6 +193,30 @@ def run_protocol_check(args: argparse.Namespace) -> int:
     return status
 
 
+def _is_table_audit(protocol: Path) -> bool:
+    """Whether the protocol file declares ``[data]`` (an audit of logged outcomes); a file that
+    cannot be read or parsed is the simulator path's to refuse, with its one line."""
+    from wmaudit.protocol import ProtocolError, read_protocol_file
+    from wmaudit.table_protocol import is_table_text
+
+    try:
+        return is_table_text(read_protocol_file(protocol))
+    except ProtocolError:
+        return False
+
+
+def _run_table(args: argparse.Namespace, protocol: Path, until: str) -> Path:
+    from wmaudit.table.run import run_table
+
+    for flag in ("encoder_weights", "development_from", "ray", "device"):
+        if getattr(args, flag, None):
+            raise CommandError(f"--{flag.replace('_', '-')}: {protocol} is an audit of logged outcomes ([data]); it runs "
+                               "no simulator or model, so the flag does not apply")
+    if getattr(args, "workers", 1) != 1:
+        raise CommandError(f"--workers: {protocol} is an audit of logged outcomes ([data]); it generates no banks")
+    return run_table(protocol, args.out, until=until)
+
+
 def run_protocol(args: argparse.Namespace) -> int:
     """``run``, ``develop`` and ``demo``: a declared protocol through its stages."""
     from wmaudit.pipeline.run import run
@@ -205,17 +229,27 @@ def run_protocol(args: argparse.Namespace) -> int:
         protocol, until = args.protocol, "develop" if args.command == "develop" else args.until
         weights, workers, development, ray = args.encoder_weights, args.workers, args.development_from, args.ray
     try:
-        out = run(protocol, args.out, encoder_weights=str(weights) if weights else None, device=args.device, workers=workers,
-                  development_from=str(development) if development else None, until=until, ray=ray)
+        if _is_table_audit(protocol):
+            out = _run_table(args, protocol, until)
+        else:
+            out = run(protocol, args.out, encoder_weights=str(weights) if weights else None, device=args.device,
+                      workers=workers, development_from=str(development) if development else None, until=until, ray=ray)
     except ModuleNotFoundError as err:
         if err.name is None or err.name.split(".")[0] == "wmaudit":
             raise
         raise CommandError(f"{err.name} is not installed; the full pipeline needs the extra: pip install 'wmaudit[models]'") from None
     elapsed = time.perf_counter() - started
-    summary: dict[str, Any] = {"protocol": str(protocol), "out": str(out), "until": until, "seconds": round(elapsed, 1)}
-    if until != "release":
+    awaiting = until == "release" and not (out / "release" / "manifest.json").is_file()  # a table audit after its seal
+    summary: dict[str, Any] = {"protocol": str(protocol), "out": str(out), "until": "seal" if awaiting else until,
+                               "seconds": round(elapsed, 1)}
+    if awaiting:
+        summary["awaiting"] = "the audit table"
+    if until != "release" or awaiting:
         if args.json:
             emit_json(summary)
+        elif awaiting:
+            print(f"wmaudit: {args.command} sealed {out} in {elapsed:.0f} s; the audit table is not there yet: deliver it "
+                  "and rerun the same command")
         else:
             print(f"wmaudit: {args.command} finished in {elapsed:.0f} s: {out}")
         return 0

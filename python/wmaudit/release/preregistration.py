@@ -68,16 +68,13 @@ def read_seal(file: ReleaseFile) -> SealedFacts:
             if key in thresholds:
                 raise ManifestError(f"thresholds[{k}]: seals {key[0]} checkpoint {key[1]} price {key[2]!r} a second time")
             thresholds[key] = check_string(f"thresholds[{k}].threshold", t["threshold"], longest=64)
-        audit = check_object("audit_seeds", seal["audit_seeds"], {"banks", "shards", "states_per_shard"}, strict=False)
+        audit = check_object("audit_seeds", seal["audit_seeds"], {"banks"}, strict=False)
         banks = tuple(check_string(f"audit_seeds.banks[{k}]", b, NAME)
                       for k, b in enumerate(check_list("audit_seeds.banks", audit["banks"], 1024)))
-        shards = check_list("audit_seeds.shards", audit["shards"])
-        for k, shard in enumerate(shards):
-            check_int(f"audit_seeds.shards[{k}]", shard, 0, 2**31)
-        per_shard = check_int("audit_seeds.states_per_shard", audit["states_per_shard"], 0, 2**31)
+        per_bank = _sealed_states_per_bank(audit)
         bootstrap = check_object("bootstrap", seal["bootstrap"], {"seed", "reps"}, strict=False)
         return SealedFacts(check_string("protocol.sha256", protocol["sha256"], SHA256), thresholds, banks,
-                           len(shards) * per_shard, check_int("bootstrap.seed", bootstrap["seed"]),
+                           per_bank, check_int("bootstrap.seed", bootstrap["seed"]),
                            check_int("bootstrap.reps", bootstrap["reps"], 1, 10**8))
     except ManifestError as err:
         if str(err).startswith(f"{where}:"):
@@ -85,11 +82,24 @@ def read_seal(file: ReleaseFile) -> SealedFacts:
         raise ManifestError(f"{where}: {err}") from None
 
 
+def _sealed_states_per_bank(audit: dict[str, Any]) -> int:
+    """A simulator seal fixes its audit shards and states per shard; a table audit's seal its
+    states per bank (``source = "table"``)."""
+    if audit.get("source") == "table":
+        return check_int("audit_seeds.states_per_bank", audit.get("states_per_bank"), 0, 2**31)
+    check_object("audit_seeds", audit, {"shards", "states_per_shard"}, strict=False)
+    shards = check_list("audit_seeds.shards", audit["shards"])
+    for k, shard in enumerate(shards):
+        check_int(f"audit_seeds.shards[{k}]", shard, 0, 2**31)
+    return len(shards) * check_int("audit_seeds.states_per_shard", audit["states_per_shard"], 0, 2**31)
+
+
 def _protocol(m: Manifest, file: ReleaseFile) -> Any:
-    from wmaudit.protocol import ProtocolError, parse_protocol
+    from wmaudit.protocol import ProtocolError
+    from wmaudit.table_protocol import parse_any
 
     try:
-        return parse_protocol(file.data, m.root / file.path)
+        return parse_any(file.data, m.root / file.path)
     except ProtocolError as err:
         raise ManifestError(f"protocol: {err}") from None
 
