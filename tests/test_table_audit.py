@@ -205,6 +205,8 @@ def test_rows_come_back_in_canonical_order_whatever_the_files_order(study) -> No
      "'loss_full' is a data column, not a router input"),
     (('scheme = "bank-stratified"', 'scheme = "crossed-seed-state"'), "inference.scheme"),
     (('validation_states = 300', 'validation_states = 0'), "data.validation_states"),
+    (('scheme = "bank-stratified"', 'scheme = "state-clustered"'), "state-clustered resamples the states of one bank"),
+    (('banks = ["qa", "code"]', 'banks = ["qa"]'), "bank-stratified needs several banks"),
 ])
 def test_a_bad_table_protocol_gets_one_line_naming_the_field(tmp_path: Path, edit, message) -> None:  # type: ignore[no-untyped-def]
     path = write_study(tmp_path, only="development")

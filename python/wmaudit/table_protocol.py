@@ -217,6 +217,9 @@ def _parse(path: Path, raw: dict[str, Any]) -> TableProtocol:
     top.done()
     if inference["scheme"] != "state-clustered" and len(data["banks"]) < 2:
         raise ProtocolError(f"inference.scheme: {inference['scheme']} needs several banks (data.banks)")
+    if inference["scheme"] == "state-clustered" and len(data["banks"]) > 1:
+        raise ProtocolError(f"inference.scheme: state-clustered resamples the states of one bank, but data.banks declares "
+                            f"{len(data['banks'])}; declare bank-stratified (each bank weighted equally) or one bank")
     return TableProtocol(path=path, id=head["id"], description=head["description"], **data, routers=routers,
                          **settings, **prices, **inference, comparisons=comparisons, gates=gates)
 
