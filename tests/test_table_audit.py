@@ -237,3 +237,72 @@ def test_the_release_refuses_an_edited_score(finished: Path, tmp_path: Path) -> 
     frame.with_columns((pl.col(column) + np.float32(1.0)).alias(column)).write_parquet(rows)
     report = verify(copy / "manifest.json")
     assert not all(c.ok for c in report.checks)
+
+
+# --- wmaudit plan ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def developed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    study = tmp_path_factory.mktemp("plan")
+    protocol = write_study(study, only="development")
+    done = wmaudit_cli("develop", protocol, "--out", study / "run")
+    assert done.returncode == 0, done.stderr
+    return protocol, study / "run"
+
+
+def test_a_plan_is_deterministic_in_its_seed_and_gains_power_with_size(developed) -> None:  # type: ignore[no-untyped-def]
+    from wmaudit.table.plan import plan_table
+
+    path, run_dir = developed
+    protocol = load_any(path)
+    assert isinstance(protocol, TableProtocol)
+    first = plan_table(protocol, run_dir, sizes=[20, 600], pseudo_audits=12, seed=5)
+    assert first == plan_table(protocol, run_dir, sizes=[20, 600], pseudo_audits=12, seed=5)
+    assert first != plan_table(protocol, run_dir, sizes=[20, 600], pseudo_audits=12, seed=6)
+    small, large = first["sizes"]
+    assert first["pool_states"] == {"qa": 200, "code": 200}
+    name = "difficulty-vs-fixed-medium"  # a large effect: certain at N = 600, not at N = 20
+    assert large["comparisons"][name]["upper_below_zero"]["rate"] == 1.0
+    assert small["comparisons"][name]["point_sd"] > large["comparisons"][name]["point_sd"]
+    assert first["smallest_sizes"][f"comparison {name}"]["95%"] in (20, 600)
+
+
+def test_a_pseudo_audit_keeps_every_task_and_checkpoint_of_the_states_it_draws(developed) -> None:  # type: ignore[no-untyped-def]
+    from wmaudit.table.plan import planning_pool, pseudo_audit_rows
+
+    path, run_dir = developed
+    protocol = load_any(path)
+    pool = planning_pool(protocol, run_dir)  # type: ignore[arg-type]
+    rows = pseudo_audit_rows(pool, 50, np.random.default_rng(0))
+    assert rows.size == 2 * 50 * pool.checkpoints * pool.tasks
+    banks = pool.columns["bank"][rows]
+    assert list(banks[:50]) == ["qa"] * 50 and list(banks[50:]) == ["code"] * 50
+    assert pool.columns["state"].min() == 400  # the planning states follow the 400 that fit the routers
+
+
+def test_the_wilson_interval_is_scipys() -> None:
+    from scipy.stats import binomtest
+
+    from wmaudit.table.plan import wilson
+
+    for k, n in ((0, 20), (7, 20), (199, 200), (200, 200)):
+        ci = binomtest(k, n).proportion_ci(method="wilson")
+        assert wilson(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+
+
+def test_plan_refuses_what_it_cannot_plan_in_one_line(developed, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path, run_dir = developed
+    simulator = Path(__file__).parent / "protocols" / "pusht-tiny.toml"
+    refused = wmaudit_cli("plan", simulator, "--development-from", run_dir)
+    assert refused.returncode == 2 and "cannot be planned yet" in refused.stderr.strip().splitlines()[-1]
+    other = tmp_path / "llm-cascade.toml"
+    other.write_text(path.read_text().replace("planning_states = 200", "planning_states = 0"))
+    refused = wmaudit_cli("plan", other, "--development-from", run_dir)
+    assert refused.returncode == 2 and "data.planning_states is 0" in refused.stderr
+    other.write_text(path.read_text().replace("reps = 1000", "reps = 999"))
+    refused = wmaudit_cli("plan", other, "--development-from", run_dir)
+    assert refused.returncode == 2 and "was developed under another text" in refused.stderr
+    done = wmaudit_cli("plan", path, "--development-from", run_dir, "--sizes", "30", "--pseudo-audits", "3", "--json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["sizes"][0]["states_per_bank"] == 30

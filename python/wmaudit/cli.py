@@ -271,6 +271,33 @@ def run_protocol(args: argparse.Namespace) -> int:
     return 0 if not failed else 1
 
 
+def run_plan(args: argparse.Namespace) -> int:
+    """``plan``: power of the declared comparisons and gates at audit sizes, from a development."""
+    from wmaudit.protocol import read_protocol_file
+    from wmaudit.table.plan import plan_table, plan_text
+    from wmaudit.table_protocol import TableProtocol, parse_any
+
+    protocol = parse_any(read_protocol_file(args.protocol), args.protocol)
+    if not isinstance(protocol, TableProtocol):
+        raise CommandError(f"{args.protocol}: wmaudit plan draws pseudo-audits from a table audit's planning states "
+                           "([data] planning_states); a simulator protocol cannot be planned yet")
+    sizes = None
+    if args.sizes:
+        try:
+            sizes = [int(part) for part in args.sizes.split(",")]
+        except ValueError:
+            raise CommandError(f"--sizes: {args.sizes!r} is not a comma-separated list of integers") from None
+    plan = plan_table(protocol, args.development_from, sizes=sizes, pseudo_audits=args.pseudo_audits, seed=args.seed,
+                      progress=lambda line: print(line, file=sys.stderr))
+    if args.out:
+        write_json_atomically(args.out, plan)
+    if args.json:
+        emit_json(plan)
+    else:
+        print(plan_text(plan))
+    return 0
+
+
 def run_selfcheck(args: argparse.Namespace) -> int:
     from wmaudit.selfcheck import print_selfcheck
     from wmaudit.selfcheck import run_selfcheck as selfcheck
@@ -322,6 +349,20 @@ def _add_pipeline_commands(commands: Any) -> None:
         run.add_argument("--ray", metavar="ADDRESS", help="run bank shards and per-checkpoint development as Ray tasks on "
                                                           "this cluster ('auto', 'local' or host:port); same outputs")
         _json_flag(run, "where the outputs are and the verify summary")
+
+
+def _add_plan_command(commands: Any) -> None:
+    plan = _parser(commands, "plan", "power of each declared comparison and gate at audit sizes N, from development "
+                                     "states held out of fitting and selection (table audits)")
+    plan.add_argument("protocol", type=Path, help="the protocol file (a table audit declaring data.planning_states)")
+    plan.add_argument("--development-from", type=Path, required=True,
+                      help="run directory with the protocol's finished development (wmaudit develop PROTOCOL --out DIR)")
+    plan.add_argument("--sizes", help="audit sizes N (states per bank), comma-separated (default: the declared N "
+                                      "× 1/4, 1/2, 1, 2, 4)")
+    plan.add_argument("--pseudo-audits", type=int, default=200, help="pseudo-audits drawn per size (default 200)")
+    plan.add_argument("--seed", type=int, help="seed of the draws (default: the protocol's bootstrap seed)")
+    plan.add_argument("--out", type=Path, help="also write the plan (wmaudit-plan/1 JSON) to this file")
+    _json_flag(plan, "the plan")
 
 
 def _add_statistics_commands(commands: Any) -> None:
@@ -389,6 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show the traceback of a failure instead of one line")
     commands = parser.add_subparsers(dest="command", required=True, metavar="command")
     _add_pipeline_commands(commands)
+    _add_plan_command(commands)
     _add_statistics_commands(commands)
     _add_simulation_commands(commands)
     return parser
@@ -397,7 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "demo": run_protocol, "run": run_protocol, "develop": run_protocol, "selfcheck": run_selfcheck,
     "bootstrap": run_bootstrap_command, "verify": run_verify, "bank": run_bank, "sim": run_fidelity,
-    "protocol": run_protocol_check,
+    "protocol": run_protocol_check, "plan": run_plan,
 }
 
 

@@ -15,6 +15,7 @@ description = "..."
 development = "development.parquet"  # rows known before the seal (relative to this file)
 audit = "audit.parquet"              # rows delivered after it; their states must be new
 validation_states = 300              # per bank: the development table's last states choose thresholds
+planning_states = 0                  # per bank: the states before those, held out for `wmaudit plan`
 audit_states = 1000                  # per bank: the sealed audit size
 checkpoints = [0]                    # the checkpoint pairs' labels (the `checkpoint` column)
 tasks = 1                            # tasks per state (the `task` column, 0 .. tasks - 1)
@@ -99,6 +100,9 @@ class TableProtocol:
     development: Path
     audit: Path
     validation_states: int
+    #: Per bank: development states held out from fitting and selection for ``wmaudit plan``
+    #: (the ones just before the validation states).
+    planning_states: int
     audit_states: int
     banks: tuple[str, ...]
     checkpoint_seeds: tuple[int, ...]
@@ -229,6 +233,7 @@ def _data(data: Node, path: Path) -> dict[str, Any]:
     out: dict[str, Any] = {
         "development": base / data["development"].string(), "audit": base / data["audit"].string(),
         "validation_states": data["validation_states"].integer(1, 2**31),
+        "planning_states": data.get("planning_states", 0).integer(0, 2**31),
         "audit_states": data["audit_states"].integer(1, 2**31),
         "banks": data.get("banks", ["default"]).strings(),
         "checkpoint_seeds": data.get("checkpoints", [0]).integers(0, 2**63),

@@ -82,13 +82,13 @@ class TableRun:
         p = self.protocol
         table = read_table(p.development, p)
         for name, states in table.banks:
-            if states <= p.validation_states:
+            if states <= p.validation_states + p.planning_states:
                 raise TableError(f"{p.development}: bank {name!r} has {states} development states; data.validation_states "
-                                 f"= {p.validation_states} needs more (some must fit the routers)")
+                                 f"= {p.validation_states} and data.planning_states = {p.planning_states} need more (some "
+                                 "must fit the routers)")
         self.log(f"develop: {table.rows:,} development rows ({', '.join(f'{n}: {s} states' for n, s in table.banks)})")
         shutil.copyfile(p.development, staging / DEVELOPMENT_COPY)
-        training = table.rows_of([slice(0, n - p.validation_states) for _, n in table.banks])
-        validation = table.rows_of([slice(n - p.validation_states, n) for _, n in table.banks])
+        training, validation = (table.rows_of(part) for part in development_splits(p, table)[::2])
         checkpoint = _checkpoint_index(table)
         (staging / "routers").mkdir()
         artifacts = {DEVELOPMENT_COPY: sha256_file(staging / DEVELOPMENT_COPY)}
@@ -115,7 +115,7 @@ class TableRun:
         record = {"format": "wmaudit-table-develop/1", "protocol": p.id,
                   "development": {"sha256": table.sha256, "rows": table.rows, "state_ids_sha256": table.state_ids_sha256(),
                                   "banks": [{"name": n, "states": s} for n, s in table.banks]},
-                  "splits": {"validation_states": p.validation_states},
+                  "splits": {"validation_states": p.validation_states, "planning_states": p.planning_states},
                   "routers": [{"name": r.name, "kind": r.kind, "fitted": r.fitted} for r in p.routers],
                   "artifacts": artifacts}
         write_text_atomically(staging / "develop.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
@@ -191,33 +191,8 @@ class TableRun:
                 example = sorted(seen, key=str)[0]
                 raise TableError(f"{p.audit}: bank {name!r}: {len(seen)} of its states are development states (such as "
                                  f"{example!r}); an audit is of fresh states only")
-        frame = _latency_frame(p, table)
-        columns: dict[str, Any] = {
-            "bank": np.concatenate([np.full(n * len(p.checkpoint_seeds) * p.task_count, name, dtype=object)
-                                    for name, n in table.banks]).astype(str),
-            "checkpoint": _checkpoint_index(table), "state": table.state_index(),
-            "task": np.tile(np.arange(p.task_count), table.rows // p.task_count),
-            "profile": np.array(table.profiles, dtype=object)[np.tile(np.arange(p.task_count), table.rows // p.task_count)],
-            "regret_medium": table.values["regret_medium"], "regret_full": table.values["regret_full"],
-            "medium_ms": table.values["medium_ms"], "full_ms": table.values["full_ms"]}
-        record = json.loads((self.dir / "develop" / "develop.json").read_text())
-        checkpoint = columns["checkpoint"]
-        for router in p.routers:
-            if isinstance(router.latency_ms, str):
-                columns[f"router_ms.{router.name}"] = frame[f"router_ms.{router.name}"].to_numpy()
-            score = np.zeros(table.rows, dtype=np.float32)
-            for r, seed in enumerate(p.checkpoint_seeds):
-                rows = checkpoint == r
-                if router.fitted:
-                    name = f"routers/{router.name}-{seed}.json"
-                    model = routers.load_router(self.dir / "develop" / name, record["artifacts"][name])
-                    features = np.column_stack([table.values[f] for f in router.features])
-                    score[rows] = routers.scores(model, features[rows])
-                else:
-                    score[rows] = table.values[router.score or ""][rows].astype(np.float32)
-            columns[f"score.{router.name}"] = score
-        pl.DataFrame(columns).with_columns(pl.col("checkpoint", "state", "task").cast(pl.Int64)).write_parquet(
-            staging / "rows.parquet")
+        columns = scored_columns(p, table, self.dir / "develop")
+        scored_frame(columns).write_parquet(staging / "rows.parquet")
         audit = {"banks": [{"name": n, "states": s} for n, s in table.banks], "rows": table.rows,
                  "audit_sha256": table.sha256, "state_ids_sha256": table.state_ids_sha256()}
         write_text_atomically(staging / "audit.json", json.dumps(audit, indent=2, sort_keys=True) + "\n")
@@ -263,6 +238,57 @@ class TableRun:
             write_table_release(self.protocol, self.dir, staging, sealed.digest)
 
         self.stages.stage("release", inputs, build)
+
+
+def development_splits(p: TableProtocol, table: Table) -> tuple[list[slice], list[slice], list[slice]]:
+    """Per bank, the development states that fit the routers, those held out for planning, and
+    the validation states that choose thresholds, in that order (the last ``validation_states``
+    of each bank, and the ``planning_states`` before them)."""
+    fit, plan, validation = [], [], []
+    for _, n in table.banks:
+        v, q = n - p.validation_states, n - p.validation_states - p.planning_states
+        fit.append(slice(0, q))
+        plan.append(slice(q, v))
+        validation.append(slice(v, n))
+    return fit, plan, validation
+
+
+def scored_columns(p: TableProtocol, table: Table, develop: Path, rows: np.ndarray | None = None) -> dict[str, Any]:
+    """The columns of ``audit/rows.parquet`` for ``table`` (or its ``rows``, in canonical order):
+    layout, regrets, latencies and every router's float32 score from the frozen development
+    under ``develop``."""
+    take = np.arange(table.rows) if rows is None else rows
+    n = take.size
+    frame = _latency_frame(p, table)
+    tasks = np.tile(np.arange(p.task_count), table.rows // p.task_count)
+    columns: dict[str, Any] = {
+        "bank": np.concatenate([np.full(s * len(p.checkpoint_seeds) * p.task_count, name, dtype=object)
+                                for name, s in table.banks]).astype(str)[take],
+        "checkpoint": _checkpoint_index(table)[take], "state": table.state_index()[take], "task": tasks[take],
+        "profile": np.array(table.profiles, dtype=object)[tasks][take],
+        "regret_medium": table.values["regret_medium"][take], "regret_full": table.values["regret_full"][take],
+        "medium_ms": table.values["medium_ms"][take], "full_ms": table.values["full_ms"][take]}
+    record = json.loads((develop / "develop.json").read_text())
+    checkpoint = columns["checkpoint"]
+    for router in p.routers:
+        if isinstance(router.latency_ms, str):
+            columns[f"router_ms.{router.name}"] = frame[f"router_ms.{router.name}"].to_numpy()[take]
+        score = np.zeros(n, dtype=np.float32)
+        for r, seed in enumerate(p.checkpoint_seeds):
+            mine = checkpoint == r
+            if router.fitted:
+                name = f"routers/{router.name}-{seed}.json"
+                model = routers.load_router(develop / name, record["artifacts"][name])
+                features = np.column_stack([table.values[f][take] for f in router.features])
+                score[mine] = routers.scores(model, features[mine])
+            else:
+                score[mine] = table.values[router.score or ""][take][mine].astype(np.float32)
+        columns[f"score.{router.name}"] = score
+    return columns
+
+
+def scored_frame(columns: dict[str, Any]) -> pl.DataFrame:
+    return pl.DataFrame(columns).with_columns(pl.col("checkpoint", "state", "task").cast(pl.Int64))
 
 
 def _checkpoint_index(table: Table) -> np.ndarray:
