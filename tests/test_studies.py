@@ -67,3 +67,18 @@ def test_random_candidate_regret_per_bank(tmp_path: Path) -> None:
     first, bank = done.stdout.splitlines()[:2]
     assert first == "pusht-tiny: pusht-39, positions in units of 512 px, angles in units of 6.28319 rad"
     assert bank.split()[:2] == ["pusht", "72"] and 0 < float(bank.split("regret")[1].split()[0]) < 1
+
+
+def test_the_plan_calibration_study_compares_predicted_and_realized_pass_rates(tmp_path: Path) -> None:
+    spec = importlib.util.spec_from_file_location("plan_calibration_study", ROOT / "studies" / "plan_calibration.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main([str(tmp_path), "--sizes", "10", "--audits", "20"]) == 0
+    import json
+
+    record = json.loads((tmp_path / "calibration.json").read_text())
+    rows = record["rows"]
+    assert {r["quantity"] for r in rows} >= {"decision", "difficulty-vs-fixed-medium upper < 0"}
+    for r in rows:
+        assert 0 <= r["predicted"]["low"] <= r["predicted"]["rate"] <= r["predicted"]["high"] <= 1
+        assert r["realized"]["passes"] <= 20

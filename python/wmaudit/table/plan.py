@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from statistics import NormalDist
@@ -59,6 +59,20 @@ class Pool:
     banks: tuple[tuple[str, int], ...]
     checkpoints: int
     tasks: int
+
+    def subset(self, states: slice) -> Pool:
+        """The pool of each bank's ``states`` (positions within its pool), same order."""
+        rows, at, sizes = [], 0, []
+        for _, size in self.banks:
+            picked = np.arange(size)[states]
+            for r in range(self.checkpoints):
+                start = at + r * size * self.tasks
+                rows.append((start + picked[:, None] * self.tasks + np.arange(self.tasks)[None, :]).ravel())
+            at += self.checkpoints * size * self.tasks
+            sizes.append(picked.size)
+        take = np.concatenate(rows)
+        return Pool({k: v[take] for k, v in self.columns.items()}, tuple((name, n) for (name, _), n in zip(self.banks, sizes)),
+                    self.checkpoints, self.tasks)
 
 
 def planning_pool(protocol: TableProtocol, run_dir: Path) -> Pool:
@@ -132,6 +146,43 @@ def _rate(passes: int, draws: int) -> dict[str, Any]:
     return {"rate": passes / draws, "low": low, "high": high, "passes": passes}
 
 
+def size_summary(protocol: TableProtocol, thresholds: dict[tuple[str, int, float], str], pool: Pool, n: int,
+                 row_sets: Iterable[np.ndarray]) -> dict[str, Any]:
+    """Pass rates over the pseudo-audits ``row_sets`` (row positions into ``pool``) of ``n``
+    states per bank: the decision, every gate, every comparison's upper bound below zero, and
+    each comparison's mean point, its spread and the minimum detectable effect at this size."""
+    points: dict[str, list[float]] = {c.name: [] for c in protocol.comparisons}
+    below = {c.name: 0 for c in protocol.comparisons}
+    gate_passes = {g.name: 0 for g in protocol.gates}
+    decisions = draws = 0
+    for rows in row_sets:
+        comparisons, verdicts, decision = _outcome(protocol, thresholds, pool, rows, n)
+        for name, (point, upper) in comparisons.items():
+            points[name].append(point)
+            below[name] += upper < 0
+        for name, ok in verdicts.items():
+            gate_passes[name] += ok
+        decisions += bool(decision)
+        draws += 1
+    if draws == 0:
+        raise ArgumentError("row_sets: no pseudo-audit to summarize")
+    upper_z = {c.name: NormalDist().inv_cdf(1 - protocol.alpha / (protocol.family_size if c.primary else 1))
+               for c in protocol.comparisons}
+
+    def spread(name: str) -> float | None:
+        return float(np.std(points[name], ddof=1)) if draws > 1 else None
+
+    return {
+        "states_per_bank": n,
+        "decision": _rate(decisions, draws) if any(g.required for g in protocol.gates) else None,
+        "gates": {name: _rate(count, draws) for name, count in gate_passes.items()},
+        "comparisons": {name: {"upper_below_zero": _rate(below[name], draws), "point_mean": float(np.mean(points[name])),
+                               "point_sd": spread(name),
+                               "mde_80": None if (sd := spread(name)) is None
+                               else (upper_z[name] + NormalDist().inv_cdf(0.8)) * sd}
+                        for name in points}}
+
+
 def default_sizes(protocol: TableProtocol) -> list[int]:
     n = protocol.audit_states
     return sorted({max(2, n // 4), max(2, n // 2), n, 2 * n, 4 * n})
@@ -148,35 +199,14 @@ def plan_table(protocol: TableProtocol, run_dir: Path, *, sizes: Sequence[int] |
     seed = protocol.bootstrap_seed if seed is None else seed
     pool = planning_pool(protocol, run_dir)
     thresholds = threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text()))
-    upper_z = {c.name: NormalDist().inv_cdf(1 - protocol.alpha / (protocol.family_size if c.primary else 1))
-               for c in protocol.comparisons}
     at_sizes = []
     for n in grid:
-        points: dict[str, list[float]] = {c.name: [] for c in protocol.comparisons}
-        below = {c.name: 0 for c in protocol.comparisons}
-        gate_passes = {g.name: 0 for g in protocol.gates}
-        decisions = 0
-        for k in range(pseudo_audits):
-            rng = np.random.default_rng(np.random.SeedSequence([seed, n, k]))
-            comparisons, verdicts, decision = _outcome(protocol, thresholds, pool, pseudo_audit_rows(pool, n, rng), n)
-            for name, (point, upper) in comparisons.items():
-                points[name].append(point)
-                below[name] += upper < 0
-            for name, ok in verdicts.items():
-                gate_passes[name] += ok
-            decisions += bool(decision)
+        draws = (pseudo_audit_rows(pool, n, np.random.default_rng(np.random.SeedSequence([seed, n, k])))
+                 for k in range(pseudo_audits))
+        at_sizes.append(size_summary(protocol, thresholds, pool, n, draws))
+        decision = at_sizes[-1]["decision"]
         progress(f"plan: N = {n} states per bank: {pseudo_audits} pseudo-audits drawn"
-                 + (f", decision passes {decisions / pseudo_audits:.0%}" if any(g.required for g in protocol.gates) else ""))
-        at_sizes.append({
-            "states_per_bank": n,
-            "decision": _rate(decisions, pseudo_audits) if any(g.required for g in protocol.gates) else None,
-            "gates": {name: _rate(count, pseudo_audits) for name, count in gate_passes.items()},
-            "comparisons": {name: {"upper_below_zero": _rate(below[name], pseudo_audits),
-                                   "point_mean": float(np.mean(points[name])),
-                                   "point_sd": float(np.std(points[name], ddof=1)) if pseudo_audits > 1 else None,
-                                   "mde_80": ((upper_z[name] + NormalDist().inv_cdf(0.8)) * float(np.std(points[name], ddof=1))
-                                              if pseudo_audits > 1 else None)}
-                            for name in points}})
+                 + (f", decision passes {decision['rate']:.0%}" if decision is not None else ""))
     return {
         "format": FORMAT, "protocol": protocol.id, "declared_states_per_bank": protocol.audit_states,
         "pool_states": dict(pool.banks), "pseudo_audits": pseudo_audits, "seed": seed, "reps": protocol.reps,
@@ -236,4 +266,4 @@ def _cell(rate: dict[str, Any]) -> str:
 
 
 __all__ = ["FORMAT", "PlanError", "Pool", "default_sizes", "plan_table", "plan_text", "planning_pool",
-           "pseudo_audit_rows", "wilson"]
+           "pseudo_audit_rows", "size_summary", "wilson"]
