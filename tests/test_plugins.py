@@ -125,7 +125,7 @@ def test_a_missing_module_names_the_field(tmp_path: Path) -> None:
 
     path = tmp_path / "byo.toml"
     path.write_text(BYO.read_text().replace("wmaudit.examples.byo:TASKS", "wmaudit.examples.nothing_here:TASKS"))
-    with pytest.raises(PluginError, match=r"tasks.family: cannot import 'wmaudit.examples.nothing_here'"):
+    with pytest.raises(PluginError, match=r"tasks.family: cannot import module 'wmaudit.examples.nothing_here'"):
         run(path, tmp_path / "run", quiet=True)
     assert not (tmp_path / "run" / "develop").exists()
 

@@ -11,6 +11,7 @@ output (``--json``) is unchanged: JSON escapes control characters itself.
 
 from __future__ import annotations
 
+import re
 import unicodedata
 
 _UNPRINTABLE = {"Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp"}
@@ -37,4 +38,19 @@ def printable(text: str) -> str:
     return "".join(_escape(c) if unicodedata.category(c) in _UNPRINTABLE else c for c in text)
 
 
-__all__ = ["printable"]
+#: The repr of a NumPy scalar (NumPy 2 writes ``np.float64(0.5)``, ``np.int64(3)``, ``np.True_``).
+_NUMPY_SCALAR = re.compile(r"\bnp\.(?:float|int|uint|bool|str|bytes|longdouble|half|single|double|longlong|ulonglong"
+                           r"|intc|uintc|intp|uintp|short|ushort|byte|ubyte)\d*_?\(([^()]*)\)")
+_NUMPY_BOOL = re.compile(r"\bnp\.(True|False)_")
+
+
+def plain_numbers(text: str) -> str:
+    """``text`` with every NumPy scalar repr as the plain value it holds: ``np.float64(0.5)`` as
+    ``0.5``, ``np.int64(3)`` as ``3``, ``np.True_`` as ``True`` (what an error message that
+    formats a user's value with ``!r`` would otherwise show)."""
+    if "np." not in text:
+        return text
+    return _NUMPY_BOOL.sub(r"\1", _NUMPY_SCALAR.sub(r"\1", text))
+
+
+__all__ = ["plain_numbers", "printable"]

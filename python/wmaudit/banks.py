@@ -27,6 +27,7 @@ import numpy as np
 import polars as pl
 
 from wmaudit._files import sha256_file, write_bytes_atomically, write_text_atomically
+from wmaudit._workers import quiet_interrupt
 from wmaudit.envs.base import ExactResetEnv
 from wmaudit.errors import ArgumentError, WmauditError
 from wmaudit.seeding import state_seed as state_seed  # a bank's state seeds, also wmaudit.seeding's
@@ -190,7 +191,9 @@ def _run_on_ray(factory: EnvFactory, config: BankConfig, out: Path, todo: list[i
         raise BankError("executor ray: Ray is not installed (pip install 'wmaudit[ray]')") from None
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+        from wmaudit.plugins import ray_runtime_env
+
+        ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False, **ray_runtime_env())
     try:
         remote = ray.remote(_detached_shard)
         pending = {shard: remote.remote(factory, config, shard) for shard in todo}
@@ -272,7 +275,8 @@ def generate_banks(
             done[shard] = generate_shard(factory(), config, out, shard, progress=say)
             say(f"shard {shard}: {config.states_per_shard} states written ({time.perf_counter() - started:.1f} s)")
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=quiet_interrupt) as pool:
             futures = [(k, shard, pool.submit(_worker, jobs[k][0], jobs[k][1], str(jobs[k][2]), shard)) for k, shard in todo]
             for k, shard, future in futures:
                 jobs[k][4][shard] = future.result()

@@ -6,7 +6,8 @@ statistic of the core on a seeded synthetic paired audit against the NumPy refer
 ``bootstrap`` re-runs a bootstrap on arrays a study released.
 
 Every failure is one line on stderr (``wmaudit: error: ...``, naming the file and field) and a
-non-zero exit status; ``--debug`` shows the traceback instead.
+non-zero exit status; ``--debug`` shows the traceback instead. Ctrl-C is one line too, and exit
+status 130; a rerun of ``run``, ``develop`` or ``bank`` resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 
 from wmaudit._core import __version__
 from wmaudit._files import write_text_atomically
-from wmaudit._text import printable
+from wmaudit._text import plain_numbers, printable
 from wmaudit.errors import ArgumentError, WmauditError
 from wmaudit.pipeline import STAGES
 from wmaudit.stats.bootstrap import SHORT_NAMES, bootstrap
@@ -32,7 +33,8 @@ EXIT_CODES = """exit status:
   0  done; for verify, run and demo: every check of the release passed
   1  a check failed: a verify check, a self-check against NumPy, a bank's duplicate replay
   2  unusable input or a refused request, explained in one line naming the file and field
-  3  an internal error (a bug in wmaudit; run again with --debug and report the traceback)"""
+  3  an internal error (a bug in wmaudit; run again with --debug and report the traceback)
+  130  interrupted (Ctrl-C); a rerun of run, develop or bank resumes"""
 
 
 class CommandError(WmauditError):
@@ -128,6 +130,13 @@ def _factory(args: argparse.Namespace) -> tuple[Any, int, str | None]:
 
 
 def run_bank(args: argparse.Namespace) -> int:
+    from wmaudit import plugins
+
+    with plugins.search_path(None, args.plugin_path):
+        return _run_bank(args)
+
+
+def _run_bank(args: argparse.Namespace) -> int:
     from wmaudit.banks import BankConfig, BankError, generate_bank
 
     factory, horizon, extra = _factory(args)
@@ -175,18 +184,27 @@ def run_fidelity(args: argparse.Namespace) -> int:
 
 
 def run_protocol_check(args: argparse.Namespace) -> int:
-    from wmaudit.protocol import ProtocolError, load_protocol
+    """Each file against the schema, then every plugin it names imported and tried on a few
+    generated states (:func:`wmaudit.plugin_check.check_plugins`); a built-in protocol imports nothing."""
+    from wmaudit import plugins
+    from wmaudit.plugin_check import check_plugins
+    from wmaudit.protocol import load_protocol
 
     status, checked = 0, []
     for path in args.files:
         try:
             protocol = load_protocol(path)
-            checked.append({"file": str(path), "ok": True, "summary": protocol.summary()})
+            with plugins.search_path(path, args.plugin_path):
+                passed = check_plugins(protocol)
+            checked.append({"file": str(path), "ok": True, "summary": protocol.summary(),
+                            "plugins": [{"field": c.field, "plugin": c.plugin, "checked": c.what} for c in passed]})
             if not args.json:
-                print(f"ok  {protocol.summary()}")
-        except ProtocolError as err:
-            checked.append({"file": str(path), "ok": False, "error": str(err)})
-            print(f"wmaudit: error: {err}", file=sys.stderr)
+                print(printable(f"ok  {protocol.summary()}"))
+                for c in passed:
+                    print(printable(f"    {c.line()}"))
+        except WmauditError as err:
+            checked.append({"file": str(path), "ok": False, "error": _one_line(err)})
+            print(f"wmaudit: error: {_one_line(err)}", file=sys.stderr)
             status = 2
     if args.json:
         emit_json(checked)
@@ -206,7 +224,8 @@ def run_protocol(args: argparse.Namespace) -> int:
         weights, workers, development, ray = args.encoder_weights, args.workers, args.development_from, args.ray
     try:
         out = run(protocol, args.out, encoder_weights=str(weights) if weights else None, device=args.device, workers=workers,
-                  development_from=str(development) if development else None, until=until, ray=ray)
+                  development_from=str(development) if development else None, until=until, ray=ray,
+                  plugin_path=getattr(args, "plugin_path", None) or ())
     except ModuleNotFoundError as err:
         if err.name is None or err.name.split(".")[0] == "wmaudit":
             raise
@@ -267,6 +286,14 @@ def _json_flag(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("--json", action="store_true", help=f"print {what} as JSON on stdout instead of text")
 
 
+PLUGIN_PATH_HELP = ("a directory the protocol's 'module:object' plugins are imported from (repeatable), besides the "
+                    "protocol file's own directory and sys.path; also for the processes the run starts")
+
+
+def _plugin_path_flag(parser: argparse.ArgumentParser, help: str = PLUGIN_PATH_HELP) -> None:
+    parser.add_argument("--plugin-path", metavar="DIR", action="append", default=[], help=help)
+
+
 def _add_pipeline_commands(commands: Any) -> None:
     demo = _parser(commands, "demo", "run audit/pusht-demo.toml end to end, then verify its own release")
     demo.add_argument("--out", type=Path, default=Path("wmaudit-demo"), help="run directory (a rerun skips finished stages)")
@@ -287,6 +314,7 @@ def _add_pipeline_commands(commands: Any) -> None:
         run.add_argument("--workers", type=int, default=1, help="bank generation worker processes")
         run.add_argument("--ray", metavar="ADDRESS", help="run bank shards and per-checkpoint development as Ray tasks on "
                                                           "this cluster ('auto', 'local' or host:port); same outputs")
+        _plugin_path_flag(run)
         _json_flag(run, "where the outputs are and the verify summary")
 
 
@@ -330,6 +358,7 @@ def _add_simulation_commands(commands: Any) -> None:
     bank.add_argument("--workers", type=int, default=1, help="worker processes (or Ray tasks at a time)")
     bank.add_argument("--executor", choices=["local", "ray"], default="local", help="local process pool or Ray (extra 'ray')")
     bank.add_argument("--out", type=Path, required=True, help="bank directory (a rerun skips complete shards)")
+    _plugin_path_flag(bank, "a directory a 'module:object' environment is imported from (repeatable), besides sys.path")
     _json_flag(bank, "the shards written")
 
     sim = _parser(commands, "sim", "simulator checks")
@@ -341,8 +370,11 @@ def _add_simulation_commands(commands: Any) -> None:
 
     proto = _parser(commands, "protocol", "declared audit protocols (audit/*.toml)")
     proto_commands = proto.add_subparsers(dest="protocol_command", required=True, metavar="action")
-    proto_check = _parser(proto_commands, "check", "validate protocol files against the wmaudit-protocol/1 schema")
+    proto_check = _parser(proto_commands, "check", "validate protocol files against the wmaudit-protocol/1 schema, then "
+                          "import every 'module:object' plugin they name and try it on a few generated states (shapes, "
+                          "dtypes, finiteness, task count and scales, exact-reset replay); nothing is written")
     proto_check.add_argument("files", type=Path, nargs="+", help="protocol files")
+    _plugin_path_flag(proto_check)
     _json_flag(proto_check, "one record per file")
 
 
@@ -359,6 +391,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulation_commands(commands)
     return parser
 
+
+#: What the one line of an interrupted command adds: how to go on.
+INTERRUPTED = {command: "; finished stages and bank shards are kept: run the same command again to resume"
+               for command in ("demo", "run", "develop")} | {"bank": "; complete shards are kept: run the same command "
+                                                                    "again to resume"}
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "demo": run_protocol, "run": run_protocol, "develop": run_protocol, "selfcheck": run_selfcheck,
@@ -382,6 +419,11 @@ def main(argv: list[str] | None = None) -> int:
     configure(args.verbose - args.quiet)
     try:
         return COMMANDS[args.command](args)
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"wmaudit: interrupted{INTERRUPTED.get(args.command, '')}", file=sys.stderr)
+        return 130
     except Exception as err:
         if args.debug:
             raise
@@ -395,8 +437,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _one_line(err: BaseException) -> str:
-    """An error's message on one line, safe to print (it may quote a release's strings)."""
-    return printable(" ".join(str(err).split()))
+    """An error's message on one line, safe to print (it may quote a release's strings), with
+    NumPy scalars' reprs as plain numbers (``np.float64(0.5)`` as ``0.5``)."""
+    return printable(plain_numbers(" ".join(str(err).split())))
 
 
 if __name__ == "__main__":

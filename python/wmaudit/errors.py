@@ -8,9 +8,15 @@ Errors of their own kind live beside what raises them (``ProtocolError`` in ``pr
 ``ManifestError`` in ``release``, ...); these are the general ones.
 """
 
+from wmaudit._text import plain_numbers
+
 
 class WmauditError(Exception):
-    """An input, artifact or run that wmaudit refuses; the message names the file and field."""
+    """An input, artifact or run that wmaudit refuses; the message names the file and field.
+    Its text shows NumPy scalars as plain numbers (``0.5``, never ``np.float64(0.5)``)."""
+
+    def __str__(self) -> str:
+        return plain_numbers(super().__str__())
 
 
 class ArgumentError(WmauditError, ValueError):

@@ -278,11 +278,12 @@ def check_environment(protocol: Protocol, world: World, family: Any) -> None:
         raise ProtocolError(f"{protocol.path}: {err}") from None
     if len(family.tasks) != protocol.task_count:
         raise ProtocolError(f"{protocol.path}: tasks.count: {protocol.task_count}, but {protocol.task_family!r} "
-                            f"has {len(family.tasks)} tasks")
+                            f"has {len(family.tasks)} tasks; declare count = {len(family.tasks)} or fix the family")
     for key, declared in zip(("position_scale", "angle_scale"), protocol.task_scales):
         if declared is not None and not math.isclose(declared, getattr(family, key), rel_tol=1e-12):
+            actual = float(getattr(family, key))
             raise ProtocolError(f"{protocol.path}: tasks.{key}: {declared!r}, but {protocol.task_family!r} "
-                                f"measures losses with {getattr(family, key)!r}")
+                                f"measures losses with {actual!r}; declare {key} = {actual!r} or fix the family")
 
 
 def _head(head: Node) -> dict[str, Any]:

@@ -132,7 +132,10 @@ def render_frames(adapter: Adapter, factory: EnvFactory, base: NDArray[np.float6
     from concurrent.futures import ProcessPoolExecutor
 
     chunks = np.array_split(states, workers)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    from wmaudit._workers import quiet_interrupt
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=quiet_interrupt) as pool:
         return np.concatenate(list(pool.map(_render_states, [factory] * workers, [adapter.render_size] * workers, chunks)))
 
 

@@ -63,10 +63,13 @@ class RayExecutor:
         except ImportError:
             raise MissingExtra("--ray: Ray is not installed (pip install 'wmaudit[ray]')") from None
         if not ray.is_initialized():
+            from wmaudit.plugins import ray_runtime_env
+
+            options = {"include_dashboard": False, "log_to_driver": False, **ray_runtime_env()}
             if self.address == "local":
-                ray.init(include_dashboard=False, log_to_driver=False)
+                ray.init(**options)
             else:
-                ray.init(address=self.address, include_dashboard=False, log_to_driver=False)
+                ray.init(address=self.address, **options)
             self._started = True
         return ray
 

@@ -28,7 +28,7 @@ import os
 import shutil
 import socket
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +36,7 @@ from typing import Any
 
 import polars as pl
 
+from wmaudit import plugins
 from wmaudit._core import RNG_IDENTITY
 from wmaudit._files import (
     WriteFailed,
@@ -51,7 +52,7 @@ from wmaudit.evaluation import bank_data
 from wmaudit.pipeline import STAGES
 from wmaudit.pipeline.executor import executor as make_executor
 from wmaudit.pipeline.log import Log
-from wmaudit.protocol import Protocol, check_environment, load_protocol, read_protocol_file
+from wmaudit.protocol import Protocol, check_environment, load_protocol, parse_protocol, read_protocol_file
 from wmaudit.routing.policies import THRESHOLD_POLICIES
 from wmaudit.seal import (
     SealError,
@@ -417,43 +418,83 @@ class Run:
         self.stage("release", inputs, build)
 
 
-def prepare(protocol_path: Path, out: Path) -> Protocol:
-    """Copy the protocol into the run directory (refusing a directory of another protocol)."""
-    load_protocol(protocol_path)  # validate before creating anything
+def sealed(out: Path) -> bool:
+    """Whether anything in the run directory ``out`` is sealed (a seal, or audit outputs)."""
+    return any((out / name).exists() for name in ("seal.json", "audit-banks", "audit"))
+
+
+def prepare(protocol_path: Path, out: Path, note: Callable[[str], None] | None = None) -> Protocol:
+    """Copy the protocol into the run directory. A directory holding another protocol's text is
+    refused once anything in it is sealed, or when it is another protocol (another
+    ``protocol.id``); before the seal, a fixed text of the same protocol replaces the copy (a run
+    refused before the seal leaves ``--out`` reusable): every stage and bank shard keyed by the
+    old text is then redone, as its recorded inputs no longer match."""
+    new = load_protocol(protocol_path)  # validate before creating anything
     out.mkdir(parents=True, exist_ok=True)
     copy = out / "protocol.toml"
     text = read_protocol_file(protocol_path)
     if copy.exists():
-        if copy.read_bytes() != text:
-            raise RunError(f"{copy}: this run directory belongs to a different protocol text; use a new --out")
+        old = copy.read_bytes()
+        if old != text:
+            if sealed(out):
+                raise RunError(f"{copy}: this run directory was sealed under a different protocol text; use a new --out")
+            try:
+                old_id: str | None = parse_protocol(old, copy).id
+            except WmauditError:
+                old_id = None
+            if old_id is not None and old_id != new.id:
+                raise RunError(f"{copy}: this run directory belongs to protocol {old_id!r}, not {new.id!r}; use a new --out")
+            write_bytes_atomically(copy, text)
+            if note is not None:
+                note(f"run: {copy} replaced by the new text of {protocol_path} (nothing was sealed; stages of the old "
+                     "text are redone)")
     else:
         write_bytes_atomically(copy, text)
     return load_protocol(copy)
 
 
+def preflight(protocol: Protocol) -> list[Any]:
+    """Everything a run can refuse before it creates its directory: the user's entry against the
+    protocol (:func:`wmaudit.protocol.check_environment`) and every plugin tried on a few states
+    (:func:`wmaudit.plugin_check.check_plugins`); what passed. Call it inside
+    :func:`wmaudit.plugins.search_path`."""
+    from wmaudit.plugin_check import check_plugins
+
+    check_environment(protocol, load_world(protocol.environment),
+                      make_adapter(protocol.environment, protocol.task_family).family)
+    return check_plugins(protocol)
+
+
 def run(protocol_path: str | os.PathLike[str], out: str | os.PathLike[str], *, encoder_weights: str | None = None,
         device: str | None = None, workers: int = 1, development_from: str | None = None, until: str = "release",
-        quiet: bool = False, ray: str | None = None) -> Path:
+        quiet: bool = False, ray: str | None = None, plugin_path: Sequence[str | os.PathLike[str]] = ()) -> Path:
     """Run the protocol's stages up to ``until``; returns the run directory. ``ray`` (an address,
     ``"auto"`` or ``"local"``) runs bank shards and per-checkpoint development as Ray tasks.
-    The run holds the directory's lock throughout (:class:`RunDirectoryBusy` if another run
-    has it) and first tidies what killed runs left (:func:`wmaudit._files.clear_staging_leftovers`)."""
+    The user's plugins are imported from the protocol file's directory and ``plugin_path``
+    (:func:`wmaudit.plugins.search_path`, in this process and those the run starts), and tried
+    before anything is created (:func:`preflight`). The run holds the directory's lock throughout
+    (:class:`RunDirectoryBusy` if another run has it) and first tidies what killed runs left
+    (:func:`wmaudit._files.clear_staging_leftovers`)."""
     if until not in STAGES:
         raise ArgumentError(f"until: must be one of {', '.join(STAGES)}")
     out_dir = Path(out)
-    load_protocol(Path(protocol_path))  # validate before creating anything
-    with run_directory_lock(out_dir):
-        protocol = prepare(Path(protocol_path), out_dir)
-        log = Log(out_dir / "run.log", quiet=quiet)
-        for line in clear_staging_leftovers(out_dir):
-            log(f"run: {line}")
-        r = Run(protocol, out_dir, log, Path(encoder_weights) if encoder_weights else None,
-                device, workers, Path(development_from) if development_from else None, ray)
-        r.log(f"run: {protocol.summary()}")
-        try:
-            _stages(r, STAGES[: STAGES.index(until) + 1])
-        finally:
-            r.executor.close()
+    declared = load_protocol(Path(protocol_path))  # validate before creating anything
+    with plugins.search_path(protocol_path, plugin_path):
+        checked = preflight(declared)
+        with run_directory_lock(out_dir):
+            log = Log(out_dir / "run.log", quiet=quiet)
+            protocol = prepare(Path(protocol_path), out_dir, log)
+            for line in clear_staging_leftovers(out_dir):
+                log(f"run: {line}")
+            for passed in checked:
+                log(f"plugin check: {passed.line()}")
+            r = Run(protocol, out_dir, log, Path(encoder_weights) if encoder_weights else None,
+                    device, workers, Path(development_from) if development_from else None, ray)
+            r.log(f"run: {protocol.summary()}")
+            try:
+                _stages(r, STAGES[: STAGES.index(until) + 1])
+            finally:
+                r.executor.close()
     return out_dir
 
 
