@@ -532,3 +532,40 @@ def test_writing_a_report_does_not_mutate_the_results(tmp_path):
     before = copy.deepcopy(results)
     report.write_report(results, tmp_path / "out")
     assert results == before and check_results(results).to_dict() == before
+
+
+def _with_model_quality(weak: bool) -> dict[str, Any]:
+    """Synthetic results with training records and model quality: with ``weak``, Medium of the
+    first checkpoint pair selected at its epoch cap, Full of the second with a negative R², and
+    Medium of the third no better than a random candidate."""
+    results = synthetic_results()
+    for model in results["models"]:
+        model["training"] = [{"checkpoint": ck, "epochs": 50, "epochs_run": 50,
+                              "selected_epoch": 50 if weak and (model["capacity"], k) == ("medium", 0) else 31,
+                              "validation_mse": 0.5} for k, ck in enumerate(CHECKPOINTS)]
+
+    def fit(regret: float, r2: float) -> dict[str, Any]:
+        return {"regret": regret, "oracle_agreement": 0.4, "r2": {"block_dx": r2, "block_dy": 0.7, "coverage": None}}
+
+    results["model_quality"] = {
+        "fields": ["block_dx", "block_dy", "coverage"], "random_candidate_regret": 0.0765,
+        "per_checkpoint": [{"checkpoint": ck, "clairvoyant_regret": 0.03,
+                            "medium": fit(0.0765 if weak and k == 2 else 0.041, 0.6),
+                            "full": fit(0.039, -1.25 if weak and k == 1 else 0.8)} for k, ck in enumerate(CHECKPOINTS)]}
+    return results
+
+
+def test_weak_models_are_flagged_one_line_each(tmp_path):
+    md = report.write_report(_with_model_quality(weak=True), tmp_path / "report").markdown.read_text()
+    section = md.split("### Weak models\n")[1].split("\n## ")[0]
+    flagged = [line for line in section.splitlines() if line.startswith("- **Weak model**")]
+    assert flagged == [
+        "- **Weak model** — Medium, checkpoint 92002: the selected epoch is 50 of its 50-epoch budget (validation error "
+        "was still falling at the cap: a larger `models.epochs` may help).",
+        "- **Weak model** — Medium, checkpoint 314159: its audit regret 0.076500 is no better than a uniformly random "
+        "candidate's (0.076500).",
+        "- **Weak model** — Full, checkpoint 2026: calibrated R² below zero (block_dx -1.250): worse than predicting "
+        "each field's mean.",
+    ], section
+    healthy = report.write_report(_with_model_quality(weak=False), tmp_path / "healthy").markdown.read_text()
+    assert "**Weak model**" not in healthy and "No frozen model is flagged" in healthy

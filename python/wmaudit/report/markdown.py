@@ -213,11 +213,52 @@ def _break_even(r: Results) -> list[str]:
     return lines
 
 
+def weak_models(r: Results) -> list[str]:
+    """One line per weak frozen model (capacity and checkpoint pair), saying why: its
+    validation-selected epoch is the last of its budget (validation error still falling), a
+    calibrated R² below zero on the audit states (worse than predicting the field's mean), or an
+    audit regret no better than a uniformly random candidate's. From what develop and infer
+    already record (``models[].training``, ``model_quality``)."""
+    reasons: dict[tuple[str, int], list[str]] = {}
+    for model in r.models:
+        for t in model.training:
+            if int(t.selected_epoch) >= int(t.epochs):
+                reasons.setdefault((model.capacity, int(t.checkpoint)), []).append(
+                    f"the selected epoch is {t.selected_epoch} of its {t.epochs}-epoch budget (validation error was "
+                    "still falling at the cap: a larger `models.epochs` may help)")
+    q = r.model_quality
+    if q:
+        random = float(q.random_candidate_regret)
+        for row in q.per_checkpoint:
+            for capacity, m in (("medium", row.medium), ("full", row.full)):
+                why = reasons.setdefault((capacity, int(row.checkpoint)), [])
+                negative = [f"{f} {float(v):.3f}" for f, v in m.r2.items() if v is not None and float(v) < 0]
+                if negative:
+                    why.append(f"calibrated R² below zero ({', '.join(negative)}): worse than predicting each "
+                               "field's mean")
+                if float(m.regret) >= random:
+                    why.append(f"its audit regret {w.num(m.regret)} is no better than a uniformly random "
+                               f"candidate's ({w.num(random)})")
+    order = {c: k for k, c in enumerate(("medium", "full"))}
+    return [f"{capacity.capitalize()}, checkpoint {checkpoint}: {'; '.join(why)}."
+            for (capacity, checkpoint), why in sorted(reasons.items(), key=lambda kv: (order.get(kv[0][0], 2), kv[0][1]))
+            if why]
+
+
+def _weak_models(r: Results) -> list[str]:
+    flagged = weak_models(r)
+    lines = ["### Weak models", ""]
+    if not flagged:
+        return lines + ["No frozen model is flagged (none was selected at its epoch budget, none has a calibrated R² "
+                        "below zero, none is no better than a random candidate).", ""]
+    return lines + [f"- **Weak model** — {_cell(line)}" for line in flagged] + [""]
+
+
 def _model_quality(r: Results) -> list[str]:
     lines = ["## Model quality", ""]
     q = r.model_quality
     if not q:
-        return lines + ["No model-quality record is recorded.", ""]
+        return lines + ["No model-quality record is recorded.", ""] + _weak_models(r)
     recorded = q.per_checkpoint[0].medium.r2 if q.per_checkpoint else {}
     fields = [f for f in [*q.fields, "orientation"] if f in recorded]
     fields += sorted(set(recorded) - set(fields))
@@ -236,7 +277,7 @@ def _model_quality(r: Results) -> list[str]:
                      f"{float(row.clairvoyant_regret) / random:.3f}" if random > 0 else "–", "–", *["–"] * len(fields)])
     lines += _table(["Checkpoint", "Model", "Regret", "÷ random-candidate regret", "Oracle agreement",
                      *[f"R² {f}" for f in fields]], rows, "ll" + "r" * (3 + len(fields)))
-    return lines
+    return lines + _weak_models(r)
 
 
 def _robustness(r: Results) -> list[str]:
@@ -477,4 +518,4 @@ def render_markdown(results: Results, figures: Sequence[tuple[str, str, str]] = 
     return "\n".join(lines).rstrip("\n") + "\n"
 
 
-__all__ = ["render_markdown"]
+__all__ = ["render_markdown", "weak_models"]
