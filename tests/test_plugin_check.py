@@ -243,3 +243,17 @@ def test_a_numpy_scalar_in_a_message_is_a_plain_number(tmp_path: Path, module_na
     status, _, err = check(path, capsys)
     assert status == 2 and err.count("\n") == 1 and "raised ValueError: seed 0 gives x = 0.5" in err, err
     assert "np." not in err
+
+
+def test_nan_predictions_the_check_cannot_see_name_the_capacity_and_seed(tmp_path: Path, module_names: list[str],
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """A predictor that is finite on the check's dummy batch but not on the run's batches: the
+    run stops at the calibrator with one line naming the capacity and checkpoint seed, exit 2."""
+    nan_on_big_batches = (PREDICTOR_OUT, PREDICTOR_OUT.replace("return ", "out = ")
+                          + '\n            return out * float("nan") if z.shape[0] > 8 else out')
+    path = users_module(tmp_path / "mine", module_names, module=(nan_on_big_batches,))
+    assert check(path, capsys)[0] == 0
+    assert main(["-q", "develop", str(path), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "models.medium: checkpoint seed 0 (" in err, err
+    assert "predicts a non-finite latent for 60 of 60 calibration rows; lower models.learning_rate" in err, err

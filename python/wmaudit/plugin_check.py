@@ -385,6 +385,9 @@ class _Checker:
         if not isinstance(one, torch.Tensor) or tuple(one.shape) != (1, spec.latent_dim):
             raise self.fail(field, name, f"forward(z, a, context) on one row in eval mode returned shape "
                                          f"{tuple(getattr(one, 'shape', ()))}, expected (1, {spec.latent_dim})")
+        if not bool(torch.isfinite(one).all()):
+            raise self.fail(field, name, "forward(z, a, context) on one row in eval mode returned a non-finite value; "
+                                         "check divisions, logarithms and square roots")
         macs = self.call(field, name, "counting its MACs (one forward under torch's FlopCounterMode)",
                          macs_per_candidate, spec)
         return Checked(field, name, f"{parameters:,} parameters, {macs:,} MACs per candidate; forward and backward of "

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from wmaudit._files import sha256_file, write_text_atomically
 from wmaudit.adapters import Adapter
-from wmaudit.errors import ArgumentError
+from wmaudit.errors import ArgumentError, WmauditError
 from wmaudit.evaluation.bank_data import BankArrays
 from wmaudit.evaluation.interface_rows import margin_scores, router_rows
 from wmaudit.evaluation.model_views import (
@@ -46,6 +46,10 @@ from wmaudit.stats import rate_matched_threshold, select_threshold
 
 ARCHITECTURES = {"residual-mlp": "residual-mlp", "token-transformer": "residual-transformer"}
 CAPACITIES = ("medium", "full")
+
+
+class DevelopError(WmauditError, RuntimeError):
+    """Development that cannot go on; the message names the protocol field, capacity and seed."""
 
 
 def predictor_spec(protocol: Protocol, adapter: Adapter, capacity: str) -> Any:
@@ -197,6 +201,13 @@ def _freeze_capacity(d: Development, capacity: str, checkpoints: Mapping[tuple[s
         d.artifacts[name] = save_checkpoint(ckpt, d.out / name)
         frozen = FrozenPredictor(ckpt, d.device)
         x = _concat([calibrator_inputs(predicted_latents(frozen, one.take(s.calibration)), one.z[s.calibration]) for one in d.lat])
+        bad = ~np.isfinite(x).all(axis=1)
+        if bad.any():
+            raise DevelopError(
+                f"{protocol.path}: models.{capacity}: checkpoint seed {seed} ({spec.architecture}, epoch "
+                f"{ckpt.selected_epoch} selected) predicts a non-finite latent for {int(bad.sum())} of {len(bad)} "
+                "calibration rows; lower models.learning_rate if training diverged, or check the architecture's "
+                "forward for divisions, logarithms and square roots (wmaudit protocol check tries it on a dummy batch)")
         y = _concat([adapter.encode(b.outcomes[s.calibration], b.base[s.calibration]).reshape(-1, len(adapter.consequence_fields))
                      for b in d.banks])
         calibrator = Ridge(setup["calibrator_alpha"]).fit(x, y)
