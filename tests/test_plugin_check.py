@@ -257,3 +257,14 @@ def test_nan_predictions_the_check_cannot_see_name_the_capacity_and_seed(tmp_pat
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "models.medium: checkpoint seed 0 (" in err, err
     assert "predicts a non-finite latent for 60 of 60 calibration rows; lower models.learning_rate" in err, err
+
+
+def test_wmaudit_bank_imports_a_users_environment_from_plugin_path(tmp_path: Path, module_names: list[str],
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    path = users_module(tmp_path / "code", module_names)
+    name = module_names[-1]
+    args = ["bank", f"{name}:ADAPTER", "--states", "2", "--shards", "1", "--seed", "1"]
+    assert main([*args, "--out", str(tmp_path / "nowhere")]) == 2
+    assert "pass --plugin-path DIR" in capsys.readouterr().err and not (tmp_path / "nowhere").exists()
+    assert main([*args, "--out", str(tmp_path / "bank"), "--plugin-path", str(path.parent)]) == 0
+    assert (tmp_path / "bank" / "shard-00000.json").is_file()

@@ -38,8 +38,9 @@ _NAME = re.compile(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_
 #: The directories plugins are imported from beyond ``sys.path`` (``os.pathsep``-separated), as
 #: set by :func:`search_path` for the processes started inside it.
 PATH_VARIABLE = "WMAUDIT_PLUGIN_PATH"
-#: Files that mark a directory wmaudit wrote: a run directory's, a release's.
-_RUN_DIRECTORY_MARKS = (".wmaudit.lock", "seal.json", "stages")
+#: Files that mark a directory wmaudit wrote: a run directory's (its lock or seal, or its stage
+#: records beside its protocol copy), a release's.
+_RUN_DIRECTORY_MARKS = (".wmaudit.lock", "seal.json")
 _RELEASE_MARKS = ("manifest.json", "SHA256SUMS")
 
 
@@ -61,8 +62,9 @@ _import_lock = threading.RLock()
 
 def written_by_wmaudit(directory: Path) -> bool:
     """Whether ``directory`` is a run directory or a release (which may come from anyone)."""
-    return any((directory / mark).exists() for mark in _RUN_DIRECTORY_MARKS) or all(
-        (directory / mark).is_file() for mark in _RELEASE_MARKS)
+    return (any((directory / mark).exists() for mark in _RUN_DIRECTORY_MARKS)
+            or ((directory / "stages").is_dir() and (directory / "protocol.toml").is_file())
+            or all((directory / mark).is_file() for mark in _RELEASE_MARKS))
 
 
 @contextmanager
