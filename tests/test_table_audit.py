@@ -306,3 +306,14 @@ def test_plan_refuses_what_it_cannot_plan_in_one_line(developed, tmp_path: Path)
     done = wmaudit_cli("plan", path, "--development-from", run_dir, "--sizes", "30", "--pseudo-audits", "3", "--json")
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["sizes"][0]["states_per_bank"] == 30
+
+
+def test_protocol_check_reads_the_tables_that_are_there(tmp_path: Path) -> None:
+    protocol = write_study(tmp_path, only="development")
+    ok = wmaudit_cli("protocol", "check", protocol)
+    assert ok.returncode == 0, ok.stderr
+    assert "data.development development.parquet: 1,800 rows, qa 900 states, code 900 states" in ok.stdout
+    assert "data.audit audit.parquet: not there yet" in ok.stdout
+    pl.read_parquet(tmp_path / "development.parquet").drop("self_check").write_parquet(tmp_path / "development.parquet")
+    bad = wmaudit_cli("protocol", "check", protocol)
+    assert bad.returncode == 2 and "column 'self_check' is missing (a router names it)" in bad.stderr

@@ -188,23 +188,25 @@ def run_protocol_check(args: argparse.Namespace) -> int:
     generated states (:func:`wmaudit.plugin_check.check_plugins`); a built-in protocol imports nothing."""
     from wmaudit import plugins
     from wmaudit.plugin_check import check_plugins
+    from wmaudit.table.data import check_tables
     from wmaudit.table_protocol import TableProtocol, load_any
 
     status, checked = 0, []
     for path in args.files:
         try:
             protocol = load_any(path)
-            if isinstance(protocol, TableProtocol):  # names no plugin: its tables are read by the run
-                passed = []
+            if isinstance(protocol, TableProtocol):  # names no plugin; the tables that exist are read as the run will
+                passed, lines = [], check_tables(protocol)
             else:
                 with plugins.search_path(path, args.plugin_path):
                     passed = check_plugins(protocol)
+                lines = [c.line() for c in passed]
             checked.append({"file": str(path), "ok": True, "summary": protocol.summary(),
                             "plugins": [{"field": c.field, "plugin": c.plugin, "checked": c.what} for c in passed]})
             if not args.json:
                 print(printable(f"ok  {protocol.summary()}"))
-                for c in passed:
-                    print(printable(f"    {c.line()}"))
+                for line in lines:
+                    print(printable(f"    {line}"))
         except WmauditError as err:
             checked.append({"file": str(path), "ok": False, "error": _one_line(err)})
             print(f"wmaudit: error: {_one_line(err)}", file=sys.stderr)

@@ -216,4 +216,18 @@ def _profiles(path: Path, frame: pl.DataFrame, protocol: TableProtocol, task: ND
     return tuple(str(by_task.get(t, "all")) for t in range(protocol.task_count))
 
 
-__all__ = ["Table", "TableError", "needed_columns", "read_table"]
+def check_tables(protocol: TableProtocol) -> list[str]:
+    """``protocol check`` of a table audit: each of its tables that exists read and checked as
+    the run will read it (a :class:`TableError` at the first problem); one line per table."""
+    lines = []
+    for field, path in (("data.development", protocol.development), ("data.audit", protocol.audit)):
+        if not path.exists():
+            lines.append(f"{field} {path.name}: not there yet (read by the run)")
+            continue
+        table = read_table(path, protocol)
+        lines.append(f"{field} {path.name}: {table.rows:,} rows, "
+                     + ", ".join(f"{name} {states} states" for name, states in table.banks))
+    return lines
+
+
+__all__ = ["Table", "TableError", "check_tables", "needed_columns", "read_table"]
