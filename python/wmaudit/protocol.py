@@ -13,7 +13,7 @@ import os
 import re
 import tomllib
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 from wmaudit import plugins
@@ -21,6 +21,7 @@ from wmaudit._files import open_regular_file
 from wmaudit._schema import Node
 from wmaudit.errors import WmauditError
 from wmaudit.gates import GATE_KINDS
+from wmaudit.models.frozen import OBSERVATIONS, WEIGHTS_SUFFIXES
 from wmaudit.routing import policies
 from wmaudit.stats.bootstrap import PRIMARY_SCHEMES
 from wmaudit.world.registry import World, WorldError, builtin_names, builtin_world
@@ -39,10 +40,29 @@ class ProtocolError(WmauditError, ValueError):
 
 @dataclass(frozen=True)
 class Model:
+    """A capacity wmaudit trains: an architecture and its size."""
+
     architecture: str
     width: int
     layers: int
     heads: int | None
+
+
+@dataclass(frozen=True)
+class Frozen:
+    """A capacity the protocol takes as it is (``frozen = "module:loader"``): the loader, its
+    weights files as declared (relative to the protocol file's directory; one for every
+    checkpoint pair, or one per pair), what the model observes (``state`` or ``frames``) and
+    whether a ridge calibrator is fit on its output (:mod:`wmaudit.models.frozen`)."""
+
+    loader: str
+    weights: tuple[str, ...]
+    observation: str
+    calibrate: bool
+
+    def weights_for(self, checkpoint_index: int) -> str:
+        """The weights file of the ``checkpoint_index``-th checkpoint pair."""
+        return self.weights[checkpoint_index if len(self.weights) > 1 else 0]
 
 
 @dataclass(frozen=True)
@@ -103,11 +123,12 @@ class Protocol:
     #: family it imports; verification reads them without importing it.
     task_count: int
     task_scales: tuple[float | None, float | None]
-    encoder: str
+    #: None (with ``pca_dim`` 0) when no capacity is trained: then no encoder runs.
+    encoder: str | None
     pca_dim: int
     encoder_input_size: int
-    medium: Model
-    full: Model
+    medium: Model | Frozen
+    full: Model | Frozen
     checkpoint_seeds: tuple[int, ...]
     training: dict[str, Any]
     router_candidate: str
@@ -164,10 +185,37 @@ class Protocol:
         ordered = dict.fromkeys([self.router_candidate, *policies.SCORE_ROUTERS])
         return [p for p in ordered if p in used and p in policies.SCORE_ROUTERS]
 
+    def model(self, capacity: str) -> Model | Frozen:
+        """The declaration of ``capacity`` (``"medium"`` or ``"full"``)."""
+        return self.medium if capacity == "medium" else self.full
+
+    @property
+    def trained_capacities(self) -> tuple[str, ...]:
+        """The capacities wmaudit trains (an architecture), Medium first."""
+        return tuple(c for c in ("medium", "full") if isinstance(self.model(c), Model))
+
+    @property
+    def frozen_capacities(self) -> tuple[str, ...]:
+        """The capacities taken as they are (``frozen``), Medium first."""
+        return tuple(c for c in ("medium", "full") if isinstance(self.model(c), Frozen))
+
+    @property
+    def frozen_frames(self) -> bool:
+        """Whether a frozen capacity observes rendered frames (the banks' base frames are then kept)."""
+        return any(m.observation == "frames" for m in (self.medium, self.full) if isinstance(m, Frozen))
+
+    @property
+    def architectures(self) -> tuple[str, ...]:
+        """The architectures of the trained capacities (the only user modules a checkpoint may name)."""
+        return tuple(m.architecture for m in (self.medium, self.full) if isinstance(m, Model))
+
     def summary(self) -> str:
         primary = [c.name for c in self.comparisons if c.primary]
+        frozen = "".join(f", {c} frozen ({m.loader}, {m.observation}{', calibrated' if m.calibrate else ''}, "
+                         f"{len(m.weights)} weights file(s))"
+                         for c in self.frozen_capacities for m in [self.model(c)] if isinstance(m, Frozen))
         return (f"{self.id}: {self.environment}/{self.backend}, {len(self.audit_shards)} audit shard(s) of "
-                f"{self.states_per_shard} states, {len(self.checkpoint_seeds)} checkpoint pairs, {self.scheme} "
+                f"{self.states_per_shard} states, {len(self.checkpoint_seeds)} checkpoint pairs{frozen}, {self.scheme} "
                 f"bootstrap ({self.reps} reps, seed {self.bootstrap_seed}), {len(primary)} primary comparison(s), "
                 f"upper quantile {self.upper_level:.6g}, {len(self.gates)} gate(s)")
 
@@ -218,7 +266,7 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     environment = _environment(env, world)
     shards = _shards(top["shards"].object(), developing=head["development_from"] is None)
     tasks = _tasks(top["tasks"].object(), world)
-    encoder = _encoder(top["encoder"].object())
+    encoder = _encoder(top["encoder"].object()) if "encoder" in top else {"encoder": None, "pca_dim": 0, "encoder_input_size": 0}
     models = _models(top["models"].object())
     router = _router(top["router"].object())
     prices = _prices(top["prices"].object())
@@ -230,8 +278,10 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     ray = execution.get("ray", None).string() if "ray" in execution else None
     execution.done()
     top.done()
-    return Protocol(path=path, **tasks, comparisons=comparisons, gates=gates, latency=latency, ray=ray, **head,
-                    **environment, **shards, **encoder, **models, **router, **prices, **inference)
+    protocol = Protocol(path=path, **tasks, comparisons=comparisons, gates=gates, latency=latency, ray=ray, **head,
+                        **environment, **shards, **encoder, **models, **router, **prices, **inference)
+    _check_frozen(protocol)
+    return protocol
 
 
 def _tasks(tasks: Node, world: World | None) -> dict[str, Any]:
@@ -382,8 +432,34 @@ def _encoder(enc: Node) -> dict[str, Any]:
     return out
 
 
-def _model(r: Node) -> Model:
+def _frozen(r: Node) -> Frozen:
+    """``{ frozen = "module:loader", weights = FILE | [FILE, ...], observation = "state" | "frames",
+    calibrate = false }``; the files are checked for form only (the run reads them)."""
+    if "architecture" in r:
+        raise ProtocolError(f"{r.where}: declares both frozen and architecture; a capacity is either a frozen model "
+                            "or an architecture wmaudit trains")
+    loader = _plugin(r["frozen"].string(), f"{r.where}.frozen")
+    declared = r["weights"]
+    weights = (declared.string(),) if isinstance(declared.value, str) else declared.strings()
+    if not weights:
+        raise ProtocolError(f"{declared.where}: names no weights file")
+    for name in weights:
+        pure = PurePosixPath(name)
+        if pure.is_absolute() or ".." in pure.parts or "\\" in name or not pure.parts:
+            raise ProtocolError(f"{declared.where}: {name!r} must be a relative path below the protocol file's directory "
+                                "(no absolute path, no '..')")
+        if pure.suffix.lower() not in WEIGHTS_SUFFIXES:
+            raise ProtocolError(f"{declared.where}: {name!r} is not a {', '.join(WEIGHTS_SUFFIXES)} file "
+                                "(weights are read as data, never unpickled)")
+    model = Frozen(loader, weights, r["observation"].string(OBSERVATIONS), r.get("calibrate", False).boolean())
+    r.done()
+    return model
+
+
+def _model(r: Node) -> Model | Frozen:
     r.object()
+    if "frozen" in r:
+        return _frozen(r)
     architecture = r["architecture"].string()
     if plugins.is_plugin(architecture):
         _plugin(architecture, "models.architecture")
@@ -412,7 +488,32 @@ def _models(models: Node) -> dict[str, Any]:
     models.done()
     if not out["checkpoint_seeds"]:
         raise ProtocolError("models.checkpoint_seeds: at least one checkpoint pair")
+    for capacity in ("medium", "full"):
+        model, pairs = out[capacity], len(out["checkpoint_seeds"])
+        if isinstance(model, Frozen) and len(model.weights) not in (1, pairs):
+            raise ProtocolError(f"models.{capacity}.weights: {len(model.weights)} files for {pairs} checkpoint pairs; name "
+                                "one file, or one per checkpoint pair (models.checkpoint_seeds are their labels)")
     return out
+
+
+def _check_frozen(protocol: Protocol) -> None:
+    """An encoder is declared exactly when a capacity is trained on its features, and the
+    current-state + actions router has a current state to project: the latent, or — when both
+    capacities are frozen and observe the state — the state features."""
+    if protocol.trained_capacities and protocol.frozen_capacities:
+        frozen, trained = protocol.frozen_capacities[0], protocol.trained_capacities[0]
+        raise ProtocolError(f"models.{trained}: {frozen} is frozen and {trained} is trained; a cascade is either two "
+                            "frozen models or two architectures wmaudit trains (declare both frozen, or neither)")
+    if protocol.trained_capacities and protocol.encoder is None:
+        raise ProtocolError(f"encoder: missing; {' and '.join(protocol.trained_capacities)} is trained on encoder features")
+    if not protocol.trained_capacities and protocol.encoder is not None:
+        raise ProtocolError("encoder.name: no capacity is trained (medium and full are frozen), so no encoder runs; "
+                            "remove [encoder]")
+    if (not protocol.trained_capacities and protocol.frozen_frames
+            and "current-state-actions-router" in protocol.score_routers):
+        raise ProtocolError("router: current-state-actions-router projects the current state, but no capacity is trained "
+                            "(no latent) and a frozen capacity observes frames (the state would be privileged); "
+                            "drop the router or observe the state")
 
 
 def _router(router: Node) -> dict[str, Any]:
@@ -458,14 +559,15 @@ def _inference(inf: Node, schemes: tuple[str, ...]) -> dict[str, Any]:
     return out
 
 
-def _comparisons(entries: Node, draws: int) -> tuple[Comparison, ...]:
+def _comparisons(entries: Node, draws: int, policy_names: tuple[str, ...] = POLICIES) -> tuple[Comparison, ...]:
+    """The declared comparisons, between policies of ``policy_names``."""
     if not isinstance(entries.value, list) or not entries.value:
         raise ProtocolError("comparisons: needs at least one [[comparisons]] entry")
     comparisons = []
     for c in entries.items():
         c.object()
-        comparison = Comparison(c["name"].string(), c["candidate"].string(POLICIES), c["reference"].string(POLICIES),
-                                c["primary"].boolean())
+        comparison = Comparison(c["name"].string(), c["candidate"].string(policy_names),
+                                c["reference"].string(policy_names), c["primary"].boolean())
         c.done()
         if comparison.candidate == comparison.reference:
             raise ProtocolError(f"{c.where}.reference: compares {comparison.candidate!r} with itself")

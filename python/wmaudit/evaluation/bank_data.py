@@ -5,7 +5,8 @@ A :class:`BankArrays` holds one bank's states in shard order: base states, candi
 realized outcomes, and the encoder's pooled features of the base observation and of each
 candidate's outcome observation. Features are cached per shard beside the run, keyed by the
 shard table's SHA-256 and the encoder's identity (name, weights SHA-256, input size), and
-re-hashed on every read.
+re-hashed on every read. When no capacity is trained no encoder runs and a bank has no features;
+when a frozen model observes frames, each base state's rendered frame is kept (cached likewise).
 """
 
 from __future__ import annotations
@@ -48,9 +49,12 @@ class BankArrays:
     base: NDArray[np.float64]  # (N, S)
     actions: NDArray[np.float64]  # (N, C, H, A)
     outcomes: NDArray[np.float64]  # (N, C, F)
-    # (N, 1 + C, D): base observation, then each candidate's outcome; audit banks (N, 1, D), the base only
-    features: NDArray[np.float32]
+    # (N, 1 + C, D): base observation, then each candidate's outcome; audit banks (N, 1, D), the base only;
+    # None when no encoder runs (no capacity is trained)
+    features: NDArray[np.float32] | None
     shard_sha256: tuple[str, ...]
+    # (N, H, W, 3): each base state's rendered frame, kept only for a frozen model that observes frames
+    frames: NDArray[np.uint8] | None = None
 
     @property
     def states(self) -> int:
@@ -58,7 +62,8 @@ class BankArrays:
 
     def take(self, rows: slice) -> BankArrays:
         return BankArrays(self.name, self.regime, self.state_ids[rows], self.base[rows], self.actions[rows],
-                          self.outcomes[rows], self.features[rows], self.shard_sha256)
+                          self.outcomes[rows], None if self.features is None else self.features[rows], self.shard_sha256,
+                          None if self.frames is None else self.frames[rows])
 
 
 def bank_names(protocol: AuditProtocol) -> list[tuple[str, str | None]]:
@@ -140,21 +145,54 @@ def _encoder_key(encoder: Encoder) -> dict[str, Any]:
     return {"encoder": encoder.name, "weights_sha256": encoder.weights_sha256, "input_size": encoder.input_size}
 
 
+def _read_cached(cache: Path, name: str, key: dict[str, Any]) -> NDArray[Any] | None:
+    """The cached array ``name`` if its record has ``key`` and its bytes their recorded hash."""
+    meta_path, array_path = cache / f"{name}.json", cache / f"{name}.npy"
+    if meta_path.is_file() and array_path.is_file():
+        try:
+            meta = json.loads(meta_path.read_text())
+            if meta.get("key") == key and sha256_file(array_path) == meta.get("sha256"):
+                return np.load(array_path)  # type: ignore[no-any-return]
+        except ValueError:
+            pass
+    return None
+
+
+def _write_cached(cache: Path, name: str, key: dict[str, Any], array: NDArray[Any]) -> None:
+    def save(staging: Path) -> None:
+        with staging.open("wb") as handle:
+            np.save(handle, array)
+
+    array_path = cache / f"{name}.npy"
+    write_atomically(array_path, save)
+    write_text_atomically(cache / f"{name}.json", json.dumps({"key": key, "sha256": sha256_file(array_path)}, indent=2) + "\n")
+
+
+def shard_frames(adapter: Adapter, factory: EnvFactory, table: Any, shard_sha: str, cache: Path, name: str, log: Progress,
+                 workers: int = 1) -> NDArray[np.uint8]:
+    """``(N, H, W, 3)`` rendered base frames of one shard (what a frozen model observing frames
+    sees), cached beside the features."""
+    key = {"shard_sha256": shard_sha, "render_size": adapter.render_size, "views": "base frames"}
+    cached = _read_cached(cache, f"{name}.frames", key)
+    if cached is not None:
+        return cached
+    start = time.perf_counter()
+    frames = render_frames(adapter, factory, column_matrix(table["base_state"]), None, workers)
+    _write_cached(cache, f"{name}.frames", key, frames)
+    log(f"frames {cache.name}/{name}: {frames.shape[0]} base observations rendered in {time.perf_counter() - start:.1f} s")
+    return frames
+
+
 def shard_features(adapter: Adapter, factory: EnvFactory, encoder: Encoder, table: Any, shard_sha: str, cache: Path,
                    name: str, log: Progress, outcome_views: bool = True, workers: int = 1) -> NDArray[np.float32]:
     """``(N, views, D)`` features of one shard: the base observation and, with ``outcome_views``,
     every candidate's outcome observation (only development states need those: they are the
     predictors' training targets and the PCA's data)."""
-    meta_path, array_path = cache / f"{name}.json", cache / f"{name}.npy"
     key = {"shard_sha256": shard_sha, **_encoder_key(encoder), "render_size": adapter.render_size,
            "views": "base+outcomes" if outcome_views else "base"}
-    if meta_path.is_file() and array_path.is_file():
-        try:
-            meta = json.loads(meta_path.read_text())
-            if meta.get("key") == key and sha256_file(array_path) == meta.get("sha256"):
-                return np.load(array_path)
-        except ValueError:
-            pass
+    cached = _read_cached(cache, name, key)
+    if cached is not None:
+        return cached
     base = column_matrix(table["base_state"])
     candidates = column_matrix(table["outcomes"]).reshape(base.shape[0], -1, len(adapter.family.outcome_fields))
     start = time.perf_counter()
@@ -162,13 +200,7 @@ def shard_features(adapter: Adapter, factory: EnvFactory, encoder: Encoder, tabl
     rendered = time.perf_counter()
     features = encoder.encode(images).reshape(base.shape[0], -1, encoder.feature_dim).astype(np.float32)
     encoded = time.perf_counter()
-
-    def save(staging: Path) -> None:
-        with staging.open("wb") as handle:
-            np.save(handle, features)
-
-    write_atomically(array_path, save)
-    write_text_atomically(meta_path, json.dumps({"key": key, "sha256": sha256_file(array_path)}, indent=2) + "\n")
+    _write_cached(cache, name, key, features)
     n = images.shape[0]
     log(f"features {cache.name}/{name}: {n} observations rendered in {rendered - start:.1f} s "
         f"({n / max(rendered - start, 1e-9):,.0f}/s), encoded with {encoder.name} in {encoded - rendered:.1f} s "
@@ -176,10 +208,14 @@ def shard_features(adapter: Adapter, factory: EnvFactory, encoder: Encoder, tabl
     return features
 
 
-def load_bank(protocol: AuditProtocol, adapter: Adapter, encoder: Encoder, name: str, regime: str | None, bank_dir: Path,
-              shards: tuple[int, ...], cache: Path, log: Progress, outcome_views: bool = True, workers: int = 1) -> BankArrays:
+def load_bank(protocol: AuditProtocol, adapter: Adapter, encoder: Encoder | None, name: str, regime: str | None, bank_dir: Path,
+              shards: tuple[int, ...], cache: Path, log: Progress, outcome_views: bool = True, workers: int = 1,
+              frames: bool = False) -> BankArrays:
+    """One bank's arrays; with no ``encoder`` nothing is encoded (``features`` is None), with
+    ``frames`` each base state's rendered frame is kept."""
     factory = EnvFactory(protocol.environment, protocol.backend, regime)
     ids, base, actions, outcomes, features, hashes = [], [], [], [], [], []
+    base_frames: list[NDArray[np.uint8]] = []
     for shard in shards:
         manifest, table = read_shard(bank_dir, shard)
         n = table.height
@@ -187,11 +223,16 @@ def load_bank(protocol: AuditProtocol, adapter: Adapter, encoder: Encoder, name:
         base.append(column_matrix(table["base_state"]))
         actions.append(column_matrix(table["actions"]).reshape(n, protocol.candidates, -1, adapter.env_action_dim))
         outcomes.append(column_matrix(table["outcomes"]).reshape(n, protocol.candidates, -1))
-        features.append(shard_features(adapter, factory, encoder, table, manifest["file"]["sha256"], cache,
-                                       f"shard-{shard:05d}", log, outcome_views, workers))
+        if encoder is not None:
+            features.append(shard_features(adapter, factory, encoder, table, manifest["file"]["sha256"], cache,
+                                           f"shard-{shard:05d}", log, outcome_views, workers))
+        if frames:
+            base_frames.append(shard_frames(adapter, factory, table, manifest["file"]["sha256"], cache, f"shard-{shard:05d}",
+                                            log, workers))
         hashes.append(manifest["file"]["sha256"])
     return BankArrays(name, regime, np.concatenate(ids), np.concatenate(base), np.concatenate(actions),
-                      np.concatenate(outcomes), np.concatenate(features), tuple(hashes))
+                      np.concatenate(outcomes), np.concatenate(features) if encoder is not None else None, tuple(hashes),
+                      np.concatenate(base_frames) if frames else None)
 
 
 def digest_arrays(*arrays: NDArray[Any]) -> str:

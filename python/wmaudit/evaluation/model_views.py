@@ -5,6 +5,11 @@ their transitions (:func:`predictor_data`). A model's calibrated
 consequence for a candidate is the ridge calibrator applied to ``[predicted future latent,
 current latent]``; decoded to outcome fields, it gives the task losses the model's decision
 minimizes (first minimum over candidates). Regret is measured on the bank's realized outcomes.
+
+A frozen model (:mod:`wmaudit.models.frozen`) predicts the consequence itself, from the state
+features or the frames; with ``calibrate`` its calibrator is the ridge from that predicted
+consequence to the physical one (:func:`frozen_view`). When no capacity is trained there are no
+latents: routers see the state features as the current state (:func:`state_latents`).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit.adapters import Adapter
+from wmaudit.errors import ArgumentError
 from wmaudit.evaluation.bank_data import BankArrays
 from wmaudit.linalg import PCA, Ridge
 from wmaudit.tasks.family import decisions, regret
@@ -34,6 +40,8 @@ class Latents:
 
 
 def latents(adapter: Adapter, pca: PCA, bank: BankArrays) -> Latents:
+    if bank.features is None:
+        raise ArgumentError(f"bank {bank.name}: has no encoder features (no encoder ran), so it has no latents")
     n, views, dim = bank.features.shape
     projected = pca.transform(bank.features.reshape(n * views, dim).astype(np.float64)).astype(np.float32)
     projected = projected.reshape(n, views, -1)
@@ -42,6 +50,16 @@ def latents(adapter: Adapter, pca: PCA, bank: BankArrays) -> Latents:
         z=np.ascontiguousarray(projected[:, 0]), z_next=np.ascontiguousarray(projected[:, 1:]),
         actions=adapter.action_features(bank.actions, bank.base).astype(np.float32), context=context,
     )
+
+
+def state_latents(adapter: Adapter, bank: BankArrays) -> Latents:
+    """The current state as routers see it when no capacity is trained (no encoder, no latent) and
+    both frozen models observe the state: the state features the bank records, which are then
+    the cascade's own observation; no future latents."""
+    n, c = bank.actions.shape[:2]
+    return Latents(z=np.ascontiguousarray(bank.base, dtype=np.float32), z_next=np.zeros((n, c, 0), np.float32),
+                   actions=adapter.action_features(bank.actions, bank.base).astype(np.float32),
+                   context=np.tile(adapter.context(bank.regime).astype(np.float32), (n, 1)))
 
 
 def predictor_data(lat: Sequence[Latents], rows: slice) -> Any:
@@ -99,6 +117,37 @@ def model_view(adapter: Adapter, predictor: object, calibrator: Ridge, lat: Late
     z_pred = predicted_latents(predictor, lat)
     n, c, _ = z_pred.shape
     consequence = calibrator.predict(calibrator_inputs(z_pred, lat.z)).reshape(n, c, -1)
+    return _decided(adapter, consequence, bank, realized)
+
+
+def frozen_observations(bank: BankArrays, observation: str) -> NDArray[Any]:
+    """What a frozen model observes of the bank's base states: ``(N, S)`` state features or
+    ``(N, H, W, 3)`` frames."""
+    if observation == "state":
+        return bank.base
+    if bank.frames is None:
+        raise ArgumentError(f"bank {bank.name}: its frames were not kept, but a frozen model observes frames")
+    return bank.frames
+
+
+def frozen_consequences(model: Any, bank: BankArrays) -> NDArray[np.float64]:
+    """``(N, C, K)``: a frozen model's (a :class:`wmaudit.models.frozen.LoadedFrozenModel`)
+    checked prediction for every candidate of the bank, before any calibration."""
+    return model.predict(frozen_observations(bank, model.spec.observation), bank.actions)  # type: ignore[no-any-return]
+
+
+def frozen_view(adapter: Adapter, model: Any, calibrator: Ridge | None, bank: BankArrays,
+                realized: NDArray[np.float64]) -> ModelView:
+    """A frozen model's decisions: its consequence as predicted, or — with a calibrator — the ridge
+    calibrator applied to it, per (state, candidate) row."""
+    consequence = frozen_consequences(model, bank)
+    if calibrator is not None:
+        n, c, k = consequence.shape
+        consequence = calibrator.predict(consequence.reshape(n * c, k)).reshape(n, c, -1)
+    return _decided(adapter, consequence, bank, realized)
+
+
+def _decided(adapter: Adapter, consequence: NDArray[np.float64], bank: BankArrays, realized: NDArray[np.float64]) -> ModelView:
     losses = adapter.family.losses(adapter.decode(consequence, bank.base), bank.base)
     chosen = decisions(losses)
     return ModelView(consequence, losses, chosen, regret(realized, chosen))
