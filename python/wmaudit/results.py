@@ -512,18 +512,43 @@ class Training(Record):
 
 
 @dataclass(frozen=True, kw_only=True)
+class WeightsFile(Record):
+    """The weights file one checkpoint of a user's frozen model was loaded from."""
+
+    checkpoint: Annotated[int, SEED]
+    path: Annotated[str, "the file as the protocol declares it, relative to the protocol file's directory"]
+    sha256: Annotated[str, "SHA-256 (hex) of the file (sealed; re-checked before the audit loads it)"]
+    bytes: Annotated[Count, "its size"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class FrozenFit(Record):
+    """How a user's frozen model (`frozen = "module:loader"`) was taken as it is: nothing trained."""
+
+    loader: Annotated[str, "the protocol's `module:loader`"]
+    observation: Annotated[str, OneOf(("state", "frames")), "what its `predict` observes: `state` or `frames`"]
+    calibrate: Annotated[bool, "whether a ridge calibrator maps its prediction to the physical consequence"]
+    weights: Annotated[tuple[WeightsFile, ...], "`{checkpoint, path, sha256, bytes}` per checkpoint seed (below)"]
+
+
+@dataclass(frozen=True, kw_only=True)
 class Model(Record):
     """A frozen predictor."""
 
     capacity: Annotated[str, OneOf(CAPACITIES), "`medium` or `full`"]
-    architecture: Annotated[str, "`residual-mlp`, `residual-transformer` (a protocol's `token-transformer`) or a "
-                                 "user's `module:object` (e.g. `wmaudit.examples.byo:predictor`)"]
-    parameters: Annotated[Count, "trainable parameters"]
-    macs_per_candidate: Annotated[Count, "multiply–accumulates per candidate action"]
+    architecture: Annotated[str, "`residual-mlp`, `residual-transformer` (a protocol's `token-transformer`), a "
+                                 "user's `module:object` (e.g. `wmaudit.examples.byo:predictor`), or a frozen model's "
+                                 "loader"]
+    parameters: Annotated[Count | None, NO_NULL, "trainable parameters; absent for a frozen model that does not "
+                                                  "report them"] = None
+    macs_per_candidate: Annotated[Count | None, NO_NULL, "multiply–accumulates per candidate action; absent for a "
+                                                          "frozen model that does not report them"] = None
     checkpoints: Annotated[tuple[int, ...], "checkpoint seeds of this capacity"]
     training: Annotated[tuple[Training, ...],
                         "`{checkpoint, epochs, epochs_run, selected_epoch, validation_mse}` per checkpoint seed "
                         "(below)"] = ()
+    frozen: Annotated[FrozenFit | None, NO_NULL, "present for a user's frozen model: its loader and weights files "
+                                                  "(below)"] = None
 
 
 @dataclass(frozen=True, kw_only=True)

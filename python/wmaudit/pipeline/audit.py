@@ -5,6 +5,10 @@ directory claimed for it; frozen artifacts are loaded only after their bytes mat
 hashes. Router scores are float32, every escalation mask is replayed from the sealed threshold
 strings (``wmaudit.replay_thresholds``) and its digest recorded.
 
+Frozen models (:mod:`wmaudit.models.frozen`) are loaded from the run's copy of their weights
+files, refused unless the bytes read hash to both the seal's and the development's record; they
+predict the audit banks' states as they are (routers see the state features).
+
 Output: ``rows.parquet`` in the release's canonical order (bank, checkpoint, state, task) with
 both regrets, every router's score and the task's profile; ``audit.json`` with the masks.
 """
@@ -26,7 +30,7 @@ from wmaudit.adapters import Adapter
 from wmaudit.errors import ArgumentError
 from wmaudit.evaluation.bank_data import BankArrays
 from wmaudit.evaluation.interface_rows import margin_scores, router_rows
-from wmaudit.evaluation.model_views import ModelView, latents, model_view, true_losses
+from wmaudit.evaluation.model_views import ModelView, frozen_view, latents, model_view, state_latents, true_losses
 from wmaudit.evaluation.quality import checkpoint_record, random_candidate_regret
 from wmaudit.linalg import PCA, Ridge
 from wmaudit.pipeline.log import Log
@@ -56,16 +60,21 @@ def profile_names(adapter: Adapter) -> list[str]:
 
 
 def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: Mapping[str, Any], banks: list[BankArrays],
-          out: Path, log: Log, device: str | None = None) -> dict[str, Any]:
+          out: Path, log: Log, device: str | None = None, weights_root: Path | None = None) -> dict[str, Any]:
+    """Every policy on the sealed audit ``banks``; ``weights_root`` is where the run's copies of
+    frozen models' weights files are (needed only for a protocol that names frozen models)."""
     hashes = sealed_hashes(seal_record)
     develop = json.loads((develop_dir / "develop.json").read_text())
-    pca = PCA.from_dict(_load_json(develop_dir / "pca.json", hashes["develop/pca.json"]))
     projection = None
     if "develop/projection.json" in hashes:
         projection = interfaces.StateProjection.from_dict(_load_json(develop_dir / "projection.json", hashes["develop/projection.json"]))
-    frozen = Frozen(develop_dir, hashes, develop["routers"], projection, device,
-                    plugins=(protocol.medium.architecture, protocol.full.architecture))
-    lat = [latents(adapter, pca, b) for b in banks]
+    frozen = Frozen(develop_dir, hashes, develop["routers"], projection, device, plugins=protocol.architectures,
+                    protocol=protocol, weights_root=weights_root, develop=develop)
+    if protocol.frozen_capacities:
+        lat = [state_latents(adapter, b) for b in banks]
+    else:
+        pca = PCA.from_dict(_load_json(develop_dir / "pca.json", hashes["develop/pca.json"]))
+        lat = [latents(adapter, pca, b) for b in banks]
     realized = [true_losses(adapter, b) for b in banks]
     masks: list[dict[str, Any]] = []
     per_seed: dict[int, dict[str, NDArray[Any]]] = {}
@@ -104,9 +113,15 @@ class Frozen:
     device: str | None
     #: ``module:object`` architectures the protocol declares (the only ones a checkpoint may name).
     plugins: tuple[str, ...] = ()
+    #: For frozen models: the protocol, where the weights files are, and the development record.
+    protocol: Protocol | None = None
+    weights_root: Path | None = None
+    develop: Mapping[str, Any] | None = None
 
     def view(self, adapter: Adapter, capacity: str, seed: int, lat: list[Any], banks: list[BankArrays],
              realized: list[NDArray[np.float64]]) -> list[ModelView]:
+        if self.protocol is not None and capacity in self.protocol.frozen_capacities:
+            return self._frozen_view(adapter, capacity, seed, banks, realized)
         from wmaudit.models.predictors import FrozenPredictor
 
         name = f"models/{capacity}-{seed}.safetensors"
@@ -115,6 +130,30 @@ class Frozen:
         calibration = f"calibrators/{capacity}-{seed}.json"
         calibrator = Ridge.from_dict(_load_json(self.develop_dir / calibration, self.hashes[f"develop/{calibration}"]))
         return [model_view(adapter, predictor, calibrator, one, b, r) for one, b, r in zip(lat, banks, realized)]
+
+    def _frozen_view(self, adapter: Adapter, capacity: str, seed: int, banks: list[BankArrays],
+                     realized: list[NDArray[np.float64]]) -> list[ModelView]:
+        """A frozen model's decisions on the audit banks: loaded from the weights file whose bytes
+        hash to what the seal and the development recorded, calibrated if it was."""
+        from wmaudit.pipeline.develop import load_frozen
+
+        assert self.protocol is not None and self.develop is not None
+        if self.weights_root is None:
+            raise ArgumentError(f"{self.protocol.path}: models.{capacity}: a frozen model needs its weights files' folder")
+        index = self.protocol.checkpoint_seeds.index(seed)
+        rel = self.protocol.model(capacity).weights_for(index)  # type: ignore[union-attr]
+        record = next(m for m in self.develop["models"] if m["capacity"] == capacity)
+        developed = next(w for w in record["frozen"]["weights"] if w["checkpoint"] == seed)
+        sealed = self.hashes.get(f"weights/{rel}")
+        if developed["path"] != rel or sealed != developed["sha256"]:
+            raise ArgumentError(f"{self.weights_root / rel}: models.{capacity}.weights of checkpoint {seed} is not the "
+                                f"file the development used ({developed['path']}, sha256 {developed['sha256'][:12]}…)")
+        model, _, _ = load_frozen(self.protocol, adapter, capacity, index, self.weights_root, sha256=sealed)
+        calibrator = None
+        if record["frozen"]["calibrate"]:
+            calibration = f"calibrators/{capacity}-{seed}.json"
+            calibrator = Ridge.from_dict(_load_json(self.develop_dir / calibration, self.hashes[f"develop/{calibration}"]))
+        return [frozen_view(adapter, model, calibrator, b, r) for b, r in zip(banks, realized)]
 
     def router(self, policy: str, seed: int) -> Any:
         name = f"routers/{policy}-{seed}.json"

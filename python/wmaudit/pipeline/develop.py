@@ -8,6 +8,13 @@ Then: PCA of the encoder features (training states), three checkpoint pairs of M
 predictors, their capacity-specific ridge calibrators (calibration states), the current-state
 projection (training states), score routers (training rows), the latency ledger, and
 thresholds chosen on validation rows only — for every checkpoint pair, router and price.
+
+A protocol whose two capacities are frozen models (:mod:`wmaudit.models.frozen`) trains
+nothing: no encoder, no PCA, no predictor. Each checkpoint's model is loaded from its weights
+file (the run's copy, whose SHA-256 is recorded), predicts every bank in batches, and — when
+the protocol declares ``calibrate = true`` — gets a ridge calibrator from its predicted to the
+physical consequence (calibration states). Routers then see the state features as the current
+state (:func:`wmaudit.evaluation.model_views.state_latents`).
 """
 
 from __future__ import annotations
@@ -30,10 +37,13 @@ from wmaudit.evaluation.model_views import (
     Latents,
     ModelView,
     calibrator_inputs,
+    frozen_consequences,
+    frozen_view,
     latents,
     model_view,
     predicted_latents,
     predictor_data,
+    state_latents,
     true_losses,
 )
 from wmaudit.linalg import PCA, Ridge
@@ -89,22 +99,29 @@ class Development:
         self.artifacts[name] = sha256_file(path)
 
 
-def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encoder_record: Mapping[str, Any], out: Path,
-            log: Log, device: str | None = None, executor: Any = None) -> dict[str, Any]:
+def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encoder_record: Mapping[str, Any] | None,
+            out: Path, log: Log, device: str | None = None, executor: Any = None,
+            weights_root: Path | None = None) -> dict[str, Any]:
     """Fit and freeze everything into ``out`` (a staging directory); returns the record.
     ``executor`` runs the per-checkpoint training and router fits (:mod:`wmaudit.pipeline.executor`;
-    local by default)."""
-    import torch
-
+    local by default); ``weights_root`` is where frozen models' weights files are (the run's
+    ``weights/``), needed only when the protocol names frozen models."""
     need = protocol.training_states + protocol.validation_states
     for bank in banks:
         if bank.states < need:
             raise ArgumentError(f"bank {bank.name}: {bank.states} development states, the splits need {need}")
     d = Development(protocol, adapter, banks, out, log, device, protocol.splits, executor=executor or LocalExecutor())
-    _fit_latents(d)
-    checkpoints = _train_predictors(d)
-    for capacity in CAPACITIES:
-        _freeze_capacity(d, capacity, checkpoints)
+    if protocol.frozen_capacities:
+        if weights_root is None:
+            raise ArgumentError(f"{protocol.path}: models: frozen models need their weights files' folder (weights_root)")
+        d.lat = [state_latents(adapter, b) for b in banks]
+        for capacity in CAPACITIES:
+            _load_frozen_capacity(d, capacity, weights_root)
+    else:
+        _fit_latents(d)
+        checkpoints = _train_predictors(d)
+        for capacity in CAPACITIES:
+            _freeze_capacity(d, capacity, checkpoints)
     _fit_routers(d)
     from wmaudit.pipeline.timing import measure_components
 
@@ -119,7 +136,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     record = {
         "format": "wmaudit-develop/1",
         "protocol": protocol.id,
-        "encoder": dict(encoder_record),
+        "encoder": None if encoder_record is None else dict(encoder_record),
         "splits": {k: [v.start, v.stop] for k, v in vars(d.splits).items()},
         "banks": [{"name": b.name, "regime": b.regime, "states": b.states, "shards_sha256": list(b.shard_sha256)} for b in banks],
         "models": d.models,
@@ -130,10 +147,81 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
         "latency_measurement": ledger.machine.get("measurement"),
         "validation": validation_summary,
         "artifacts": d.artifacts,
-        "torch": torch.__version__,
+        "torch": _torch_version(),
     }
     write_text_atomically(out / "develop.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
     return record
+
+
+def _torch_version() -> str | None:
+    """torch's version (None when a frozen-model audit runs without torch installed)."""
+    try:
+        import torch
+    except ImportError:
+        return None
+    return str(torch.__version__)
+
+
+def frozen_spec(protocol: Protocol, adapter: Adapter, capacity: str, seed: int) -> Any:
+    """What a frozen capacity's loader is told for checkpoint ``seed``."""
+    from wmaudit.models.frozen import FrozenSpec
+
+    model = protocol.model(capacity)
+    return FrozenSpec(capacity=capacity, checkpoint=seed, observation=model.observation,  # type: ignore[union-attr]
+                      consequence_fields=tuple(adapter.consequence_fields))
+
+
+def load_frozen(protocol: Protocol, adapter: Adapter, capacity: str, index: int, weights_root: Path,
+                sha256: str | None = None) -> tuple[Any, str, Path]:
+    """The ``index``-th checkpoint's frozen model of ``capacity``, loaded from its weights file
+    under ``weights_root`` (refused unless its bytes hash to ``sha256`` when given); returns the
+    model, its weights file's declared path and the file."""
+    from wmaudit.models.frozen import load_frozen_model, read_weights, weights_path
+
+    model, seed = protocol.model(capacity), protocol.checkpoint_seeds[index]
+    rel = model.weights_for(index)  # type: ignore[union-attr]
+    path = weights_path(weights_root, rel, f"models.{capacity}.weights")
+    loaded = load_frozen_model(model.loader, read_weights(path, sha256),  # type: ignore[union-attr]
+                               frozen_spec(protocol, adapter, capacity, seed))
+    return loaded, rel, path
+
+
+def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> None:
+    """Each checkpoint of a frozen ``capacity``: loaded from its weights, every bank predicted
+    (batched), the declared calibrator fit from the predicted to the physical consequence on
+    the calibration states, and the decisions it implies. Nothing is trained."""
+    s, protocol, adapter = d.splits, d.protocol, d.adapter
+    declared = protocol.model(capacity)
+    realized = [true_losses(adapter, b) for b in d.banks]
+    fields = len(adapter.consequence_fields)
+    record: dict[str, Any] = {"capacity": capacity, "architecture": declared.loader,  # type: ignore[union-attr]
+                              "checkpoints": list(protocol.checkpoint_seeds), "training": [],
+                              "frozen": {"loader": declared.loader, "observation": declared.observation,  # type: ignore[union-attr]
+                                         "calibrate": declared.calibrate, "weights": []}}  # type: ignore[union-attr]
+    d.models.append(record)
+    reported: dict[str, set[int | None]] = {"parameters": set(), "macs_per_candidate": set()}
+    for index, seed in enumerate(protocol.checkpoint_seeds):
+        model, rel, path = load_frozen(protocol, adapter, capacity, index, weights_root)
+        sha = sha256_file(path)
+        record["frozen"]["weights"].append({"checkpoint": seed, "path": rel, "sha256": sha, "bytes": path.stat().st_size})
+        for key in reported:
+            reported[key].add(getattr(model, key))
+        calibrator = None
+        if declared.calibrate:  # type: ignore[union-attr]
+            (d.out / "calibrators").mkdir(parents=True, exist_ok=True)
+            x = _concat([frozen_consequences(model, b.take(s.calibration)).reshape(-1, fields) for b in d.banks])
+            y = _concat([adapter.encode(b.outcomes[s.calibration], b.base[s.calibration]).reshape(-1, fields) for b in d.banks])
+            calibrator = Ridge(protocol.training["calibrator_alpha"]).fit(x, y)
+            d.save_json(f"calibrators/{capacity}-{seed}.json", calibrator.to_dict())
+            d.calibrators[(capacity, seed)] = calibrator
+        d.predictors[(capacity, seed)] = model
+        d.views[(capacity, seed)] = [frozen_view(adapter, model, calibrator, b, r) for b, r in zip(d.banks, realized)]
+        size = f", {model.parameters:,} parameters" if model.parameters is not None else ""
+        d.log(f"develop: {capacity} checkpoint {seed}: frozen {declared.loader} from {rel} "  # type: ignore[union-attr]
+              f"(sha256 {sha[:12]}…){', calibrated' if calibrator is not None else ''}{size}; nothing trained")
+    for key, values in reported.items():  # recorded only when every checkpoint reports the same number
+        if len(values) == 1 and None not in values:
+            record[key] = values.pop()
 
 
 def _fit_latents(d: Development) -> None:

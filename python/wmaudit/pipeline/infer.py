@@ -96,7 +96,8 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
         "model_quality": audit_record.get("model_quality"),
         "clairvoyant": _clairvoyant(analysis, protocol.router_candidate),
         "serialization_audit": _serialization_audit(protocol, rows, design, thresholds),
-        "models": [{k: m[k] for k in ("capacity", "architecture", "parameters", "macs_per_candidate", "checkpoints", "training")
+        "models": [{k: m[k] for k in ("capacity", "architecture", "parameters", "macs_per_candidate", "checkpoints", "training",
+                                      "frozen")
                     if k in m} for m in develop_record["models"]],
     }
 

@@ -234,7 +234,10 @@ class Run:
                      f"weights {self._encoder.weights_sha256[:12]}…, {self._encoder.device})")
         return self._encoder
 
-    def encoder_record(self) -> dict[str, Any]:
+    def encoder_record(self) -> dict[str, Any] | None:
+        """The encoder's identity; None when no capacity is trained (no encoder runs)."""
+        if self.protocol.encoder is None:
+            return None
         e = self.encoder
         return {"name": e.name, "weights_sha256": e.weights_sha256, "input_size": e.input_size, "feature_dim": e.feature_dim}
 
@@ -245,9 +248,19 @@ class Run:
         names = bank_data.bank_names(self.protocol)
         bank_data.ensure_banks(self.protocol, [(regime, root / name) for name, regime in names], shards, self.log, self.workers,
                           self.executor)
-        return [bank_data.load_bank(self.protocol, self.adapter, self.encoder, name, regime, root / name, shards,
+        encoder = self.encoder if self.protocol.trained_capacities else None
+        return [bank_data.load_bank(self.protocol, self.adapter, encoder, name, regime, root / name, shards,
                                root / name / "features", self.log, outcome_views=kind == "development",
-                               workers=self.workers) for name, regime in names]
+                               workers=self.workers, frames=self.protocol.frozen_frames) for name, regime in names]
+
+    @property
+    def weights_root(self) -> Path:
+        """Where the run's copies of the frozen models' weights files are (:func:`copy_weights`)."""
+        return self.dir / WEIGHTS_DIR
+
+    def weights_artifacts(self) -> dict[str, Path]:
+        """Seal name → path of every frozen model's weights file (the run's copy)."""
+        return {f"{WEIGHTS_DIR}/{rel}": self.weights_root / rel for rel in declared_weights(self.protocol)}
 
     def audit_seed_manifest(self) -> dict[str, Any]:
         p = self.protocol
@@ -279,6 +292,8 @@ class Run:
             self._copy_development(protocol_sha)
             return
         inputs = {"protocol_sha256": protocol_sha, "encoder": self.encoder_record(), "code": code_fingerprint()}
+        if self.protocol.frozen_capacities:
+            inputs["weights"] = {name: sha256_file(path) for name, path in self.weights_artifacts().items()}
         if (self.dir / "seal.json").exists():
             if not self.up_to_date("develop", inputs):
                 self.log("develop: sealed run; not redeveloped (the seal stage checks every frozen artifact)")
@@ -293,7 +308,8 @@ class Run:
         def build(staging: Path) -> None:
             from wmaudit.pipeline.develop import develop
 
-            develop(self.protocol, self.adapter, banks, self.encoder_record(), staging, self.log, self.device, self.executor)
+            develop(self.protocol, self.adapter, banks, self.encoder_record(), staging, self.log, self.device, self.executor,
+                    weights_root=self.weights_root)
 
         self.stage("develop", inputs, build)
 
@@ -343,7 +359,8 @@ class Run:
         if (self.dir / "audit-banks").exists() or (self.dir / "audit").exists():
             raise SealError(f"{self.dir}: audit outputs exist from before the seal; start a new run directory")
         develop = self.dir / "develop"
-        artifacts = {f"develop/{rel}": develop / rel for rel in _tree_hashes(develop)}
+        artifacts: dict[str, Path] = {f"develop/{rel}": develop / rel for rel in _tree_hashes(develop)}
+        artifacts.update(self.weights_artifacts())  # a frozen model's weights, as the run copied them
         sealed = write_seal(self.dir, protocol=self.dir / "protocol.toml", artifacts=artifacts,
                             thresholds=self.sealed_thresholds(), audit_seeds=self.audit_seed_manifest(),
                             bootstrap=self.bootstrap_record())
@@ -361,8 +378,9 @@ class Run:
             return sealed
         developed = json.loads((self.dir / "develop" / "develop.json").read_text())["encoder"]
         if developed != self.encoder_record():
+            sealed_as = "no encoder" if developed is None else f"{developed['name']} weights {developed['weights_sha256'][:12]}…"
             raise SealError(f"{self.dir / 'develop' / 'develop.json'}: the encoder differs from the sealed development "
-                            f"({developed['name']} weights {developed['weights_sha256'][:12]}… sealed)")
+                            f"({sealed_as} sealed)")
         claim_outputs(sealed, self.dir / "audit-banks")
         banks = self.banks("audit")
         check_seal(self.dir / "seal.json", thresholds=self.sealed_thresholds())  # nothing moved while generating
@@ -370,7 +388,8 @@ class Run:
         def build(staging: Path) -> None:
             from wmaudit.pipeline.audit import audit
 
-            audit(self.protocol, self.adapter, self.dir / "develop", sealed.record, banks, staging, self.log, self.device)
+            audit(self.protocol, self.adapter, self.dir / "develop", sealed.record, banks, staging, self.log, self.device,
+                  weights_root=self.weights_root)
 
         self.stage("audit", inputs, build)
         return sealed
@@ -418,8 +437,10 @@ class Run:
 
 
 def prepare(protocol_path: Path, out: Path) -> Protocol:
-    """Copy the protocol into the run directory (refusing a directory of another protocol)."""
-    load_protocol(protocol_path)  # validate before creating anything
+    """Copy the protocol into the run directory (refusing a directory of another protocol), and
+    the frozen models' weights files beside it (:func:`copy_weights`)."""
+    validated = load_protocol(protocol_path)  # validate before creating anything
+    sources = weights_sources(validated, protocol_path)
     out.mkdir(parents=True, exist_ok=True)
     copy = out / "protocol.toml"
     text = read_protocol_file(protocol_path)
@@ -428,7 +449,50 @@ def prepare(protocol_path: Path, out: Path) -> Protocol:
             raise RunError(f"{copy}: this run directory belongs to a different protocol text; use a new --out")
     else:
         write_bytes_atomically(copy, text)
+    copy_weights(sources, out)
     return load_protocol(copy)
+
+
+#: The run directory's folder of frozen models' weights files, at their declared relative paths.
+WEIGHTS_DIR = "weights"
+
+
+def declared_weights(protocol: Protocol) -> list[str]:
+    """Every weights file the protocol's frozen capacities name (relative paths, in order, once)."""
+    return list(dict.fromkeys(rel for capacity in protocol.frozen_capacities
+                              for rel in protocol.model(capacity).weights))  # type: ignore[union-attr]
+
+
+def weights_sources(protocol: Protocol, protocol_file: Path) -> dict[str, tuple[str, Path]]:
+    """Declared relative path → (the field naming it, the file) of every weights file, checked
+    (:func:`wmaudit.models.frozen.weights_path`): relative to ``protocol_file``'s directory and
+    inside it, no symbolic link, a regular file."""
+    from wmaudit.models.frozen import weights_path
+
+    out: dict[str, tuple[str, Path]] = {}
+    for capacity in protocol.frozen_capacities:
+        for rel in protocol.model(capacity).weights:  # type: ignore[union-attr]
+            field = f"{protocol_file}: models.{capacity}.weights"
+            out.setdefault(rel, (field, weights_path(protocol_file.parent, rel, field)))
+    return out
+
+
+def copy_weights(sources: dict[str, tuple[str, Path]], out: Path) -> None:
+    """Copy each weights file of :func:`weights_sources` to ``out/weights/`` at its declared
+    relative path, so the run directory holds what it audits (the seal hashes these copies);
+    refuse a file that differs from the run's existing copy (it changed since this run began)."""
+    for rel, (field, original) in sources.items():
+        copy = out / WEIGHTS_DIR / rel
+        sha = sha256_file(original)
+        if copy.is_file() or copy.is_symlink():
+            if copy.is_symlink() or sha256_file(copy) != sha:
+                raise RunError(f"{field}: {original} changed since this run directory copied it ({copy}); the run was "
+                               "developed on the old file: restore it or use a new --out")
+            continue
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomically(copy, original.read_bytes())
+        if sha256_file(copy) != sha:
+            raise RunError(f"{field}: {original} changed while it was copied to {copy}")
 
 
 def run(protocol_path: str | os.PathLike[str], out: str | os.PathLike[str], *, encoder_weights: str | None = None,

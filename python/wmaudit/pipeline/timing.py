@@ -4,7 +4,9 @@ Decision unit: one state, one task, all candidates. Queries are sampled (seeded)
 validation rows. Components, per checkpoint seed where they depend on it:
 
 - ``medium/<seed>``, ``full/<seed>``: predictor forward for every candidate (on the GPU when
-  one is present), calibrator and decoding to outcome fields;
+  one is present), calibrator and decoding to outcome fields; for a frozen model
+  (:mod:`wmaudit.models.frozen`) the user's own ``predict`` call on the one state and all its
+  candidates, then its declared calibrator (if any) and decoding, timed the same way;
 - ``task``: the task's losses over the candidates and the first-minimum decision;
 - ``margin``: Medium's best-to-second margin;
 - ``router:<interface>/<seed>``: building the interface row and scoring it.
@@ -48,11 +50,14 @@ def _queries(protocol: Protocol, banks: list[BankArrays], rows: slice, tasks: in
 def _pinned() -> Iterator[dict[str, Any]]:
     """One torch thread, one BLAS thread and (where the OS allows) one CPU core for the
     duration of the measurement; the previous settings come back afterwards."""
-    import torch
-
-    threads = torch.get_num_threads()
+    try:
+        import torch
+    except ImportError:  # a frozen-model audit may run without torch
+        torch = None
+    threads = torch.get_num_threads() if torch is not None else 1
     affinity = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-    torch.set_num_threads(1)
+    if torch is not None:
+        torch.set_num_threads(1)
     try:
         if affinity:
             os.sched_setaffinity(0, {affinity[0]})
@@ -60,7 +65,8 @@ def _pinned() -> Iterator[dict[str, Any]]:
             yield {"torch_threads": 1, "blas_threads": 1, "cpu_affinity": [affinity[0]] if affinity else None,
                    "rounds": "interleaved round-robin across components"}
     finally:
-        torch.set_num_threads(threads)
+        if torch is not None:
+            torch.set_num_threads(threads)
         if affinity:
             os.sched_setaffinity(0, set(affinity))
 
@@ -68,6 +74,10 @@ def _pinned() -> Iterator[dict[str, Any]]:
 def _predictor_calls(adapter: Adapter, banks: list[BankArrays], lat: list[Latents], queries: list[tuple[int, int, int]],
                      predictors: Mapping[tuple[str, int], Any], calibrators: Mapping[tuple[str, int], Ridge]
                      ) -> dict[str, Callable[[int], Any]]:
+    from wmaudit.models.frozen import LoadedFrozenModel
+
+    if any(isinstance(p, LoadedFrozenModel) for p in predictors.values()):
+        return _frozen_calls(adapter, banks, queries, predictors, calibrators)
     import torch
 
     calls: dict[str, Callable[[int], Any]] = {}
@@ -85,6 +95,34 @@ def _predictor_calls(adapter: Adapter, banks: list[BankArrays], lat: list[Latent
             pred = predictor.forward_fn(z[j], a[j], ctx[j]).cpu().numpy()[None]
             consequence = calibrator.predict(calibrator_inputs(pred, z_np[j][None]))[None]
             return adapter.decode(consequence, base[j][None])
+
+        calls[f"{capacity}/{seed}"] = forward
+    return calls
+
+
+def _frozen_calls(adapter: Adapter, banks: list[BankArrays], queries: list[tuple[int, int, int]],
+                  predictors: Mapping[tuple[str, int], Any], calibrators: Mapping[tuple[str, int], Ridge]
+                  ) -> dict[str, Callable[[int], Any]]:
+    """A frozen model's component: the user's ``predict`` on one state and all its candidates
+    (exactly the call the audit makes, batch of one), its calibrator if declared, and decoding."""
+    from wmaudit.evaluation.model_views import frozen_observations
+
+    calls: dict[str, Callable[[int], Any]] = {}
+    for (capacity, seed), model in predictors.items():
+        calibrator = calibrators.get((capacity, seed))
+        observed = [frozen_observations(banks[k], model.spec.observation) for k, _, _ in queries]
+        obs = [np.ascontiguousarray(observed[j][i:i + 1]) for j, (_, i, _) in enumerate(queries)]
+        acts = [np.ascontiguousarray(banks[k].actions[i:i + 1]) for k, i, _ in queries]
+        base = [banks[k].base[i][None] for k, i, _ in queries]
+        for array in (*obs, *acts):
+            array.flags.writeable = False  # what the audit hands the user's predict: read-only
+
+        def forward(j: int, predict: Any = model.model.predict, calibrator: Ridge | None = calibrator, obs: Any = obs,
+                    acts: Any = acts, base: Any = base) -> Any:
+            consequence = predict(obs[j], acts[j])
+            if calibrator is not None:
+                consequence = calibrator.predict(consequence[0])[None]
+            return adapter.decode(consequence, base[j])
 
         calls[f"{capacity}/{seed}"] = forward
     return calls

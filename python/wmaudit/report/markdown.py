@@ -445,12 +445,20 @@ def _serialization_audit(r: Results) -> list[str]:
 def _models(r: Results) -> list[str]:
     lines = ["## Frozen models", ""]
     if r.models:
-        rows = [[mo.capacity.capitalize(), mo.architecture, _thousands(int(mo.parameters)),
-                 _thousands(int(mo.macs_per_candidate)), ", ".join(str(s) for s in mo.checkpoints) or "–"]
+        rows = [[mo.capacity.capitalize(), mo.architecture if mo.frozen is None else f"frozen: {mo.architecture}",
+                 "not reported" if mo.parameters is None else _thousands(int(mo.parameters)),
+                 "not reported" if mo.macs_per_candidate is None else _thousands(int(mo.macs_per_candidate)),
+                 ", ".join(str(s) for s in mo.checkpoints) or "–"]
                 for mo in r.models]
         lines += _table(["Capacity", "Architecture", "Parameters", "MACs per candidate", "Checkpoints"], rows, "llrrl")
     else:
         lines += ["No model table is recorded.", ""]
+    frozen = [(mo.capacity, mo.frozen, w) for mo in r.models if mo.frozen is not None for w in mo.frozen.weights]
+    if frozen:
+        lines += ["Frozen models, audited as they are (nothing trained; weights files sealed):", ""]
+        lines += _table(["Capacity", "Checkpoint", "Observes", "Calibrated", "Weights file", "SHA-256"],
+                        [[c.capitalize(), w.checkpoint, f.observation, "yes" if f.calibrate else "no", f"`{w.path}`",
+                          f"`{w.sha256[:16]}…`"] for c, f, w in frozen], "lrllll")
     trained = [(mo.capacity, t) for mo in r.models for t in mo.training]
     if trained:
         lines += ["Training (validation-selected epoch, epochs run within the budget):", ""]
