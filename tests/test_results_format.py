@@ -70,6 +70,9 @@ def every_field(frozen_text: str) -> dict[str, Any]:
     for model in r["models"]:
         model["training"] = [{"checkpoint": int(s), "epochs": 400, "epochs_run": 73, "selected_epoch": 33,
                               "validation_mse": 64.43} for s in seeds]
+        model["frozen"] = {"loader": "pkg.mod:load_medium", "observation": "state", "calibrate": True,  # a frozen model's record
+                           "weights": [{"checkpoint": int(s), "path": "weights/medium.npz", "sha256": "ab" * 32, "bytes": 926}
+                                       for s in seeds]}
     r["price_grid"][0] = 0
     r["gates"][0]["bound"] = 0
     r["clairvoyant"]["gap"] = 0

@@ -627,7 +627,7 @@ RECORDS: dict[str, type[Record]] = {cls.__name__: cls for cls in (
     Results, CreatedBy, ProtocolSummary, Design, Bank, LatencyTotals, LatencyCheck, LatencyFlag, LatencyMeasurement,
     Policy, PolicyCheckpoint, Comparison, Interval, CheckpointInterval, BankPoint, ProfilePoint, BreakEvenPrice, Gate,
     Decision, PricePoint, Difference, P90Sensitivity, MatchedCount, Capacity, CapacityCheckpoint, StateCapacity,
-    ModelQuality, CheckpointQuality, ModelFit, Clairvoyant, ThresholdAudit, Model, Training)}
+    ModelQuality, CheckpointQuality, ModelFit, Clairvoyant, ThresholdAudit, Model, Training, FrozenFit, WeightsFile)}
 
 
 def check_results(results: Any) -> Results:

@@ -40,7 +40,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from wmaudit.errors import WmauditError
 from wmaudit.models.frozen import FrozenSpec
+
+
+class PuckModelError(WmauditError, ValueError):
+    """These models asked to do what they were not fitted for (wmaudit reports it as one line
+    naming the capacity, checkpoint and loader)."""
 
 #: The weights files' folder, relative to ``byo-frozen.toml``.
 WEIGHTS_DIR = "byo-frozen-weights"
@@ -90,15 +96,15 @@ class LinearPuck:
         """``observations`` ``(N, 4)`` states ``(x, y, vx, vy)``, ``actions`` ``(N, C, H, 2)``
         forces; returns ``(N, C, 4)`` float64."""
         if actions.shape[2] != self.horizon:
-            raise ValueError(f"fitted for candidates of {self.horizon} steps, given {actions.shape[2]}")
+            raise PuckModelError(f"fitted for candidates of {self.horizon} steps, given {actions.shape[2]}")
         return FEATURES[self.kind](observations, actions) @ self.coef + self.intercept  # type: ignore[no-any-return]
 
 
 def _load(kind: str, weights: dict[str, NDArray[Any]], spec: FrozenSpec) -> LinearPuck:
     if spec.observation != "state":
-        raise ValueError(f"the puck models observe the state, not {spec.observation}")
+        raise PuckModelError(f"the puck models observe the state, not {spec.observation}")
     if tuple(spec.consequence_fields) != ("dx", "dy", "vx", "vy"):
-        raise ValueError(f"predicts (dx, dy, vx, vy), the adapter asks for {spec.consequence_fields}")
+        raise PuckModelError(f"predicts (dx, dy, vx, vy), the adapter asks for {spec.consequence_fields}")
     coef, intercept = np.asarray(weights["coef"], np.float64), np.asarray(weights["intercept"], np.float64)
     return LinearPuck(kind, coef, intercept, int(weights["horizon"]))
 

@@ -102,8 +102,8 @@ class FrozenLoader(Protocol):
 
     ``weights`` holds the weights file's arrays by name (a ``.pt`` state dict's nested
     dictionaries flattened with ``"."``); the loader may keep or convert them (to torch tensors,
-    JAX arrays). It is called once per checkpoint, in development, in the sealed audit and on the
-    few generated states checked before any bank exists.
+    JAX arrays). It is called once per checkpoint in development and again in the sealed audit
+    (from the same bytes, re-hashed), so it must build the same model from the same arrays.
     """
 
     def __call__(self, weights: dict[str, NDArray[Any]], spec: FrozenSpec) -> FrozenModel: ...
@@ -250,7 +250,7 @@ def check_consequences(label: str, loader: str, out: Any, shape: tuple[int, int,
     bad = np.argwhere(~np.isfinite(out))
     if bad.size:
         i, c, k = (int(v) for v in bad[0])
-        raise FrozenModelError(f"{label}: {loader} returned {len(bad)} non-finite consequence(s), the first {out[i, c, k]!r} "
+        raise FrozenModelError(f"{label}: {loader} returned {len(bad)} non-finite consequence(s), the first {float(out[i, c, k])} "
                                f"at state {i}, candidate {c}, field {fields[k]!r}; every consequence must be finite")
     return out
 
@@ -308,9 +308,9 @@ def load_frozen_model(loader: str, weights: dict[str, NDArray[Any]], spec: Froze
         raise FrozenModelError(f"{label}: {loader} is a {type(build).__name__}, not a callable loader(weights, spec)")
     try:
         model = build(weights, spec)
-    except WmauditError:
+    except FrozenModelError:
         raise
-    except Exception as err:  # the user's code
+    except Exception as err:  # the user's code (its own WmauditError too: the line must name the capacity)
         raise FrozenModelError(f"{label}: {loader} raised {_one_line(err)} while loading") from None
     if not callable(getattr(model, "predict", None)):
         raise FrozenModelError(f"{label}: {loader} returned a {type(model).__name__} with no predict(observations, actions) "

@@ -505,7 +505,7 @@ def run(protocol_path: str | os.PathLike[str], out: str | os.PathLike[str], *, e
     if until not in STAGES:
         raise ArgumentError(f"until: must be one of {', '.join(STAGES)}")
     out_dir = Path(out)
-    load_protocol(Path(protocol_path))  # validate before creating anything
+    weights_sources(load_protocol(Path(protocol_path)), Path(protocol_path))  # validate before creating anything
     with run_directory_lock(out_dir):
         protocol = prepare(Path(protocol_path), out_dir)
         log = Log(out_dir / "run.log", quiet=quiet)
