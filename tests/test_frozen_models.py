@@ -92,6 +92,38 @@ def raises(weights, spec):
 
 def no_predict(weights, spec):
     return object()
+
+
+class FromFrames:
+    """The example's Medium behind a frame reader: the puck's position from the red disc's
+    centroid, its velocity from the blue trace half a second behind it (byo.render)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def predict(self, frames, actions):
+        if frames.dtype != np.uint8 or frames.ndim != 4 or frames.shape[-1] != 3:
+            raise TypeError(f"expected (N, H, W, 3) uint8 frames, got {frames.shape} {frames.dtype}")
+        size = frames.shape[1]
+        ys, xs = np.mgrid[0:size, 0:size] * (10.0 / size)
+
+        def centroid(mask, fallback):
+            count = mask.sum((1, 2))
+            at = np.stack([(mask * xs).sum((1, 2)), (mask * ys).sum((1, 2))], -1) / np.maximum(count, 1)[:, None]
+            return np.where(count[:, None] > 0, at, fallback)
+
+        red = (frames[..., 0] == 220) & (frames[..., 2] == 40)
+        blue = (frames[..., 2] == 220) & (frames[..., 0] == 40)
+        position = centroid(red, np.zeros((len(frames), 2)))
+        velocity = (position - centroid(blue, position)) / 0.5
+        return self.inner.predict(np.concatenate([position, velocity], -1), actions)
+
+
+def frames_medium(weights, spec):
+    from wmaudit.examples.byo_frozen import LinearPuck
+
+    assert spec.observation == "frames"
+    return FromFrames(LinearPuck("medium", weights["coef"], weights["intercept"], int(weights["horizon"])))
 '''
 
 
@@ -199,6 +231,27 @@ def test_the_ledger_times_the_users_own_predict_calls(tmp_path: Path, loaders: o
     # one state per timed call: warm-ups + rounds × repeats of the ledger, per checkpoint; banks are predicted batched
     assert single == {0: 2 + 2 * 5, 1: 2 + 2 * 5}
     assert Counter(states for _, states in loaders.CALLS if states > 1) == {72: 2}  # type: ignore[attr-defined]
+
+
+def test_a_frozen_model_may_observe_frames_which_are_then_rendered_and_nothing_encoded(tmp_path: Path,
+                                                                                        loaders: object) -> None:
+    path = example_copy(tmp_path / "p", f'{MEDIUM_LOADER}, observation = "state"',
+                        'frozen = "frozen_test_loaders:frames_medium", observation = "frames"')
+    out = run(path, tmp_path / "run", quiet=True)
+    assert wmaudit.verify(out / "release" / "manifest.json").ok
+    for banks in ("banks", "audit-banks"):
+        cached = sorted(p.name for p in (out / banks / "byo-puck" / "features").glob("*.npy"))
+        assert cached and all(name.endswith(".frames.npy") for name in cached), cached  # frames kept, nothing encoded
+    frames = np.load(out / "banks" / "byo-puck" / "features" / "shard-00000.frames.npy")
+    assert frames.shape == (24, 64, 64, 3) and frames.dtype == np.uint8
+    develop = json.loads((out / "develop" / "develop.json").read_text())
+    assert develop["encoder"] is None and develop["models"][0]["frozen"]["observation"] == "frames"
+    assert "parameters" not in develop["models"][0]  # the loader's object does not report them: not recorded
+    report = (out / "report" / "report.md").read_text()
+    assert "| Medium | frozen: frozen_test_loaders:frames_medium | not reported | not reported | 0, 1 |" in report
+    quality = json.loads((out / "audit" / "audit.json").read_text())["model_quality"]
+    for checkpoint in quality["per_checkpoint"]:  # read from frames, Medium still informs decisions
+        assert checkpoint["medium"]["regret"] < 0.5 * quality["random_candidate_regret"]
 
 
 @pytest.mark.parametrize(("loader", "words"), [

@@ -189,6 +189,20 @@ class Protocol:
         """The declaration of ``capacity`` (``"medium"`` or ``"full"``)."""
         return self.medium if capacity == "medium" else self.full
 
+    def frozen(self, capacity: str) -> Frozen:
+        """The frozen declaration of ``capacity``; a :class:`ProtocolError` if it is trained."""
+        model = self.model(capacity)
+        if not isinstance(model, Frozen):
+            raise ProtocolError(f"{self.path}: models.{capacity}: is an architecture wmaudit trains, not a frozen model")
+        return model
+
+    def trained(self, capacity: str) -> Model:
+        """The architecture of ``capacity``; a :class:`ProtocolError` if it is frozen."""
+        model = self.model(capacity)
+        if not isinstance(model, Model):
+            raise ProtocolError(f"{self.path}: models.{capacity}: is a frozen model, not an architecture wmaudit trains")
+        return model
+
     @property
     def trained_capacities(self) -> tuple[str, ...]:
         """The capacities wmaudit trains (an architecture), Medium first."""
@@ -488,8 +502,9 @@ def _models(models: Node) -> dict[str, Any]:
     models.done()
     if not out["checkpoint_seeds"]:
         raise ProtocolError("models.checkpoint_seeds: at least one checkpoint pair")
+    pairs = len(out["checkpoint_seeds"])  # type: ignore[arg-type]
     for capacity in ("medium", "full"):
-        model, pairs = out[capacity], len(out["checkpoint_seeds"])
+        model = out[capacity]
         if isinstance(model, Frozen) and len(model.weights) not in (1, pairs):
             raise ProtocolError(f"models.{capacity}.weights: {len(model.weights)} files for {pairs} checkpoint pairs; name "
                                 "one file, or one per checkpoint pair (models.checkpoint_seeds are their labels)")

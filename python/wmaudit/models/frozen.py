@@ -12,6 +12,11 @@ calls the protocol's loader, a :class:`FrozenLoader`, with those arrays and a
 :class:`FrozenSpec`, and audits the :class:`FrozenModel` the loader returns through
 :class:`LoadedFrozenModel`, which checks every output against the adapter's consequence space.
 What runs inside ``predict`` is the user's (NumPy, torch, JAX); wmaudit trains nothing.
+
+A run copies each weights file into its directory (checked by :func:`weights_path`: relative,
+inside the protocol file's directory, no symbolic link, a regular file), records its SHA-256 in
+``develop.json``, seals the copy and reloads it in the audit only from bytes that hash to both
+(``read_weights(path, sha256)``). The contract for users is ``docs/bring-your-own.md``.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ __all__ = [
     "check_consequences",
     "load_frozen_model",
     "read_weights",
+    "read_weights_bytes",
     "weights_path",
 ]
 

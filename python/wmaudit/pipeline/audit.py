@@ -141,7 +141,7 @@ class Frozen:
         if self.weights_root is None:
             raise ArgumentError(f"{self.protocol.path}: models.{capacity}: a frozen model needs its weights files' folder")
         index = self.protocol.checkpoint_seeds.index(seed)
-        rel = self.protocol.model(capacity).weights_for(index)  # type: ignore[union-attr]
+        rel = self.protocol.frozen(capacity).weights_for(index)
         record = next(m for m in self.develop["models"] if m["capacity"] == capacity)
         developed = next(w for w in record["frozen"]["weights"] if w["checkpoint"] == seed)
         sealed = self.hashes.get(f"weights/{rel}")

@@ -61,7 +61,7 @@ CAPACITIES = ("medium", "full")
 def predictor_spec(protocol: Protocol, adapter: Adapter, capacity: str) -> Any:
     from wmaudit.models.predictors import PredictorSpec
 
-    model = protocol.medium if capacity == "medium" else protocol.full
+    model = protocol.trained(capacity)
     return PredictorSpec(architecture=ARCHITECTURES.get(model.architecture, model.architecture), width=model.width, layers=model.layers,  # type: ignore[arg-type]
                          heads=model.heads, action_dim=adapter.action_feature_dim, latent_dim=protocol.pca_dim,
                          context_dim=adapter.context_dim)
@@ -166,8 +166,8 @@ def frozen_spec(protocol: Protocol, adapter: Adapter, capacity: str, seed: int) 
     """What a frozen capacity's loader is told for checkpoint ``seed``."""
     from wmaudit.models.frozen import FrozenSpec
 
-    model = protocol.model(capacity)
-    return FrozenSpec(capacity=capacity, checkpoint=seed, observation=model.observation,  # type: ignore[union-attr]
+    model = protocol.frozen(capacity)
+    return FrozenSpec(capacity=capacity, checkpoint=seed, observation=model.observation,  # type: ignore[arg-type]
                       consequence_fields=tuple(adapter.consequence_fields))
 
 
@@ -178,10 +178,10 @@ def load_frozen(protocol: Protocol, adapter: Adapter, capacity: str, index: int,
     model, its weights file's declared path and the file."""
     from wmaudit.models.frozen import load_frozen_model, read_weights, weights_path
 
-    model, seed = protocol.model(capacity), protocol.checkpoint_seeds[index]
-    rel = model.weights_for(index)  # type: ignore[union-attr]
+    model, seed = protocol.frozen(capacity), protocol.checkpoint_seeds[index]
+    rel = model.weights_for(index)
     path = weights_path(weights_root, rel, f"models.{capacity}.weights")
-    loaded = load_frozen_model(model.loader, read_weights(path, sha256),  # type: ignore[union-attr]
+    loaded = load_frozen_model(model.loader, read_weights(path, sha256),
                                frozen_spec(protocol, adapter, capacity, seed))
     return loaded, rel, path
 
@@ -191,13 +191,13 @@ def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> 
     (batched), the declared calibrator fit from the predicted to the physical consequence on
     the calibration states, and the decisions it implies. Nothing is trained."""
     s, protocol, adapter = d.splits, d.protocol, d.adapter
-    declared = protocol.model(capacity)
+    declared = protocol.frozen(capacity)
     realized = [true_losses(adapter, b) for b in d.banks]
     fields = len(adapter.consequence_fields)
-    record: dict[str, Any] = {"capacity": capacity, "architecture": declared.loader,  # type: ignore[union-attr]
+    record: dict[str, Any] = {"capacity": capacity, "architecture": declared.loader,
                               "checkpoints": list(protocol.checkpoint_seeds), "training": [],
-                              "frozen": {"loader": declared.loader, "observation": declared.observation,  # type: ignore[union-attr]
-                                         "calibrate": declared.calibrate, "weights": []}}  # type: ignore[union-attr]
+                              "frozen": {"loader": declared.loader, "observation": declared.observation,
+                                         "calibrate": declared.calibrate, "weights": []}}
     d.models.append(record)
     reported: dict[str, set[int | None]] = {"parameters": set(), "macs_per_candidate": set()}
     for index, seed in enumerate(protocol.checkpoint_seeds):
@@ -207,7 +207,7 @@ def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> 
         for key in reported:
             reported[key].add(getattr(model, key))
         calibrator = None
-        if declared.calibrate:  # type: ignore[union-attr]
+        if declared.calibrate:
             (d.out / "calibrators").mkdir(parents=True, exist_ok=True)
             x = _concat([frozen_consequences(model, b.take(s.calibration)).reshape(-1, fields) for b in d.banks])
             y = _concat([adapter.encode(b.outcomes[s.calibration], b.base[s.calibration]).reshape(-1, fields) for b in d.banks])
@@ -217,7 +217,7 @@ def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> 
         d.predictors[(capacity, seed)] = model
         d.views[(capacity, seed)] = [frozen_view(adapter, model, calibrator, b, r) for b, r in zip(d.banks, realized)]
         size = f", {model.parameters:,} parameters" if model.parameters is not None else ""
-        d.log(f"develop: {capacity} checkpoint {seed}: frozen {declared.loader} from {rel} "  # type: ignore[union-attr]
+        d.log(f"develop: {capacity} checkpoint {seed}: frozen {declared.loader} from {rel} "
               f"(sha256 {sha[:12]}…){', calibrated' if calibrator is not None else ''}{size}; nothing trained")
     for key, values in reported.items():  # recorded only when every checkpoint reports the same number
         if len(values) == 1 and None not in values:
@@ -227,7 +227,12 @@ def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> 
 def _fit_latents(d: Development) -> None:
     """PCA fit on the training states' observations only (base and candidate outcomes)."""
     training = d.splits.training
-    train_features = _concat([b.features[training].reshape(-1, b.features.shape[2]) for b in d.banks]).astype(np.float64)
+    features = []
+    for b in d.banks:
+        if b.features is None:
+            raise ArgumentError(f"bank {b.name}: has no encoder features; the predictors train on them")
+        features.append(b.features[training].reshape(-1, b.features.shape[2]))
+    train_features = _concat(features).astype(np.float64)
     pca = PCA(d.protocol.pca_dim).fit(train_features)
     d.save_json("pca.json", pca.to_dict())
     d.lat = [latents(d.adapter, pca, b) for b in d.banks]

@@ -226,6 +226,8 @@ class Run:
             from wmaudit.models.encoders import load_encoder
 
             size = self.protocol.encoder_input_size or None
+            if self.protocol.encoder is None:
+                raise RunError(f"{self.protocol.path}: encoder: none is declared (no capacity is trained)")
             if self.protocol.encoder == "dinov2-vits14" and self.encoder_weights is None:
                 raise RunError(f"{self.protocol.path}: encoder.name: dinov2-vits14 loads a local weights file; "
                                "pass --encoder-weights PATH (e.g. dinov2_vits14_pretrain.pth)")
@@ -460,7 +462,7 @@ WEIGHTS_DIR = "weights"
 def declared_weights(protocol: Protocol) -> list[str]:
     """Every weights file the protocol's frozen capacities name (relative paths, in order, once)."""
     return list(dict.fromkeys(rel for capacity in protocol.frozen_capacities
-                              for rel in protocol.model(capacity).weights))  # type: ignore[union-attr]
+                              for rel in protocol.frozen(capacity).weights))
 
 
 def weights_sources(protocol: Protocol, protocol_file: Path) -> dict[str, tuple[str, Path]]:
@@ -471,7 +473,7 @@ def weights_sources(protocol: Protocol, protocol_file: Path) -> dict[str, tuple[
 
     out: dict[str, tuple[str, Path]] = {}
     for capacity in protocol.frozen_capacities:
-        for rel in protocol.model(capacity).weights:  # type: ignore[union-attr]
+        for rel in protocol.frozen(capacity).weights:
             field = f"{protocol_file}: models.{capacity}.weights"
             out.setdefault(rel, (field, weights_path(protocol_file.parent, rel, field)))
     return out

@@ -50,6 +50,7 @@ def _queries(protocol: Protocol, banks: list[BankArrays], rows: slice, tasks: in
 def _pinned() -> Iterator[dict[str, Any]]:
     """One torch thread, one BLAS thread and (where the OS allows) one CPU core for the
     duration of the measurement; the previous settings come back afterwards."""
+    torch: Any
     try:
         import torch
     except ImportError:  # a frozen-model audit may run without torch
