@@ -180,6 +180,9 @@ def test_the_example_runs_every_stage_and_verifies_in_well_under_two_minutes(fro
     assert develop["encoder"] is None
     # nothing trained, no encoder, no PCA, nothing rendered or encoded
     assert not (out / "develop" / "models").exists() and not (out / "develop" / "pca.json").exists()
+    projection = json.loads((out / "develop" / "projection.json").read_text())  # of the state features: 4 + 5 × 2
+    assert projection["dim"] == 14 and develop["routers"] == ["prediction-router", "task-only-router",
+                                                                "current-state-actions-router"]
     assert not any((out / "banks" / "byo-puck" / "features").glob("*.npy"))
     assert not any((out / "audit-banks" / "byo-puck" / "features").glob("*.npy"))
     medium, full = develop["models"]
@@ -237,6 +240,7 @@ def test_a_frozen_model_may_observe_frames_which_are_then_rendered_and_nothing_e
                                                                                         loaders: object) -> None:
     path = example_copy(tmp_path / "p", f'{MEDIUM_LOADER}, observation = "state"',
                         'frozen = "frozen_test_loaders:frames_medium", observation = "frames"')
+    path.write_text(path.read_text().replace('fit = ["current-state-actions-router"]', "fit = []"))
     out = run(path, tmp_path / "run", quiet=True)
     assert wmaudit.verify(out / "release" / "manifest.json").ok
     for banks in ("banks", "audit-banks"):
@@ -415,6 +419,17 @@ def test_a_mixed_cascade_is_refused_in_one_line(tmp_path: Path) -> None:
     path.write_text(PROTOCOL.read_text().replace("[router]", '[encoder]\nname = "efficientnet-lite0"\npca_dim = 8\ninput_size = 64\n\n[router]'))
     with pytest.raises(ProtocolError, match=r"encoder.name: no capacity is trained"):
         load_protocol(path)
+
+
+def test_frames_and_the_current_state_router_are_refused_together(tmp_path: Path) -> None:
+    """With no latent, the current-state + actions router would project the simulator state; a
+    cascade that observes frames must not be routed on it."""
+    assert "current-state-actions-router" in load_protocol(PROTOCOL).score_routers  # observing the state: allowed
+    path = example_copy(tmp_path / "p", f'{MEDIUM_LOADER}, observation = "state"',
+                        'frozen = "frozen_test_loaders:frames_medium", observation = "frames"')
+    with pytest.raises(ProtocolError, match="router: current-state-actions-router projects the current state") as err:
+        load_protocol(path)
+    assert "\n" not in str(err.value)
 
 
 def test_the_shipped_weights_are_the_examples_own_fit(tmp_path: Path) -> None:

@@ -315,8 +315,10 @@ def _fit_routers(d: Development) -> None:
     wanted, training = d.protocol.score_routers, d.splits.training
     block = interfaces.prediction_block_dim(d.protocol.candidates, len(d.adapter.consequence_fields))
     if "current-state-actions-router" in wanted:
-        d.projection = interfaces.StateProjection(block).fit(
-            _concat([one.z[training] for one in d.lat]), _concat([one.actions[training] for one in d.lat]))
+        z, actions = _concat([one.z[training] for one in d.lat]), _concat([one.actions[training] for one in d.lat])
+        if d.protocol.frozen_capacities:  # the state features may be fewer than the block: project onto all of them
+            block = min(block, z.shape[1] + actions.shape[1] * actions.shape[2], z.shape[0])
+        d.projection = interfaces.StateProjection(block).fit(z, actions)
         d.save_json("projection.json", d.projection.to_dict())
     (d.out / "routers").mkdir(parents=True, exist_ok=True)
     keys = [(policy, seed) for seed in d.protocol.checkpoint_seeds for policy in wanted]

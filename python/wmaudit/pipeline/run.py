@@ -3,6 +3,7 @@
 Layout of a run directory::
 
     protocol.toml           the declared protocol (copied in; the seal hashes this copy)
+    weights/                frozen models' weights files, copied in at their declared paths (sealed)
     banks/<bank>/           development banks (+ features/ cache)
     develop/                frozen models, calibrators, projection, routers, latency ledger, thresholds
     seal.json               written before any audit outcome exists
