@@ -48,6 +48,7 @@ __all__ = [
     "LoadedFrozenModel",
     "check_consequences",
     "load_frozen_model",
+    "parse_weights",
     "read_weights",
     "read_weights_bytes",
     "weights_path",
@@ -167,11 +168,22 @@ def read_weights(path: Path, sha256: str | None = None) -> dict[str, NDArray[Any
     dictionaries flattened with ``"."``). With ``sha256`` the bytes read must hash to it. A
     :class:`FrozenModelError` of one line for a missing file, an unknown format, or anything that
     is a pickle."""
+    _check_suffix(path)
+    return parse_weights(path, read_weights_bytes(path, sha256))
+
+
+def _check_suffix(path: Path) -> str:
     suffix = path.suffix.lower()
     if suffix not in WEIGHTS_SUFFIXES:
         raise FrozenModelError(f"weights file {path} is not one of {', '.join(WEIGHTS_SUFFIXES)}; weights are read as "
                                "data, never unpickled")
-    data = read_weights_bytes(path, sha256)
+    return suffix
+
+
+def parse_weights(path: Path, data: bytes) -> dict[str, NDArray[Any]]:
+    """The arrays of the weights file ``path`` whose bytes are ``data`` (already read and, where
+    it matters, hashed), by the file's suffix; see :func:`read_weights`."""
+    suffix = _check_suffix(path)
     if suffix == ".safetensors":
         from safetensors import SafetensorError
         from safetensors.numpy import load

@@ -148,7 +148,7 @@ class Frozen:
         if developed["path"] != rel or sealed != developed["sha256"]:
             raise ArgumentError(f"{self.weights_root / rel}: models.{capacity}.weights of checkpoint {seed} is not the "
                                 f"file the development used ({developed['path']}, sha256 {developed['sha256'][:12]}…)")
-        model, _, _ = load_frozen(self.protocol, adapter, capacity, index, self.weights_root, sha256=sealed)
+        model, _, _, _ = load_frozen(self.protocol, adapter, capacity, index, self.weights_root, sha256=sealed)
         calibrator = None
         if record["frozen"]["calibrate"]:
             calibration = f"calibrators/{capacity}-{seed}.json"

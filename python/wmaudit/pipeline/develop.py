@@ -172,18 +172,20 @@ def frozen_spec(protocol: Protocol, adapter: Adapter, capacity: str, seed: int) 
 
 
 def load_frozen(protocol: Protocol, adapter: Adapter, capacity: str, index: int, weights_root: Path,
-                sha256: str | None = None) -> tuple[Any, str, Path]:
+                sha256: str | None = None) -> tuple[Any, str, Path, str]:
     """The ``index``-th checkpoint's frozen model of ``capacity``, loaded from its weights file
     under ``weights_root`` (refused unless its bytes hash to ``sha256`` when given); returns the
-    model, its weights file's declared path and the file."""
-    from wmaudit.models.frozen import load_frozen_model, read_weights, weights_path
+    model, its weights file's declared path, the file and the SHA-256 of the bytes it was built from."""
+    import hashlib
+
+    from wmaudit.models.frozen import load_frozen_model, parse_weights, read_weights_bytes, weights_path
 
     model, seed = protocol.frozen(capacity), protocol.checkpoint_seeds[index]
     rel = model.weights_for(index)
     path = weights_path(weights_root, rel, f"models.{capacity}.weights")
-    loaded = load_frozen_model(model.loader, read_weights(path, sha256),
-                               frozen_spec(protocol, adapter, capacity, seed))
-    return loaded, rel, path
+    data = read_weights_bytes(path, sha256)  # read once: what is hashed is what is loaded
+    loaded = load_frozen_model(model.loader, parse_weights(path, data), frozen_spec(protocol, adapter, capacity, seed))
+    return loaded, rel, path, hashlib.sha256(data).hexdigest()
 
 
 def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> None:
@@ -201,8 +203,7 @@ def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> 
     d.models.append(record)
     reported: dict[str, set[int | None]] = {"parameters": set(), "macs_per_candidate": set()}
     for index, seed in enumerate(protocol.checkpoint_seeds):
-        model, rel, path = load_frozen(protocol, adapter, capacity, index, weights_root)
-        sha = sha256_file(path)
+        model, rel, path, sha = load_frozen(protocol, adapter, capacity, index, weights_root)
         record["frozen"]["weights"].append({"checkpoint": seed, "path": rel, "sha256": sha, "bytes": path.stat().st_size})
         for key in reported:
             reported[key].add(getattr(model, key))
