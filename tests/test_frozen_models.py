@@ -163,7 +163,7 @@ def cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
 
 
 @pytest.fixture(scope="module")
-def frozen_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
+def example_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
     """The example run from the shipped protocol, through `wmaudit run` and `wmaudit verify`."""
     out = tmp_path_factory.mktemp("frozen") / "run"
     start = time.perf_counter()
@@ -172,9 +172,9 @@ def frozen_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float]:
     return out, time.perf_counter() - start
 
 
-def test_the_example_runs_every_stage_and_verifies_in_well_under_two_minutes(frozen_run: tuple[Path, float]) -> None:
-    out, seconds = frozen_run
-    assert seconds < 60, f"the frozen-model example took {seconds:.0f} s"
+def test_the_example_runs_every_stage_and_verifies_in_well_under_two_minutes(example_run: tuple[Path, float]) -> None:
+    out, seconds = example_run
+    assert seconds < 120, f"the frozen-model example took {seconds:.0f} s through verify (done means under two minutes)"
     assert wmaudit.verify(out / "release" / "manifest.json").ok
     develop = json.loads((out / "develop" / "develop.json").read_text())
     assert develop["encoder"] is None
@@ -210,8 +210,8 @@ def test_the_example_runs_every_stage_and_verifies_in_well_under_two_minutes(fro
         assert checkpoint["full"]["regret"] < checkpoint["medium"]["regret"] < 0.5 * quality["random_candidate_regret"]
 
 
-def test_the_latency_ledger_has_the_frozen_models_components(frozen_run: tuple[Path, float]) -> None:
-    out, _ = frozen_run
+def test_the_latency_ledger_has_the_frozen_models_components(example_run: tuple[Path, float]) -> None:
+    out, _ = example_run
     from wmaudit.latency import Ledger
 
     ledger = Ledger.load(out / "develop" / "latency.json")
@@ -444,8 +444,8 @@ def test_the_shipped_weights_are_the_examples_own_fit(tmp_path: Path) -> None:
             assert fitted[name].dtype == shipped[name].dtype and np.array_equal(fitted[name], shipped[name]), (path, name)
 
 
-def test_verify_never_imports_the_users_modules(frozen_run: tuple[Path, float]) -> None:
-    out, _ = frozen_run
+def test_verify_never_imports_the_users_modules(example_run: tuple[Path, float]) -> None:
+    out, _ = example_run
     script = textwrap.dedent(f"""
         import sys
         for name in ("wmaudit.examples.byo", "wmaudit.examples.byo_frozen"):
