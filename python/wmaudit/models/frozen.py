@@ -96,8 +96,8 @@ class FrozenModel(Protocol):
         """The predicted consequence of every candidate of every state.
 
         ``observations``: ``(N, S)`` float64 state features, or ``(N, H, W, 3)`` uint8 frames
-        (the spec's ``observation``); ``actions``: ``(N, C, H, A)`` float64, each state's
-        candidate action sequences. Both are read-only. Returns ``(N, C, K)`` float64, finite, in
+        (the spec's ``observation``); ``actions``: ``(N, C, T, A)`` float64, each state's ``C``
+        candidate action sequences of ``T`` steps. Both are read-only. Returns ``(N, C, K)`` float64, finite, in
         the adapter's consequence space: what ``adapter.encode(outcomes, base)`` gives for the
         true outcomes and ``adapter.decode`` turns back into outcome fields.
         """
@@ -293,7 +293,7 @@ class LoadedFrozenModel:
     macs_per_candidate: int | None
 
     def predict(self, observations: NDArray[Any], actions: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Checked consequences ``(N, C, K)`` of ``observations`` and ``actions`` ``(N, C, H, A)``,
+        """Checked consequences ``(N, C, K)`` of ``observations`` and ``actions`` ``(N, C, T, A)``,
         ``BATCH_STATES`` states per call of the user's ``predict``."""
         n, c = actions.shape[:2]
         parts = [self._call(_read_only(observations[start:start + BATCH_STATES]), _read_only(actions[start:start + BATCH_STATES]))
