@@ -8,6 +8,13 @@ Then: PCA of the encoder features (training states), three checkpoint pairs of M
 predictors, their capacity-specific ridge calibrators (calibration states), the current-state
 projection (training states), score routers (training rows), the latency ledger, and
 thresholds chosen on validation rows only — for every checkpoint pair, router and price.
+
+A protocol whose two capacities are frozen models (:mod:`wmaudit.models.frozen`) trains
+nothing: no encoder, no PCA, no predictor. Each checkpoint's model is loaded from its weights
+file (the run's copy, whose SHA-256 is recorded), predicts every bank in batches, and — when
+the protocol declares ``calibrate = true`` — gets a ridge calibrator from its predicted to the
+physical consequence (calibration states). Routers then see the state features as the current
+state (:func:`wmaudit.evaluation.model_views.state_latents`).
 """
 
 from __future__ import annotations
@@ -30,10 +37,13 @@ from wmaudit.evaluation.model_views import (
     Latents,
     ModelView,
     calibrator_inputs,
+    frozen_consequences,
+    frozen_view,
     latents,
     model_view,
     predicted_latents,
     predictor_data,
+    state_latents,
     true_losses,
 )
 from wmaudit.linalg import PCA, Ridge
@@ -55,7 +65,7 @@ class DevelopError(WmauditError, RuntimeError):
 def predictor_spec(protocol: Protocol, adapter: Adapter, capacity: str) -> Any:
     from wmaudit.models.predictors import PredictorSpec
 
-    model = protocol.medium if capacity == "medium" else protocol.full
+    model = protocol.trained(capacity)
     return PredictorSpec(architecture=ARCHITECTURES.get(model.architecture, model.architecture), width=model.width, layers=model.layers,  # type: ignore[arg-type]
                          heads=model.heads, action_dim=adapter.action_feature_dim, latent_dim=protocol.pca_dim,
                          context_dim=adapter.context_dim)
@@ -93,22 +103,29 @@ class Development:
         self.artifacts[name] = sha256_file(path)
 
 
-def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encoder_record: Mapping[str, Any], out: Path,
-            log: Log, device: str | None = None, executor: Any = None) -> dict[str, Any]:
+def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encoder_record: Mapping[str, Any] | None,
+            out: Path, log: Log, device: str | None = None, executor: Any = None,
+            weights_root: Path | None = None) -> dict[str, Any]:
     """Fit and freeze everything into ``out`` (a staging directory); returns the record.
     ``executor`` runs the per-checkpoint training and router fits (:mod:`wmaudit.pipeline.executor`;
-    local by default)."""
-    import torch
-
+    local by default); ``weights_root`` is where frozen models' weights files are (the run's
+    ``weights/``), needed only when the protocol names frozen models."""
     need = protocol.training_states + protocol.validation_states
     for bank in banks:
         if bank.states < need:
             raise ArgumentError(f"bank {bank.name}: {bank.states} development states, the splits need {need}")
     d = Development(protocol, adapter, banks, out, log, device, protocol.splits, executor=executor or LocalExecutor())
-    _fit_latents(d)
-    checkpoints = _train_predictors(d)
-    for capacity in CAPACITIES:
-        _freeze_capacity(d, capacity, checkpoints)
+    if protocol.frozen_capacities:
+        if weights_root is None:
+            raise ArgumentError(f"{protocol.path}: models: frozen models need their weights files' folder (weights_root)")
+        d.lat = [state_latents(adapter, b) for b in banks]
+        for capacity in CAPACITIES:
+            _load_frozen_capacity(d, capacity, weights_root)
+    else:
+        _fit_latents(d)
+        checkpoints = _train_predictors(d)
+        for capacity in CAPACITIES:
+            _freeze_capacity(d, capacity, checkpoints)
     _fit_routers(d)
     from wmaudit.pipeline.timing import measure_components
 
@@ -123,7 +140,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     record = {
         "format": "wmaudit-develop/1",
         "protocol": protocol.id,
-        "encoder": dict(encoder_record),
+        "encoder": None if encoder_record is None else dict(encoder_record),
         "splits": {k: [v.start, v.stop] for k, v in vars(d.splits).items()},
         "banks": [{"name": b.name, "regime": b.regime, "states": b.states, "shards_sha256": list(b.shard_sha256)} for b in banks],
         "models": d.models,
@@ -134,16 +151,93 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
         "latency_measurement": ledger.machine.get("measurement"),
         "validation": validation_summary,
         "artifacts": d.artifacts,
-        "torch": torch.__version__,
+        "torch": _torch_version(),
     }
     write_text_atomically(out / "develop.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
     return record
 
 
+def _torch_version() -> str | None:
+    """torch's version (None when a frozen-model audit runs without torch installed)."""
+    try:
+        import torch
+    except ImportError:
+        return None
+    return str(torch.__version__)
+
+
+def frozen_spec(protocol: Protocol, adapter: Adapter, capacity: str, seed: int) -> Any:
+    """What a frozen capacity's loader is told for checkpoint ``seed``."""
+    from wmaudit.models.frozen import FrozenSpec
+
+    model = protocol.frozen(capacity)
+    return FrozenSpec(capacity=capacity, checkpoint=seed, observation=model.observation,  # type: ignore[arg-type]
+                      consequence_fields=tuple(adapter.consequence_fields))
+
+
+def load_frozen(protocol: Protocol, adapter: Adapter, capacity: str, index: int, weights_root: Path,
+                sha256: str | None = None) -> tuple[Any, str, Path, str]:
+    """The ``index``-th checkpoint's frozen model of ``capacity``, loaded from its weights file
+    under ``weights_root`` (refused unless its bytes hash to ``sha256`` when given); returns the
+    model, its weights file's declared path, the file and the SHA-256 of the bytes it was built from."""
+    import hashlib
+
+    from wmaudit.models.frozen import load_frozen_model, parse_weights, read_weights_bytes, weights_path
+
+    model, seed = protocol.frozen(capacity), protocol.checkpoint_seeds[index]
+    rel = model.weights_for(index)
+    path = weights_path(weights_root, rel, f"models.{capacity}.weights")
+    data = read_weights_bytes(path, sha256)  # read once: what is hashed is what is loaded
+    loaded = load_frozen_model(model.loader, parse_weights(path, data), frozen_spec(protocol, adapter, capacity, seed))
+    return loaded, rel, path, hashlib.sha256(data).hexdigest()
+
+
+def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> None:
+    """Each checkpoint of a frozen ``capacity``: loaded from its weights, every bank predicted
+    (batched), the declared calibrator fit from the predicted to the physical consequence on
+    the calibration states, and the decisions it implies. Nothing is trained."""
+    s, protocol, adapter = d.splits, d.protocol, d.adapter
+    declared = protocol.frozen(capacity)
+    realized = [true_losses(adapter, b) for b in d.banks]
+    fields = len(adapter.consequence_fields)
+    record: dict[str, Any] = {"capacity": capacity, "architecture": declared.loader,
+                              "checkpoints": list(protocol.checkpoint_seeds), "training": [],
+                              "frozen": {"loader": declared.loader, "observation": declared.observation,
+                                         "calibrate": declared.calibrate, "weights": []}}
+    d.models.append(record)
+    reported: dict[str, set[int | None]] = {"parameters": set(), "macs_per_candidate": set()}
+    for index, seed in enumerate(protocol.checkpoint_seeds):
+        model, rel, path, sha = load_frozen(protocol, adapter, capacity, index, weights_root)
+        record["frozen"]["weights"].append({"checkpoint": seed, "path": rel, "sha256": sha, "bytes": path.stat().st_size})
+        for key in reported:
+            reported[key].add(getattr(model, key))
+        calibrator = None
+        if declared.calibrate:
+            (d.out / "calibrators").mkdir(parents=True, exist_ok=True)
+            x = _concat([frozen_consequences(model, b.take(s.calibration)).reshape(-1, fields) for b in d.banks])
+            y = _concat([adapter.encode(b.outcomes[s.calibration], b.base[s.calibration]).reshape(-1, fields) for b in d.banks])
+            calibrator = Ridge(protocol.training["calibrator_alpha"]).fit(x, y)
+            d.save_json(f"calibrators/{capacity}-{seed}.json", calibrator.to_dict())
+            d.calibrators[(capacity, seed)] = calibrator
+        d.predictors[(capacity, seed)] = model
+        d.views[(capacity, seed)] = [frozen_view(adapter, model, calibrator, b, r) for b, r in zip(d.banks, realized)]
+        size = f", {model.parameters:,} parameters" if model.parameters is not None else ""
+        d.log(f"develop: {capacity} checkpoint {seed}: frozen {declared.loader} from {rel} "
+              f"(sha256 {sha[:12]}…){', calibrated' if calibrator is not None else ''}{size}; nothing trained")
+    for key, values in reported.items():  # recorded only when every checkpoint reports the same number
+        if len(values) == 1 and None not in values:
+            record[key] = values.pop()
+
+
 def _fit_latents(d: Development) -> None:
     """PCA fit on the training states' observations only (base and candidate outcomes)."""
     training = d.splits.training
-    train_features = _concat([b.features[training].reshape(-1, b.features.shape[2]) for b in d.banks]).astype(np.float64)
+    features = []
+    for b in d.banks:
+        if b.features is None:
+            raise ArgumentError(f"bank {b.name}: has no encoder features; the predictors train on them")
+        features.append(b.features[training].reshape(-1, b.features.shape[2]))
+    train_features = _concat(features).astype(np.float64)
     pca = PCA(d.protocol.pca_dim).fit(train_features)
     d.save_json("pca.json", pca.to_dict())
     d.lat = [latents(d.adapter, pca, b) for b in d.banks]
@@ -233,8 +327,10 @@ def _fit_routers(d: Development) -> None:
     wanted, training = d.protocol.score_routers, d.splits.training
     block = interfaces.prediction_block_dim(d.protocol.candidates, len(d.adapter.consequence_fields))
     if "current-state-actions-router" in wanted:
-        d.projection = interfaces.StateProjection(block).fit(
-            _concat([one.z[training] for one in d.lat]), _concat([one.actions[training] for one in d.lat]))
+        z, actions = _concat([one.z[training] for one in d.lat]), _concat([one.actions[training] for one in d.lat])
+        if d.protocol.frozen_capacities:  # the state features may be fewer than the block: project onto all of them
+            block = min(block, z.shape[1] + actions.shape[1] * actions.shape[2], z.shape[0])
+        d.projection = interfaces.StateProjection(block).fit(z, actions)
         d.save_json("projection.json", d.projection.to_dict())
     (d.out / "routers").mkdir(parents=True, exist_ok=True)
     keys = [(policy, seed) for seed in d.protocol.checkpoint_seeds for policy in wanted]

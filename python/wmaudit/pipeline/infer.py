@@ -170,7 +170,8 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
                   "task_family": protocol.task_family, "units": _units(protocol)},
         latency={seed: component_totals(components[seed]) for seed in components},
         latency_check=latency_check(develop_record),
-        models=[{k: m[k] for k in ("capacity", "architecture", "parameters", "macs_per_candidate", "checkpoints", "training")
+        models=[{k: m[k] for k in ("capacity", "architecture", "parameters", "macs_per_candidate", "checkpoints", "training",
+                                   "frozen")
                  if k in m} for m in develop_record["models"]],
         model_quality=audit_record.get("model_quality"),
         serialization_audit=serialization_audit(protocol, rows, design, thresholds),
