@@ -97,14 +97,28 @@ def _positive_int(name: str, value: Any) -> int:
 
 @dataclass(frozen=True, kw_only=True)
 class PredictorSpec:
-    """One predictor's architecture; plain JSON-able values (see :meth:`to_dict`)."""
+    """One predictor's architecture; plain JSON-able values (see :meth:`to_dict`).
 
+    A user's architecture (``models.<capacity>.architecture = "module:object"``) is a callable
+    taking this spec and returning a ``torch.nn.Module`` whose ``forward(z, a, context)`` maps the
+    current latent ``z`` ``(B, latent_dim)``, the action features ``a`` ``(B, action_dim)`` and
+    the regime context ``(B, context_dim)`` (``None`` when ``context_dim`` is 0) to the predicted
+    future latent ``(B, latent_dim)``. wmaudit trains it (``[models]`` epochs, batch size,
+    learning rate, weight decay, early stopping on its validation states), counts its MACs with
+    torch's ``FlopCounterMode`` and stores its weights with safetensors; ``protocol check`` builds
+    it from the spec a run would build and runs one forward and backward pass.
+    """
+
+    #: ``residual-mlp``, ``residual-transformer`` or a user's ``module:object``.
     architecture: Architecture
+    #: Hidden width and number of layers, as the protocol declares them.
     width: int
     layers: int
+    #: The adapter's ``action_feature_dim``.
     action_dim: int
     #: Attention heads; required for ``residual-transformer``, must be ``None`` for the MLP.
     heads: int | None = None
+    #: The encoder features' PCA dimension (``[encoder] pca_dim``).
     latent_dim: int = 64
     #: Length of the optional conditioning vector (0: no context input).
     context_dim: int = 0

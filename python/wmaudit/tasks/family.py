@@ -12,6 +12,17 @@ from wmaudit.errors import ArgumentError
 
 @dataclass(frozen=True)
 class TaskFamily:
+    """The downstream tasks a decision is scored on: the plugin contract of ``[tasks] family``.
+
+    Each task is one way of scoring the same outcome (a target and a loss geometry, say). A
+    decision picks, per state and task, the first candidate of minimum predicted loss; its regret
+    is its realized loss above the best candidate's (:func:`decisions`, :func:`regret`). The
+    protocol declares ``[tasks] count`` (``len(tasks)``) and the scales (``position_scale``,
+    ``angle_scale``) so that ``wmaudit verify`` can check them without importing the family;
+    ``protocol check`` compares both with the family's own and runs ``loss`` on generated
+    outcomes (finite, one value per task and candidate).
+    """
+
     name: str
     #: One name per task, e.g. ``"target-3/isotropic"``.
     tasks: tuple[str, ...]

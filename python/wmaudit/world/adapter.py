@@ -24,6 +24,34 @@ F64 = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Adapter:
+    """How wmaudit uses one environment: the plugin contract of ``[environment] name``.
+
+    An adapter is plain fields and functions; wmaudit never subclasses it. Shapes use ``N``
+    states, ``C`` candidates per state, ``H`` action steps, ``A`` action dimensions, ``S`` state
+    features, ``F`` outcome fields (``family.outcome_fields``) and ``K`` consequence fields.
+
+    - ``environment``: the name banks and reports use; ``family``: its :class:`TaskFamily`.
+    - ``consequence_fields``: the ``K`` names of what a predictor's calibrated output (or a
+      frozen model's ``predict``) holds per candidate, in order.
+    - ``env_action_dim`` (``A``), ``action_feature_dim`` (the width of ``action_features``),
+      ``context_dim`` (the width of ``context``), ``render_size`` (frames are square, this many
+      pixels a side, RGB ``uint8``).
+    - ``make_env(backend, regime)``: a fresh :class:`~wmaudit.envs.base.ExactResetEnv` (a
+      module-level function, so worker processes can receive it).
+    - ``outcome_state(outcomes (..., C, F), base (..., S)) -> (..., C, S)``: the state each
+      candidate's outcome leaves, which is rendered as the outcome's frame.
+    - ``action_features(actions (..., C, H, A), base (..., S)) -> (..., C, action_feature_dim)``:
+      what predictors and routers see of a candidate action.
+    - ``encode(outcomes (..., C, F), base) -> (..., C, K)`` and ``decode(consequence (..., C, K),
+      base) -> (..., C, F)``: between outcome fields and the consequence space calibrators
+      regress in; ``decode(encode(x))`` must give ``x`` back on the fields the losses read.
+    - ``context(regime) -> (context_dim,)``: the regime's descriptor that predictors and
+      routers see (zeros, or an empty vector, for an environment of one regime).
+
+    ``wmaudit protocol check`` imports the adapter and tries every one of these on a few
+    generated states before a run does anything (:mod:`wmaudit.plugin_check`).
+    """
+
     environment: str
     family: TaskFamily
     #: Names of the consequence features, per candidate.
