@@ -346,7 +346,8 @@ class _Checker:
         # The spec a run builds for it (wmaudit.pipeline.develop.predictor_spec): a plugin's name unchanged.
         spec = self.call(field, name, "PredictorSpec", lambda: PredictorSpec(
             architecture=name, width=model.width, layers=model.layers, heads=model.heads,  # type: ignore[arg-type]
-            action_dim=adapter.action_feature_dim, latent_dim=p.pca_dim, context_dim=adapter.context_dim))
+            action_dim=adapter.action_feature_dim, latent_dim=p.pca_dim, context_dim=adapter.context_dim,
+            options=dict(model.options)))
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(0)
             module = self.call(field, name, f"{name}(spec)", build_predictor, spec)

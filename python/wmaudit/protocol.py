@@ -46,6 +46,9 @@ class Model:
     width: int
     layers: int
     heads: int | None
+    #: A user's architecture's own hyperparameters (``options = { dropout = 0.1 }``): names and
+    #: JSON scalars, in declared order, handed over in :class:`~wmaudit.models.predictors.PredictorSpec`.
+    options: tuple[tuple[str, str | int | float | bool], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -482,9 +485,28 @@ def _model(r: Node) -> Model | Frozen:
     else:
         architecture = r["architecture"].string(("residual-mlp", "token-transformer"))
         heads = r["heads"].integer(1, 64) if architecture == "token-transformer" else None
-    model = Model(architecture, r["width"].integer(1, 65536), r["layers"].integer(1, 64), heads)
+    options: tuple[tuple[str, str | int | float | bool], ...] = ()
+    if "options" in r:
+        if not plugins.is_plugin(architecture):
+            raise r["options"].fail(f"only a user's architecture (module:object) takes options; {architecture} has none")
+        options = tuple((key, _option(value)) for key, value in r["options"].members())
+    model = Model(architecture, r["width"].integer(1, 65536), r["layers"].integer(1, 64), heads, options)
     r.done()
     return model
+
+
+def _option(node: Node) -> str | int | float | bool:
+    """One architecture option: a string, an integer, a finite number or a boolean."""
+    value = node.value
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int):
+        return node.integer(-(2**63), 2**63 - 1)
+    if isinstance(value, float):
+        return node.finite()
+    if isinstance(value, str):
+        return node.string()
+    raise node.fail("an option is a string, an integer, a finite number or a boolean")
 
 
 def _models(models: Node) -> dict[str, Any]:

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from wmaudit.adapters import Adapter
 from wmaudit.envs.gymnasium import GymnasiumExactEnv, from_gymnasium
+from wmaudit.errors import ArgumentError
 from wmaudit.tasks.family import TaskFamily
 from wmaudit.world import Preset, Regime, World
 
@@ -162,8 +163,15 @@ WORLD = World(
 
 def predictor(spec: Any) -> Any:
     """A user's predictor architecture: ``z' = z + g ⊙ h`` with a gate ``g`` and an update ``h``,
-    each an MLP of ``spec.layers`` × ``spec.width`` over ``(z, a)``."""
+    each an MLP of ``spec.layers`` × ``spec.width`` over ``(z, a)``. Its own hyperparameter, read
+    from ``spec.options`` (``models.<capacity>.options`` in the protocol): ``activation``,
+    ``"gelu"`` (the default) or ``"relu"``."""
     from torch import nn
+
+    activations = {"gelu": nn.GELU, "relu": nn.ReLU}
+    activation = spec.options.get("activation", "gelu")
+    if activation not in activations:
+        raise ArgumentError(f"options.activation: {activation!r} is not one of {sorted(activations)}")
 
     class GatedResidual(nn.Module):
         def __init__(self) -> None:
@@ -172,7 +180,7 @@ def predictor(spec: Any) -> Any:
                 layers: list[nn.Module] = []
                 features = spec.latent_dim + spec.action_dim
                 for _ in range(spec.layers):
-                    layers += [nn.Linear(features, spec.width), nn.GELU()]
+                    layers += [nn.Linear(features, spec.width), activations[activation]()]
                     features = spec.width
                 return nn.Sequential(*layers, nn.Linear(features, spec.latent_dim))
             self.gate, self.update = mlp(), mlp()

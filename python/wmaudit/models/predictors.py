@@ -122,6 +122,10 @@ class PredictorSpec:
     latent_dim: int = 64
     #: Length of the optional conditioning vector (0: no context input).
     context_dim: int = 0
+    #: A user's architecture's own hyperparameters, as the protocol declares them
+    #: (``models.<capacity>.options``): name → string, integer, number or boolean. Built-in
+    #: architectures take none.
+    options: Mapping[str, str | int | float | bool] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         from wmaudit import plugins
@@ -132,6 +136,11 @@ class PredictorSpec:
             _positive_int(name, getattr(self, name))
         if isinstance(self.context_dim, bool) or not isinstance(self.context_dim, int) or self.context_dim < 0:
             raise ArgumentError(f"context_dim: must be a non-negative integer, got {self.context_dim!r}")
+        if not isinstance(self.options, Mapping) or not all(
+                isinstance(k, str) and isinstance(v, (str, int, float, bool)) for k, v in self.options.items()):
+            raise ArgumentError(f"options: must map names to strings, integers, numbers or booleans, got {self.options!r}")
+        if self.options and not plugins.is_plugin(self.architecture):
+            raise ArgumentError(f"options: only a user's architecture takes options; {self.architecture} has none")
         if plugins.is_plugin(self.architecture):
             plugins.check_name(self.architecture, "architecture")
             if self.heads is not None:
@@ -155,7 +164,11 @@ class PredictorSpec:
         return self.latent_dim // LATENT_TOKEN_DIM + 1 + (1 if self.context_dim else 0)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(self)
+        out["options"] = dict(self.options)
+        if not self.options:  # a spec without options is written as before options existed
+            del out["options"]
+        return out
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any]) -> PredictorSpec:

@@ -68,7 +68,7 @@ def predictor_spec(protocol: Protocol, adapter: Adapter, capacity: str) -> Any:
     model = protocol.trained(capacity)
     return PredictorSpec(architecture=ARCHITECTURES.get(model.architecture, model.architecture), width=model.width, layers=model.layers,  # type: ignore[arg-type]
                          heads=model.heads, action_dim=adapter.action_feature_dim, latent_dim=protocol.pca_dim,
-                         context_dim=adapter.context_dim)
+                         context_dim=adapter.context_dim, options=dict(model.options))
 
 
 def _concat(parts: list[NDArray[Any]]) -> NDArray[Any]:
