@@ -486,6 +486,118 @@ class Clairvoyant(Record):
 
 
 @dataclass(frozen=True, kw_only=True)
+class GapShare(Record):
+    """A share of a cost gap the candidate recovers, with its percentile interval."""
+
+    point: Annotated[float | None, "`numerator / denominator`; null when `denominator` ≤ 0 (no gap to recover)"]
+    low: Annotated[float | None, "2.5% quantile of the per-replicate ratios (replicate `b` of numerator and "
+                                 "denominator from the same resampled states); null unless every replicate's "
+                                 "denominator is positive (`replicates_defined == reps`)"]
+    high: Annotated[float | None, "the same, 97.5% quantile; null with `low`"]
+    numerator: Annotated[float, "`cost_M − cost_cand`: Fixed Medium's minus the candidate's mean decision cost at "
+                                "the primary price (the scheme's point)"]
+    denominator: Annotated[float, "`cost_M − cost_clair` (`gap_recovered`) or `cost_M − cost_F` "
+                                  "(`full_gap_recovered`)"]
+    replicates_defined: Annotated[Count, "replicates whose denominator is positive"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepInterval(Record):
+    """A sweep metric with its percentile interval."""
+
+    point: Annotated[float | None, "the metric on the audit rows; null when APGR's denominator is not positive "
+                                   "(Full not cheaper than Medium, or a curve of one share)"]
+    low: Annotated[float | None, "2.5% quantile of the per-replicate metric; null unless the metric is defined in "
+                                 "every replicate, and always null on the audit-quantile grid (`optimism`)"]
+    high: Annotated[float | None, "the same, 97.5% quantile; null with `low`"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepPoint(Record):
+    """One threshold setting of the candidate replayed on the audit rows."""
+
+    label: Annotated[str, "`never` (`inf` on every pair), `always` (`-inf`), or `price λ`: the thresholds "
+                          "validation selected at that declared price"]
+    escalation_rate: Annotated[Rate, "strong-call share: fraction of rows escalated to Full (the scheme's point)"]
+    cost: Annotated[float, "mean decision cost at the primary price (the scheme's point)"]
+    regret: Annotated[float, "mean regret"]
+    latency_ms: Annotated[float, "mean latency, ms per decision unit"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sweep(Record):
+    """The candidate's thresholds swept on the audit rows, summarized as RouteLLM and RouterBench do."""
+
+    grid: Annotated[str, OneOf(("validation-selected", "audit-score-quantiles")),
+                    "`validation-selected` (the constant endpoints and the thresholds validation selected at each "
+                    "declared price, as sealed) or `audit-score-quantiles` (the endpoints and the float32 quantiles "
+                    "of the audit scores per checkpoint pair, RouteLLM's practice)"]
+    points: Annotated[tuple[SweepPoint, ...], "the curve's points (validation grid only; empty on the audit "
+                                              "grid)"]
+    grid_points: Annotated[Positive, "number of distinct threshold settings the curve has"]
+    weak_cost: Annotated[float, "Fixed Medium's mean decision cost (`cost_M`)"]
+    strong_cost: Annotated[float, "Fixed Full's mean decision cost (`cost_F`)"]
+    apgr: Annotated[SweepInterval, "RouteLLM's average performance gap recovered, quality = −cost, x = strong-call "
+                                   "share: `(AUC − AUC_M) / (AUC_F − AUC_M)` by the trapezoid rule over the curve's "
+                                   "shares"]
+    cpt50: Annotated[SweepInterval, "RouteLLM's CPT(50%): `np.interp` of the quality `q_M + 0.5 (q_F − q_M)` on the "
+                                    "curve sorted by share, as a fraction (clamped to the curve's share range, as "
+                                    "`np.interp` clamps)"]
+    cpt80: Annotated[SweepInterval, "the same at 80% of the gap"]
+    random_apgr: Annotated[float | None, "APGR of the random line at the same shares, `(1 − s) cost_M + s cost_F` "
+                                         "(0.5 when the shares span [0, 1])"]
+    aiq: Annotated[float | None, "RouterBench's AIQ in the (latency ms, −regret) plane: area under the "
+                                 "non-decreasing convex hull, extended flat to the largest latency, over that "
+                                 "latency; a point, no interval"]
+    replicates_defined: Annotated[int | None, Range(0), "replicates in which APGR is defined (validation grid); "
+                                                        "null on the audit grid (no interval)"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Improvement(Record):
+    """The paired probability of improvement of one primary comparison."""
+
+    comparison: Annotated[str, "comparison name (a primary comparison)"]
+    point: Annotated[Fraction, "share of states whose task- and checkpoint-averaged difference is negative, ties "
+                               "counted half (banks equally weighted under `bank-stratified`)"]
+    low: Annotated[Fraction, "2.5% quantile under the scheme"]
+    high: Annotated[Fraction, "97.5% quantile"]
+    tie_rate: Annotated[Fraction, "share of states whose difference is exactly zero"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StateProfile(Record):
+    """The empirical CDF of a primary comparison's per-state effects with a pointwise band."""
+
+    comparison: Annotated[str, "comparison name (a primary comparison)"]
+    levels: Annotated[tuple[Fraction, ...], "quantile levels of the per-state effects at which the CDF is evaluated"]
+    x: Annotated[tuple[float, ...], "the per-state effects' quantiles at `levels` (the evaluation points)"]
+    cdf: Annotated[tuple[Fraction, ...], "share of states with an effect ≤ `x` (the scheme's point)"]
+    low: Annotated[tuple[Fraction, ...], "pointwise 2.5% quantile under the scheme"]
+    high: Annotated[tuple[Fraction, ...], "pointwise 97.5% quantile"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Gain(Record):
+    """What the candidate recovers of the available gain: descriptive, never a gate."""
+
+    candidate: Annotated[str, "the candidate policy"]
+    scheme: Annotated[str, OneOf(PRIMARY_SCHEMES), "the primary resampling scheme of every interval below"]
+    reps: Annotated[Positive, "bootstrap replicates (the comparisons')"]
+    seed: Annotated[Count, "bootstrap seed (the comparisons')"]
+    gap_recovered: Annotated[GapShare, "share of the Fixed Medium to clairvoyant gap recovered, "
+                                       "`(cost_M − cost_cand) / (cost_M − cost_clair)`"]
+    full_gap_recovered: Annotated[GapShare, "share of the Fixed Medium to Fixed Full gap, "
+                                            "`(cost_M − cost_cand) / (cost_M − cost_F)`"]
+    sweep: Annotated[Sweep | None, "sweep metrics on the validation-selected grid; null when the candidate has no "
+                                   "thresholds"]
+    optimism: Annotated[Sweep | None, "the same metrics on audit-score quantiles (points only): minus `sweep`, the "
+                                      "optimism gap of choosing sweep thresholds from the evaluated scores"]
+    improvement: Annotated[tuple[Improvement, ...], "paired probability of improvement per primary comparison"]
+    profiles: Annotated[tuple[StateProfile, ...], "per-state effect CDF per primary comparison"]
+
+
+@dataclass(frozen=True, kw_only=True)
 class ThresholdAudit(Record):
     """The replay audit of one router threshold."""
 
@@ -564,6 +676,8 @@ class Results(Record):
     model_quality: Annotated[ModelQuality | None,
                              "how well the frozen models inform decisions on the audit states (below)"] = None
     clairvoyant: Annotated[Clairvoyant | None, "the realized-loss clairvoyant lower bound (below)"]
+    gain: Annotated[Gain | None, "gap recovered, sweep metrics and probability of improvement, with intervals "
+                                 "(below); null when the design has no Fixed Medium or clairvoyant"] = None
     serialization_audit: Annotated[tuple[ThresholdAudit, ...], "threshold replay audit rows (below)"]
     models: Annotated[tuple[Model, ...], "the frozen predictors (below)"]
 
@@ -602,7 +716,8 @@ RECORDS: dict[str, type[Record]] = {cls.__name__: cls for cls in (
     Results, CreatedBy, ProtocolSummary, Design, Bank, LatencyTotals, LatencyCheck, LatencyFlag, LatencyMeasurement,
     Policy, PolicyCheckpoint, Comparison, Interval, CheckpointInterval, BankPoint, ProfilePoint, BreakEvenPrice, Gate,
     Decision, PricePoint, Difference, P90Sensitivity, MatchedCount, Capacity, CapacityCheckpoint, StateCapacity,
-    ModelQuality, CheckpointQuality, ModelFit, Clairvoyant, ThresholdAudit, Model, Training)}
+    ModelQuality, CheckpointQuality, ModelFit, Clairvoyant, Gain, GapShare, Sweep, SweepPoint, SweepInterval, Improvement,
+    StateProfile, ThresholdAudit, Model, Training)}
 
 
 def check_results(results: Any) -> Results:

@@ -49,6 +49,8 @@ class Engine(Protocol):
     def break_even(self, scheme: str, regret: Sequence[F64], latency: Sequence[F64], *, reps: int, seed: int,
                    interval: tuple[float, float]) -> dict[str, Any]: ...
 
+    def replicates(self, scheme: str, banks: Sequence[F64], *, reps: int, seed: int) -> tuple[float, F64]: ...
+
 
 class CoreEngine:
     name = "core"
@@ -82,6 +84,14 @@ class CoreEngine:
         from wmaudit.stats.break_even import break_even
 
         return break_even(scheme, regret, latency, reps=reps, seed=seed, interval=interval).to_dict()
+
+    def replicates(self, scheme: str, banks: Sequence[F64], *, reps: int, seed: int) -> tuple[float, F64]:
+        """The scheme's point and its bootstrap replicates (what a ratio of two means needs)."""
+        from wmaudit.stats.bootstrap import bootstrap
+
+        r = bootstrap(scheme, banks, reps=reps, seed=seed, keep_replicates=True)
+        assert r.bootstrap_distribution is not None
+        return float(r.point), np.asarray(r.bootstrap_distribution, dtype=np.float64)
 
 
 class ReferenceEngine:
@@ -117,6 +127,16 @@ class ReferenceEngine:
         if scheme == "crossed-seed-state":
             return ref.crossed_point(banks)
         raise ArgumentError(f"scheme: unknown scheme {scheme!r}")
+
+    def replicates(self, scheme: str, banks: Sequence[F64], *, reps: int, seed: int) -> tuple[float, F64]:
+        from wmaudit.stats import reference as ref
+
+        banks = [np.ascontiguousarray(b, dtype=np.float64) for b in banks]
+        if scheme == "state-clustered":
+            replicates = ref.clustered_replicates(banks[0], reps, seed, chunk=500)
+        else:
+            replicates = ref.scheme_replicates(scheme, banks, reps, seed)
+        return self._point(scheme, banks), replicates
 
     def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]:
         from wmaudit.stats import reference as ref

@@ -24,6 +24,7 @@ from wmaudit._core import RNG_IDENTITY, __version__
 from wmaudit.analysis.compute import Analysis
 from wmaudit.analysis.design import ComparisonSpec, Design
 from wmaudit.analysis.engines import CORE
+from wmaudit.analysis.gain import AUDIT_GRID, VALIDATION_GRID, Gain, Resampling
 from wmaudit.analysis.jobs import FROZEN, RESELECTED
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
 from wmaudit.protocol import Comparison, Gate, Protocol
@@ -133,6 +134,7 @@ def results(protocol: Declared, design: Design, context: Context, policies: Sequ
         "capacity": _capacity(analysis),
         "model_quality": context.model_quality,
         "clairvoyant": _clairvoyant(analysis, protocol.router_candidate),
+        "gain": gain_record(protocol, analysis),
         "serialization_audit": context.serialization_audit,
         "models": context.models,
     }
@@ -330,3 +332,34 @@ def _capacity(analysis: Analysis) -> dict[str, Any]:
 def _clairvoyant(analysis: Analysis, candidate: str) -> dict[str, float]:
     cost = float(analysis.primary_pricing("clairvoyant").cost.mean())
     return {"cost": cost, "gap": float(analysis.primary_pricing(candidate).cost.mean()) - cost}
+
+
+def gain_record(protocol: Declared, analysis: Analysis) -> dict[str, Any] | None:
+    """What the candidate recovers (descriptive, never a gate; :mod:`wmaudit.analysis.gain`): the
+    shares of the Medium-to-clairvoyant and Medium-to-Full gaps, the sweep metrics on the
+    validation-selected thresholds and on audit-score quantiles (the optimism gap), and per
+    primary comparison the paired probability of improvement and the per-state profile. Null
+    when the design has no Fixed Medium paths or no clairvoyant bound."""
+    d = analysis.design
+    candidate = protocol.router_candidate
+    if "fixed-medium" not in d.policies or "clairvoyant" not in d.policies or candidate not in d.policies:
+        return None
+    r = Resampling(protocol.scheme, protocol.reps, protocol.bootstrap_seed, tuple(protocol.interval))  # type: ignore[arg-type]
+    g = Gain(d, analysis.engine, r)
+    gaps = g.gap_recovered(analysis.primary_pricing(candidate).cost, analysis.primary_pricing("clairvoyant").cost)
+    column = d.policies[candidate]
+    sweeps = None
+    if column.rule == "threshold" and column.score is not None:
+        quantiles = int(getattr(protocol, "threshold_quantiles", 101))
+        sweeps = {"validation": g.sweep(candidate, analysis.mask, VALIDATION_GRID),
+                  "audit": g.sweep(candidate, analysis.mask, AUDIT_GRID, quantiles, intervals=False)}
+    primary = [c for c in protocol.comparisons if c.primary]
+    effects = {c.name: [b.mean(axis=(0, 2)) for b in analysis.differences(c.name)] for c in primary}
+    return {
+        "candidate": candidate, "scheme": r.scheme, "reps": r.reps, "seed": r.seed,
+        "gap_recovered": gaps["clairvoyant"], "full_gap_recovered": gaps["full"],
+        "sweep": None if sweeps is None else sweeps["validation"],
+        "optimism": None if sweeps is None else sweeps["audit"],
+        "improvement": [{"comparison": c.name, **g.improvement(effects[c.name])} for c in primary],
+        "profiles": [{"comparison": c.name, **g.state_profile(effects[c.name])} for c in primary],
+    }

@@ -68,6 +68,11 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
      "where the difference is exactly linear in λ, and a cross marks where that line reaches zero (the break-even "
      "price λ*; the bar along the bottom of the panel is the 95% interval of the replicate roots). Comparisons with the clairvoyant bound have their "
      "own panel; the grey column is the frozen primary price."),
+    ("state_profile", "Per-state effect profile",
+     "Empirical CDF of the task- and checkpoint-averaged candidate − reference effect per physical state for each "
+     "primary comparison (step line), with a pointwise 95% bootstrap band at the deciles of the effects (shaded; "
+     "states resampled under the primary scheme, each point separately, not a simultaneous band); the dashed "
+     "line is zero, and the CDF's height there is the share of states on which the candidate is cheaper."),
 )
 
 
@@ -328,8 +333,40 @@ def price_sensitivity(results: Results) -> Figure:
     return fig
 
 
+def state_profile(results: Results) -> Figure:
+    comps = w.primary_comparisons(results) or list(results.comparisons)
+    profiles = {p.comparison: p for p in results.gain.profiles} if results.gain is not None else {}
+    k = max(len(comps), 1)
+    cols = 1 if k == 1 else 2
+    rows = math.ceil(k / cols)
+    fig, _ = _new_figure(0.4 + 2.6 * rows, WIDTH if cols == 2 else 5.0)
+    axes = [fig.add_subplot(rows, cols, i + 1) for i in range(k)]
+    if not comps:
+        _empty(axes[0], "no comparisons recorded")
+        return fig
+    for ax, c in zip(axes, comps):
+        ax.set_title(f"{w.comparison_label(results, c)}\n{c.name}")
+        e = np.sort(np.asarray(c.state_effects, dtype=np.float64))
+        if e.size == 0:
+            _empty(ax, "no state effects recorded")
+            continue
+        ax.step(e, np.arange(1, e.size + 1) / e.size, where="post", color=PRIMARY, linewidth=1.2,
+                label="empirical CDF")
+        p = profiles.get(c.name)
+        if p is not None:
+            ax.fill_between(np.asarray(p.x, dtype=float), np.asarray(p.low, dtype=float), np.asarray(p.high, dtype=float),
+                            color=PRIMARY, alpha=0.2, linewidth=0, label="pointwise 95% band")
+        ax.axvline(0.0, color="black", linewidth=0.8, linestyle="--")
+        ax.set_ylim(0.0, 1.0)
+        ax.set_xlabel("state effect (candidate − reference)")
+        ax.set_ylabel("share of states ≤ x")
+        ax.legend(loc="lower right", frameon=False)
+        ax.grid(linewidth=0.3, alpha=0.6)
+    return fig
+
+
 _DRAW = {"forest": forest, "heterogeneity": heterogeneity, "regret_latency": regret_latency,
-         "price_sensitivity": price_sensitivity}
+         "price_sensitivity": price_sensitivity, "state_profile": state_profile}
 
 
 def render_figures(results: Results, fig_dir: Path) -> list[Path]:
@@ -347,4 +384,5 @@ def render_figures(results: Results, fig_dir: Path) -> list[Path]:
     return written
 
 
-__all__ = ["DPI", "FIGURES", "forest", "heterogeneity", "price_sensitivity", "regret_latency", "render_figures"]
+__all__ = ["DPI", "FIGURES", "forest", "heterogeneity", "price_sensitivity", "regret_latency", "render_figures",
+           "state_profile"]

@@ -423,6 +423,128 @@ def _clairvoyant(r: Results) -> list[str]:
     return lines
 
 
+def _share(x: float | None) -> str:
+    """A recovered share (may leave [0, 1]) as a percentage with one decimal."""
+    return "–" if x is None else f"{100 * float(x):.1f}%"
+
+
+def _share_interval(g: Any) -> str:
+    if g.low is None:
+        return "interval not given (the gap is not positive in every replicate)"
+    return f"[{_share(g.low)}, {_share(g.high)}]"
+
+
+def _summary(r: Results) -> list[str]:
+    """Five lines a reader can take in before the tables."""
+    lines = ["## Summary", ""]
+    d = r.decision
+    decision = (f"**{d.verdict}** (required gates jointly: {', '.join(d.requires)})" if d is not None
+                else "no gate is required, so there is no decision rule")
+    primary = w.primary_comparisons(r)
+    c = primary[0] if primary else (r.comparisons[0] if r.comparisons else None)
+    items = [f"Decision: {decision}."]
+    if c is not None:
+        others = f" (first of {len(primary)} primary comparisons)" if len(primary) > 1 else ""
+        items.append(f"Primary effect, {w.comparison_label(r, c)}{others}: {w.signed(c.point)}, 95% interval "
+                     f"{w.interval(c.low, c.high)}, one-sided upper bound {w.signed(c.upper)}; negative favours the "
+                     "candidate.")
+        b = c.break_even
+        if b is None:
+            items.append("Break-even price λ*: not recorded.")
+        elif b.price is not None:
+            bounds = f", 95% interval [{b.low:.4g}, {b.high:.4g}]" if b.low is not None else ""
+            items.append(f"Break-even price λ*: {b.price:.4g} per ms{bounds} (thresholds frozen at the primary price).")
+        else:
+            items.append(f"Break-even price λ*: none ({b.status}).")
+    else:
+        items.append("Primary effect: no comparison is recorded.")
+    g = r.gain
+    if g is not None:
+        gr = g.gap_recovered
+        items.append(f"Gap recovered: the candidate recovers {_share(gr.point)} of the gap from Fixed Medium to the "
+                     f"realized-loss clairvoyant lower bound, {_share_interval(gr)} ({g.scheme}, descriptive).")
+    else:
+        items.append("Gap recovered: not recorded.")
+    if c is not None:
+        items.append(f"Power: not planned — no power analysis was declared and wmaudit has no planner yet, so there is "
+                     f"no planned-versus-realized comparison; the realized 95% interval is "
+                     f"{(c.high - c.low) / 2:.3g} wide on each side of the point.")
+    else:
+        items.append("Power: not planned.")
+    return lines + [f"- {_cell(item)}" for item in items] + [""]
+
+
+def _gain(r: Results) -> list[str]:
+    lines = ["## Gain recovered and paired probability of improvement", ""]
+    g = r.gain
+    if g is None:
+        return lines + ["No gain record is recorded.", ""]
+    lines += [f"Descriptive, never a gate. Intervals: {g.scheme}, {g.reps:,} replicates, seed {g.seed} (the "
+              "comparisons' resampling); a ratio's interval is the 2.5%–97.5% range of the per-replicate ratios and is "
+              "not given when some replicate has no gap to recover (denominator ≤ 0).", ""]
+    rows = []
+    for name, share in (("Fixed Medium → clairvoyant lower bound", g.gap_recovered),
+                        ("Fixed Medium → Fixed Full", g.full_gap_recovered)):
+        rows.append([name, w.num(share.numerator), w.num(share.denominator), _share(share.point),
+                     _share_interval(share), f"{share.replicates_defined:,} / {g.reps:,}"])
+    lines += _table(["Gap", "Saved (cost_M − cost_cand)", "Gap (cost_M − cost_ref)", "Recovered", "95% interval",
+                     "Replicates with a gap"], rows, "lrrrll")
+    gr = g.gap_recovered
+    if gr.point is not None:
+        lines += [f"In plain words: of the {w.num(gr.denominator)} by which the clairvoyant lower bound undercuts Fixed "
+                  f"Medium, the candidate realizes {w.num(gr.numerator)}, {_share(gr.point)}; the rest remains to the "
+                  "bound, which selects from outcomes unavailable at routing time.", ""]
+    if g.sweep is not None:
+        lines += [f"Sweep metrics on the validation-selected thresholds ({g.sweep.grid_points} settings: never, always "
+                  "and the thresholds validation selected at each declared price, replayed on the audit rows); quality "
+                  "is minus the decision cost, the x-axis the share of rows escalated to Full:", ""]
+        def cell(m: Any, percent: bool = False) -> str:
+            if m.point is None:
+                return "–"
+            value = _share(m.point) if percent else f"{m.point:.4f}"
+            if m.low is None:
+                return value
+            return f"{value} [{_share(m.low) if percent else f'{m.low:.4f}'}, {_share(m.high) if percent else f'{m.high:.4f}'}]"
+
+        rows = []
+        for label, sweep in (("validation-selected (sealed)", g.sweep), ("audit-score quantiles", g.optimism)):
+            if sweep is None:
+                continue
+            rows.append([label, sweep.grid_points, cell(sweep.apgr), "–" if sweep.random_apgr is None else
+                         f"{sweep.random_apgr:.4f}", cell(sweep.cpt50, True), cell(sweep.cpt80, True),
+                         "–" if sweep.aiq is None else f"{sweep.aiq:.6f}"])
+        if g.optimism is not None and g.sweep.apgr.point is not None and g.optimism.apgr.point is not None:
+            rows.append(["optimism gap (audit − sealed)", "", f"{g.optimism.apgr.point - g.sweep.apgr.point:+.4f}", "",
+                         "", "", "–" if g.optimism.aiq is None or g.sweep.aiq is None
+                         else f"{g.optimism.aiq - g.sweep.aiq:+.6f}"])
+        lines += _table(["Threshold grid", "Settings", "APGR [95%]", "Random APGR", "CPT(50%) [95%]",
+                         "CPT(80%) [95%]", "AIQ"], rows, "lrrrrrr")
+        lines += ["APGR and CPT as RouteLLM computes them (area between the curve and Fixed Medium over the area "
+                  "between Fixed Full and Fixed Medium; the strong-call share at which the curve reaches 50% / 80% "
+                  "of that gap, clamped to the curve's range when it never does); AIQ as RouterBench computes it, in "
+                  "the (latency, −regret) plane, a point without an interval. The audit-score grid draws its "
+                  "thresholds from the very scores it evaluates, as those projects do; its row shows what that "
+                  "practice, and its finer grid, would report instead. The random line escalates a uniformly random "
+                  "share of rows.", ""]
+        if g.sweep.points:
+            lines += _table(["Setting", "Escalation", "Regret", "Latency (ms)", "Decision cost"],
+                            [[p.label, w.pct(p.escalation_rate), w.num(p.regret), w.ms(p.latency_ms), w.num(p.cost)]
+                             for p in g.sweep.points], "lrrrr")
+    if g.improvement:
+        lines += ["Paired probability of improvement: the share of audit states on which the candidate's decision "
+                  "cost (tasks and checkpoint pairs averaged) is below the reference's, ties counted half, with its "
+                  "interval under the same scheme (paired over states, unlike rliable's unpaired probability of "
+                  "improvement):", ""]
+        lines += _table(["Comparison", "Candidate − reference", "P(candidate cheaper)", "95% interval", "Ties"],
+                        [[i.comparison, w.comparison_label(r, c) if (c := r.comparison(i.comparison)) else "–",
+                          w.pct(i.point), f"[{w.pct(i.low)}, {w.pct(i.high)}]", w.pct(i.tie_rate)]
+                         for i in g.improvement], "llrll")
+        lines += ["A share above 50% says the candidate is cheaper on more states than not; it says nothing about by "
+                  "how much (the mean effect above does), and the state-profile figure shows the whole per-state "
+                  "distribution with a pointwise band.", ""]
+    return lines
+
+
 def _serialization_audit(r: Results) -> list[str]:
     lines = ["## Threshold serialization audit", "",
              "Scientific replay reads each serialized threshold string as float32 and escalates only when "
@@ -460,8 +582,8 @@ def _models(r: Results) -> list[str]:
     return lines
 
 
-SECTIONS = (_header, _design, _operating_points, _comparisons_and_gates, _crossed, _robustness, _break_even, _prices,
-            _matched_count, _capacity, _model_quality, _latency_ledger, _clairvoyant, _serialization_audit, _models)
+SECTIONS = (_header, _summary, _design, _operating_points, _comparisons_and_gates, _crossed, _robustness, _break_even, _prices,
+            _matched_count, _capacity, _model_quality, _latency_ledger, _clairvoyant, _gain, _serialization_audit, _models)
 
 
 def render_markdown(results: Results, figures: Sequence[tuple[str, str, str]] = ()) -> str:
