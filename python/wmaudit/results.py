@@ -547,7 +547,7 @@ class Sweep(Record):
     random_apgr: Annotated[float | None, "APGR of the random line at the same shares, `(1 − s) cost_M + s cost_F` "
                                          "(0.5 when the shares span [0, 1])"]
     aiq: Annotated[float | None, "RouterBench's AIQ in the (latency ms, −regret) plane: area under the "
-                                 "non-decreasing convex hull, extended flat to the largest latency, over that "
+                                 "non-decreasing convex hull, extended flat to the largest latency on the hull, over that "
                                  "latency; a point, no interval"]
     replicates_defined: Annotated[int | None, Range(0), "replicates in which APGR is defined (validation grid); "
                                                         "null on the audit grid (no interval)"]
