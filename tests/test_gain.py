@@ -251,3 +251,19 @@ def test_existing_numbers_are_unchanged_by_the_gain_record(frozen_run: Path, mon
     assert {k: v for k, v in with_gain.items() if k != "gain"} == {k: v for k, v in without.items() if k != "gain"}
     recorded = json.loads((run / "infer" / "results.json").read_text())
     assert recorded["gain"] == json.loads(json.dumps(with_gain["gain"]))
+
+
+def test_gain_frames_of_a_run(frozen_run: Path) -> None:
+    import polars as pl
+
+    import wmaudit
+
+    frames = wmaudit.load_results(frozen_run)
+    g = frames.results.gain
+    assert g is not None
+    gap = frames.gain.filter(pl.col("statistic") == "gap_recovered").row(0, named=True)
+    assert (gap["point"], gap["low"], gap["high"]) == (g.gap_recovered.point, g.gap_recovered.low, g.gap_recovered.high)
+    improvement = frames.gain.filter(pl.col("statistic") == "improvement")
+    assert improvement["comparison"].to_list() == [i.comparison for i in g.improvement]
+    assert frames.state_profiles.height == sum(len(p.x) for p in g.profiles)
+    assert frames.sweep.height == (len(g.sweep.points) if g.sweep is not None else 0)

@@ -41,6 +41,12 @@ GATES_SCHEMA = {"gate": pl.String, "kind": pl.String, "comparisons": pl.List(pl.
                 "verdict": pl.String, "required": pl.Boolean, "detail": pl.String}
 QUALITY_SCHEMA = {"checkpoint": pl.Int64, "capacity": pl.String, "regret": pl.Float64, "oracle_agreement": pl.Float64,
                   "clairvoyant_regret": pl.Float64, "random_candidate_regret": pl.Float64}
+GAIN_SCHEMA = {"statistic": pl.String, "comparison": pl.String, "grid": pl.String, "point": pl.Float64,
+               "low": pl.Float64, "high": pl.Float64, "replicates_defined": pl.Int64}
+PROFILE_SCHEMA = {"comparison": pl.String, "level": pl.Float64, "x": pl.Float64, "cdf": pl.Float64, "low": pl.Float64,
+                  "high": pl.Float64}
+SWEEP_SCHEMA = {"label": pl.String, "escalation_rate": pl.Float64, "cost": pl.Float64, "regret": pl.Float64,
+                "latency_ms": pl.Float64}
 #: ``thresholds`` of a price-sensitivity row: re-selected on validation at each price, or frozen at
 #: the primary price's values.
 RESELECTED, FROZEN = "reselected", "frozen"
@@ -66,6 +72,14 @@ class RunFrames:
     - ``model_quality``: one row per checkpoint × capacity (``regret, oracle_agreement,
       clairvoyant_regret, random_candidate_regret`` and one ``r2_<field>`` column per consequence
       field), or None when the results have no ``model_quality``.
+    - ``gain``: what the candidate recovers (``results.gain``), one row per statistic:
+      ``statistic`` one of ``gap_recovered``, ``full_gap_recovered``, ``apgr``, ``cpt50``, ``cpt80``,
+      ``aiq``, ``random_apgr`` (``grid`` ``validation-selected`` or ``audit-score-quantiles``) and
+      ``improvement`` (per primary ``comparison``), with ``point, low, high`` and
+      ``replicates_defined`` (null where not recorded); empty when the results have no gain record.
+    - ``state_profiles``: the per-state effect CDF with its pointwise band, ``comparison, level, x,
+      cdf, low, high``; ``sweep``: the validation-selected sweep's points (``label,
+      escalation_rate, cost, regret, latency_ms``).
     - ``rows``: ``pl.scan_parquet`` of the audit rows (one row per bank × checkpoint × state ×
       task: regrets, float32 router scores).
     - ``results``: the results records themselves (:class:`wmaudit.results.Results`).
@@ -80,6 +94,9 @@ class RunFrames:
     gates: pl.DataFrame
     model_quality: pl.DataFrame | None
     rows: pl.LazyFrame
+    gain: pl.DataFrame
+    state_profiles: pl.DataFrame
+    sweep: pl.DataFrame
     results: Results = field(repr=False, compare=False)
 
 
@@ -160,6 +177,41 @@ def model_quality_frame(results: Results) -> pl.DataFrame | None:
     return _frame(rows, schema)
 
 
+def gain_frame(results: Results) -> pl.DataFrame:
+    g = results.gain
+    rows: list[dict[str, Any]] = []
+    if g is not None:
+        for name, share in (("gap_recovered", g.gap_recovered), ("full_gap_recovered", g.full_gap_recovered)):
+            rows.append({"statistic": name, "comparison": None, "grid": None, "point": share.point, "low": share.low,
+                         "high": share.high, "replicates_defined": share.replicates_defined})
+        for sweep in (g.sweep, g.optimism):
+            if sweep is None:
+                continue
+            for name in ("apgr", "cpt50", "cpt80"):
+                m = getattr(sweep, name)
+                rows.append({"statistic": name, "comparison": None, "grid": sweep.grid, "point": m.point, "low": m.low,
+                             "high": m.high, "replicates_defined": sweep.replicates_defined})
+            for name in ("aiq", "random_apgr"):
+                rows.append({"statistic": name, "comparison": None, "grid": sweep.grid, "point": getattr(sweep, name),
+                             "low": None, "high": None, "replicates_defined": None})
+        rows += [{"statistic": "improvement", "comparison": i.comparison, "grid": None, "point": i.point, "low": i.low,
+                  "high": i.high, "replicates_defined": None} for i in g.improvement]
+    return _frame(rows, GAIN_SCHEMA)
+
+
+def state_profiles_frame(results: Results) -> pl.DataFrame:
+    profiles = results.gain.profiles if results.gain is not None else ()
+    rows = [{"comparison": p.comparison, "level": level, "x": x, "cdf": cdf, "low": low, "high": high}
+            for p in profiles for level, x, cdf, low, high in zip(p.levels, p.x, p.cdf, p.low, p.high)]
+    return _frame(rows, PROFILE_SCHEMA)
+
+
+def sweep_frame(results: Results) -> pl.DataFrame:
+    points = results.gain.sweep.points if results.gain is not None and results.gain.sweep is not None else ()
+    return _frame([{"label": p.label, "escalation_rate": p.escalation_rate, "cost": p.cost, "regret": p.regret,
+                    "latency_ms": p.latency_ms} for p in points], SWEEP_SCHEMA)
+
+
 def load_results(run_dir: str | os.PathLike[str]) -> RunFrames:
     """The results of a finished ``wmaudit run`` directory as polars frames (see :class:`RunFrames`).
 
@@ -184,6 +236,9 @@ def load_results(run_dir: str | os.PathLike[str]) -> RunFrames:
         gates=gates_frame(results),
         model_quality=model_quality_frame(results),
         rows=pl.scan_parquet(root / ROWS_FILE),
+        gain=gain_frame(results),
+        state_profiles=state_profiles_frame(results),
+        sweep=sweep_frame(results),
         results=results,
     )
 
