@@ -68,6 +68,10 @@ class CountingEngine:
         self.units += self._bootstrap_units(scheme, regret, reps) + self._bootstrap_units(scheme, latency, reps)
         return self.inner.break_even(scheme, regret, latency, reps=reps, **kw)  # type: ignore[attr-defined]
 
+    def replicates(self, scheme: str, banks: list[np.ndarray], *, reps: int, **kw: object) -> object:
+        self.units += self._bootstrap_units(scheme, banks, reps)
+        return self.inner.replicates(scheme, banks, reps=reps, **kw)  # type: ignore[attr-defined]
+
     def matched_count(self, medium: list[np.ndarray], full: list[np.ndarray], counts: list[int], cost: float, draws: int,
                       seed: int) -> object:
         self.units += draws * sum(m.size for m in medium)

@@ -225,8 +225,10 @@ def test_gain_needs_fixed_medium_and_says_so() -> None:
     d = design((("pusht", 8),))
     bare = Design(d.banks, d.checkpoints, d.tasks, d.regret_medium, d.regret_full,
                   {k: v for k, v in d.policies.items() if k != "fixed-medium"}, d.price)
+    g = Gain(bare, CORE, Resampling("state-clustered", 10, 1, (0.025, 0.975)))
     with pytest.raises(WmauditError, match="fixed-medium"):
-        Gain(bare, CORE, Resampling("state-clustered", 10, 1, (0.025, 0.975)))
+        g.gap_recovered(d.regret_medium, d.regret_full)
+    assert g.improvement([np.array([-1.0, 1.0, 0.0, -2.0, 3.0, 1.0, 1.0, -1.0])])["point"] == 0.4375
 
 
 # --- in a run: existing numbers unchanged ---------------------------------------------------------------
@@ -267,3 +269,63 @@ def test_gain_frames_of_a_run(frozen_run: Path) -> None:
     assert improvement["comparison"].to_list() == [i.comparison for i in g.improvement]
     assert frames.state_profiles.height == sum(len(p.x) for p in g.profiles)
     assert frames.sweep.height == (len(g.sweep.points) if g.sweep is not None else 0)
+
+
+# --- the release: verify recomputes the gap shares and probabilities of improvement ----------------------
+
+
+def _edited_release(frozen_run: Path, tmp_path: Path, change: Any) -> Path:
+    import hashlib
+    import shutil
+
+    release = tmp_path / "release"
+    shutil.copytree(frozen_run / "release", release)
+    manifest = release / "manifest.json"
+    data = json.loads(manifest.read_text())
+    change(data)
+    manifest.write_text(json.dumps(data, indent=2) + "\n")
+    sums = release / "SHA256SUMS"
+    lines = [line for line in sums.read_text().splitlines() if not line.endswith("  manifest.json")]
+    lines.append(f"{hashlib.sha256(manifest.read_bytes()).hexdigest()}  manifest.json")
+    sums.write_text("\n".join(lines) + "\n")
+    return manifest
+
+
+def test_verify_recomputes_the_gain_with_its_work_counted(frozen_run: Path, verify_counting: Any) -> None:
+    from wmaudit.release import load_manifest, work
+
+    manifest = frozen_run / "release" / "manifest.json"
+    m = load_manifest(manifest)
+    assert m.gain is not None and m.gain.improvement
+    results = json.loads((frozen_run / "infer" / "results.json").read_text())["gain"]
+    assert m.gain.gap_recovered["point"] == results["gap_recovered"]["point"]
+    assert [r["point"] for r in m.gain.improvement] == [r["point"] for r in results["improvement"]]
+    jobs = [j for j in work.schedule(m) if type(j).__name__ in ("GainShares", "Improvement")]
+    assert len(jobs) == 1 + len(m.gain.improvement)
+    for engine in ("core", "reference"):
+        report = verify_counting(manifest, engine)
+        gain_checks = [c for c in report.checks if c.name.startswith("gain ")]
+        assert report.ok and len(gain_checks) == 12 + 4 * len(m.gain.improvement)
+
+
+@pytest.mark.parametrize("edit,check", [
+    (lambda d: d["gain"]["gap_recovered"].__setitem__("point", d["gain"]["gap_recovered"]["point"] + 1e-12),
+     "gain gap_recovered point"),
+    (lambda d: d["gain"]["improvement"][0].__setitem__("low", 0.0), "low"),
+    (lambda d: d["gain"]["full_gap_recovered"].__setitem__("replicates_defined", 1), "gain full_gap_recovered replicates_defined"),
+])
+def test_verify_catches_an_edited_gain_value(frozen_run: Path, tmp_path: Path, edit: Any, check: str) -> None:
+    import wmaudit
+
+    report = wmaudit.verify(_edited_release(frozen_run, tmp_path, edit))
+    failed = [c.name for c in report.checks if not c.ok]
+    assert failed and all(name.startswith("gain ") for name in failed) and any(check in name for name in failed)
+
+
+def test_a_gain_naming_an_unlisted_policy_is_refused(frozen_run: Path, tmp_path: Path) -> None:
+    import wmaudit
+    from wmaudit.release import ManifestError
+
+    manifest = _edited_release(frozen_run, tmp_path, lambda d: d["gain"].__setitem__("clairvoyant", "oracle"))
+    with pytest.raises(ManifestError, match="gain.clairvoyant"):
+        wmaudit.verify(manifest)

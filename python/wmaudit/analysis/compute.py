@@ -24,11 +24,14 @@ from numpy.typing import NDArray
 from wmaudit import gates as gate_rules
 from wmaudit.analysis.design import Compared, Design, PolicyColumns, profile_names
 from wmaudit.analysis.engines import Engine, Summary
+from wmaudit.analysis.gain import Gain, Resampling
 from wmaudit.analysis.jobs import (
     ALL,
     FROZEN,
     Bootstrap,
     BreakEven,
+    GainShares,
+    Improvement,
     Job,
     MatchedCount,
     Part,
@@ -240,6 +243,29 @@ class Analysis:
     def state_effects(self, c: Compared) -> list[float]:
         """Per physical state (banks in order): the task- and checkpoint-averaged difference."""
         return [float(v) for v in np.concatenate([b.mean(axis=(0, 2)) for b in self.differences(c.name)])]
+
+    # --- what the candidate recovers (descriptive) -------------------------------------------------
+
+    def gain_shares(self, job: GainShares, resampling: Resampling) -> dict[str, Any]:
+        """The candidate's shares of the Medium-to-clairvoyant and Medium-to-Full gaps at the
+        primary price (:meth:`wmaudit.analysis.gain.Gain.gap_recovered`)."""
+        def run() -> dict[str, Any]:
+            g = Gain(self.design, self.engine, resampling, job.medium)
+            return g.gap_recovered(self.primary_pricing(job.candidate).cost, self.primary_pricing(job.clairvoyant).cost)
+
+        return self._once(job, run)
+
+    def improvement(self, c: Compared) -> dict[str, Any]:
+        """``c``'s paired probability of improvement over its per-state effects, under its scheme."""
+        def run() -> dict[str, Any]:
+            g = Gain(self.design, self.engine, Resampling(c.scheme, c.reps, c.seed, tuple(c.interval)))  # type: ignore[arg-type]
+            return g.improvement(self.bank_state_effects(c))
+
+        return self._once(Improvement(c.name), run)
+
+    def bank_state_effects(self, c: Compared) -> list[F64]:
+        """Per bank, each state's task- and checkpoint-averaged difference (:meth:`state_effects`)."""
+        return [b.mean(axis=(0, 2)) for b in self.differences(c.name)]
 
     # --- prices and the benchmark ----------------------------------------------------------------
 

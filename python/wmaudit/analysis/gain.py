@@ -156,13 +156,25 @@ def ratio(numerator: tuple[float, F64], denominator: tuple[float, F64], interval
 class Gain:
     """The gain statistics of one design, through one engine and one resampling."""
 
-    def __init__(self, design: Design, engine: Engine, resampling: Resampling):
+    def __init__(self, design: Design, engine: Engine, resampling: Resampling, medium: str = "fixed-medium"):
         self.design, self.engine, self.r = design, engine, resampling
-        if "fixed-medium" not in design.policies:
-            raise GainError("gain: needs Fixed Medium's paths (policy fixed-medium)")
-        fixed = design.policies["fixed-medium"]
-        self.medium = design.regret_medium + design.price * fixed.default_ms
-        self.full = design.regret_full + design.price * fixed.escalated_ms
+        self._paths = medium
+
+    def _fixed(self) -> tuple[F64, F64]:
+        """Fixed Medium's and Fixed Full's cost per row, from the paths of policy ``medium``."""
+        d = self.design
+        if self._paths not in d.policies:
+            raise GainError(f"gain: needs Fixed Medium's paths (policy {self._paths})")
+        fixed = d.policies[self._paths]
+        return d.regret_medium + d.price * fixed.default_ms, d.regret_full + d.price * fixed.escalated_ms
+
+    @property
+    def medium(self) -> F64:
+        return self._fixed()[0]
+
+    @property
+    def full(self) -> F64:
+        return self._fixed()[1]
 
     def mean(self, values: F64) -> tuple[float, F64]:
         """The scheme's point of ``values`` (one per row) and its bootstrap replicates."""
@@ -179,9 +191,10 @@ class Gain:
     def gap_recovered(self, candidate: F64, clairvoyant: F64) -> dict[str, Any]:
         """Both shares of the candidate's cost rows ``candidate``: of the Medium-to-clairvoyant gap
         and of the Medium-to-Full gap."""
-        saved = self.mean(self.medium - candidate)
-        return {"clairvoyant": ratio(saved, self.mean(self.medium - clairvoyant), self.r.interval),
-                "full": ratio(saved, self.mean(self.medium - self.full), self.r.interval)}
+        medium, full = self._fixed()
+        saved = self.mean(medium - candidate)
+        return {"clairvoyant": ratio(saved, self.mean(medium - clairvoyant), self.r.interval),
+                "full": ratio(saved, self.mean(medium - full), self.r.interval)}
 
     def improvement(self, effects: Sequence[F64]) -> dict[str, Any]:
         """The share of states whose candidate-minus-reference effect is negative, ties counted half."""
@@ -253,8 +266,9 @@ class Gain:
                          "latency_ms": float(priced.latency.mean())})
         share = np.array([r["escalation_rate"] for r in rows])
         quality = -np.array([r["cost"] for r in rows])
-        (m, mb), (f, fb) = (self.mean(self.medium), self.mean(self.full)) if intervals else \
-            ((float(self.medium.mean()), None), (float(self.full.mean()), None))
+        medium, full = self._fixed()
+        (m, mb), (f, fb) = (self.mean(medium), self.mean(full)) if intervals else \
+            ((float(medium.mean()), None), (float(full.mean()), None))
         out: dict[str, Any] = {"grid": grid, "points": rows if intervals else [], "grid_points": len(rows),
                                "weak_cost": m, "strong_cost": f, "replicates_defined": None}
         defined = routellm_defined(share, -m, -f)

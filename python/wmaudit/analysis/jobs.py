@@ -55,7 +55,24 @@ class MatchedCount:
     candidate: str
 
 
-Job = Pricing | Bootstrap | BreakEven | MatchedCount
+@dataclass(frozen=True)
+class GainShares:
+    """The candidate's shares of the Medium-to-clairvoyant and Medium-to-Full gaps (three
+    bootstraps of per-row cost differences under the comparisons' resampling)."""
+
+    candidate: str
+    medium: str
+    clairvoyant: str
+
+
+@dataclass(frozen=True)
+class Improvement:
+    """A comparison's paired probability of improvement (one bootstrap of one value per state)."""
+
+    comparison: str
+
+
+Job = Pricing | Bootstrap | BreakEven | MatchedCount | GainShares | Improvement
 
 
 def pricing(policy: str, price: float | None, thresholds: str, primary: float | None) -> Pricing:
@@ -93,5 +110,6 @@ def sensitivity_job(comparison: str, scheme: str, family_size: int, at: Pricing)
     return Bootstrap(comparison, scheme, ALL, at.price, at.thresholds, family_size if at.price is None else 1)
 
 
-__all__ = ["ALL", "FROZEN", "RESELECTED", "ROW_KINDS", "BreakEven", "Bootstrap", "Job", "MatchedCount", "Part", "Pricing",
+__all__ = ["ALL", "FROZEN", "RESELECTED", "ROW_KINDS", "BreakEven", "Bootstrap", "GainShares", "Improvement", "Job",
+           "MatchedCount", "Part", "Pricing",
            "pricing", "row_job", "row_part", "row_scheme", "sensitivity_job"]

@@ -25,7 +25,7 @@ from wmaudit.analysis.compute import Analysis
 from wmaudit.analysis.design import ComparisonSpec, Design
 from wmaudit.analysis.engines import CORE
 from wmaudit.analysis.gain import AUDIT_GRID, VALIDATION_GRID, Gain, Resampling
-from wmaudit.analysis.jobs import FROZEN, RESELECTED
+from wmaudit.analysis.jobs import FROZEN, RESELECTED, GainShares
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
 from wmaudit.protocol import Comparison, Gate, Protocol
 from wmaudit.results import FORMAT
@@ -346,7 +346,7 @@ def gain_record(protocol: Declared, analysis: Analysis) -> dict[str, Any] | None
         return None
     r = Resampling(protocol.scheme, protocol.reps, protocol.bootstrap_seed, tuple(protocol.interval))  # type: ignore[arg-type]
     g = Gain(d, analysis.engine, r)
-    gaps = g.gap_recovered(analysis.primary_pricing(candidate).cost, analysis.primary_pricing("clairvoyant").cost)
+    gaps = analysis.gain_shares(GainShares(candidate, "fixed-medium", "clairvoyant"), r)
     column = d.policies[candidate]
     sweeps = None
     if column.rule == "threshold" and column.score is not None:
@@ -354,12 +354,12 @@ def gain_record(protocol: Declared, analysis: Analysis) -> dict[str, Any] | None
         sweeps = {"validation": g.sweep(candidate, analysis.mask, VALIDATION_GRID),
                   "audit": g.sweep(candidate, analysis.mask, AUDIT_GRID, quantiles, intervals=False)}
     primary = [c for c in protocol.comparisons if c.primary]
-    effects = {c.name: [b.mean(axis=(0, 2)) for b in analysis.differences(c.name)] for c in primary}
+    specs = {c.name: analysis.comparisons[c.name] for c in primary}
     return {
         "candidate": candidate, "scheme": r.scheme, "reps": r.reps, "seed": r.seed,
         "gap_recovered": gaps["clairvoyant"], "full_gap_recovered": gaps["full"],
         "sweep": None if sweeps is None else sweeps["validation"],
         "optimism": None if sweeps is None else sweeps["audit"],
-        "improvement": [{"comparison": c.name, **g.improvement(effects[c.name])} for c in primary],
-        "profiles": [{"comparison": c.name, **g.state_profile(effects[c.name])} for c in primary],
+        "improvement": [{"comparison": c.name, **analysis.improvement(specs[c.name])} for c in primary],
+        "profiles": [{"comparison": c.name, **g.state_profile(analysis.bank_state_effects(specs[c.name]))} for c in primary],
     }

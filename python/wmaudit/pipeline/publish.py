@@ -22,7 +22,15 @@ from wmaudit.analysis.design import Design
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
 from wmaudit.pipeline.infer import Declared
 from wmaudit.protocol import Protocol
-from wmaudit.release.write import ComparisonSpec, GateSpec, MatchedCountSpec, PricedPolicy, SensitivitySpec, write_release
+from wmaudit.release.write import (
+    ComparisonSpec,
+    GainSpec,
+    GateSpec,
+    MatchedCountSpec,
+    PricedPolicy,
+    SensitivitySpec,
+    write_release,
+)
 from wmaudit.stats.bootstrap import CROSSED
 
 
@@ -68,6 +76,9 @@ def write_design_release(protocol: Declared, design: Design, policies: Sequence[
                                         protocol.bootstrap_seed) if "matched-random" in policies and protocol.matched_count_draws
                        else None),
         seal=run_dir / "seal.json", protocol=run_dir / "protocol.toml",
+        gain=(GainSpec(protocol.router_candidate, "fixed-medium", "clairvoyant", protocol.scheme, protocol.bootstrap_seed,
+                       protocol.reps, tuple(protocol.interval), tuple(c.name for c in protocol.comparisons if c.primary))  # type: ignore[arg-type]
+              if {"fixed-medium", "clairvoyant", protocol.router_candidate} <= set(policies) else None),
     )
 
 

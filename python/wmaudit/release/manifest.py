@@ -365,6 +365,51 @@ class MatchedCount(_Untrusted):
 
 
 @dataclass(frozen=True, kw_only=True)
+class GainShare(_UntrustedObject):
+    """A share of a cost gap the candidate recovers."""
+
+    point: Annotated[float | None, "`numerator / denominator`; null when `denominator` ≤ 0"]
+    low: Annotated[float | None, "`np.quantile(num_b / den_b, interval[0])` over the replicates; null unless every "
+                                 "replicate's denominator is positive"]
+    high: Annotated[float | None, "the same at `interval[1]`; null with `low`"]
+    numerator: Annotated[float, "`cost_M − cost_cand`, the scheme's point of the per-row difference"]
+    denominator: Annotated[float, "`cost_M − cost_clair` or `cost_M − cost_F`, the scheme's point"]
+    replicates_defined: Annotated[Replicates, "replicates whose denominator is positive"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ImprovementRow(_UntrustedObject):
+    """A primary comparison's paired probability of improvement."""
+
+    comparison: Annotated[Name, "a listed comparison (its scheme, seed, reps and interval resample)"]
+    point: Annotated[float, "the scheme's point of `(e < 0) + ½ (e = 0)`, `e` each state's task- and "
+                            "checkpoint-averaged difference"]
+    low: Annotated[float, "`np.quantile(replicates, interval[0])`"]
+    high: Annotated[float, "`np.quantile(replicates, interval[1])`"]
+    tie_rate: Annotated[float, "share of states with `e = 0`"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Gain(_Untrusted):
+    """What the candidate recovers (descriptive): its gap shares and each primary comparison's probability of
+    improvement; the policies and comparisons it names are listed."""
+
+    candidate: Annotated[Name, "a listed policy (the candidate)"]
+    medium: Annotated[Name, "a listed policy whose default and escalated paths are Fixed Medium's and Fixed Full's "
+                            "(`fixed-medium`)"]
+    clairvoyant: Annotated[Name, "a listed policy, the clairvoyant bound"]
+    scheme: Annotated[str, OneOf(SCHEMES), "resampling scheme of the gap shares"]
+    seed: Annotated[Seed, "bootstrap seed"]
+    reps: Annotated[int, Range(1, 10_000_000), "bootstrap replicates"]
+    interval: Annotated[tuple[Annotated[float, Range(0.0, 1.0)], Annotated[float, Range(0.0, 1.0)]],
+                        "the interval's two quantile levels"]
+    gap_recovered: Annotated[GainShare, "`(cost_M − cost_cand) / (cost_M − cost_clair)` (below)"]
+    full_gap_recovered: Annotated[GainShare, "`(cost_M − cost_cand) / (cost_M − cost_F)`"]
+    improvement: Annotated[tuple[ImprovementRow, ...], Size(MAX_COMPARISONS),
+                           "per primary comparison, its paired probability of improvement (below)"] = ()
+
+
+@dataclass(frozen=True, kw_only=True)
 class Manifest(_Untrusted):
     """The manifest of a release (format wmaudit-release/3): how every recorded statistic follows from the release's
     arrays. Unknown keys are errors. What a schema cannot say is checked by wmaudit verify: paths stay inside the
@@ -391,6 +436,8 @@ class Manifest(_Untrusted):
     regrets: Annotated[Regrets, "the columns of Medium's and Full's decision regret per row"]
     sensitivity: Annotated[tuple[Sensitivity, ...], Size(MAX_SENSITIVITY), "price sensitivity points (below)"] = ()
     matched_count: Annotated[MatchedCount | None, "the matched-count benchmark (below); null when not run"] = None
+    gain: Annotated[Gain | None, NO_NULL, "gap recovered and probability of improvement (below); absent when not "
+                                          "released"] = None
     seal: Annotated[RelativePath | None, NO_NULL,
                     "the listed file that is the study's `wmaudit-seal/1` record"] = None
     protocol: Annotated[RelativePath | None, NO_NULL,
@@ -457,6 +504,15 @@ class Manifest(_Untrusted):
             for role, name in (("candidate", self.matched_count.candidate), ("policy", self.matched_count.policy)):
                 if name not in policies:
                     raise fail(f"matched_count.{role}", f"{name[:80]!r} is not a listed policy")
+        if self.gain is not None:
+            g = self.gain
+            for role, name in (("candidate", g.candidate), ("medium", g.medium), ("clairvoyant", g.clairvoyant)):
+                if name not in policies:
+                    raise fail(f"gain.{role}", f"{name[:80]!r} is not a listed policy")
+            rows = [row.comparison for row in g.improvement]
+            for k, name in enumerate(rows):
+                if name not in compared or name in rows[:k]:
+                    raise fail(f"gain.improvement[{k}].comparison", f"{name[:80]!r} is not a listed comparison, once")
 
     def _check_policy_links(self) -> None:
         by_name = {p.name: p for p in self.policies}
@@ -474,7 +530,7 @@ class Manifest(_Untrusted):
 #: Every record of the format by name, as the ``<!-- fields: NAME -->`` markers of the doc name them.
 RECORDS: dict[str, type[Record]] = {cls.__name__: cls for cls in (
     Manifest, CreatedBy, FileEntry, Design, Bank, Regrets, Policy, Comparison, Recorded, RecordedRows, CheckpointRow,
-    BankRow, ProfileRow, BreakEven, Gate, Sensitivity, Difference, MatchedCount)}
+    BankRow, ProfileRow, BreakEven, Gate, Sensitivity, Difference, MatchedCount, Gain, GainShare, ImprovementRow)}
 
 
 def read_manifest(directory: ReleaseDirectory, name: str = "manifest.json") -> tuple[Manifest, ReleaseFile]:
@@ -539,7 +595,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 __all__ = ["FORMAT", "KEY_COLUMNS", "MAX_COMPARISONS", "MAX_FILES", "MAX_FILE_BYTES", "MAX_GATES", "MAX_MANIFEST_BYTES",
            "MAX_POLICIES", "MAX_ROWS", "MAX_SENSITIVITY", "RECORDS", "BankRow", "BreakEven", "CheckpointRow", "Comparison",
-           "CreatedBy", "Design", "Difference", "FileEntry", "Gate", "Manifest", "ManifestError", "MatchedCount", "Policy",
+           "CreatedBy", "Design", "Difference", "FileEntry", "Gain", "GainShare", "Gate",
+           "ImprovementRow", "Manifest", "ManifestError", "MatchedCount", "Policy",
            "ProfileRow", "Recorded", "RecordedRows", "Regrets", "Sensitivity", "load_manifest", "read_manifest",
            "render_docs", "schema", "schema_text", "validate_manifest"]
 

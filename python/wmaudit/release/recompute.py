@@ -17,6 +17,7 @@ from wmaudit import gates as gate_rules
 from wmaudit.analysis.compute import Analysis
 from wmaudit.analysis.design import Design, PolicyColumns
 from wmaudit.analysis.engines import Engine
+from wmaudit.analysis.gain import Resampling
 from wmaudit.analysis.jobs import Job
 from wmaudit.release import work
 from wmaudit.release.manifest import Comparison, Manifest
@@ -73,6 +74,18 @@ def sensitivity_point(m: Manifest, analysis: Analysis, k: int) -> dict[str, Any]
                                       [n for n in pt.differences if n in eligible])
 
 
+def gain(m: Manifest, analysis: Analysis) -> dict[str, Any] | None:
+    """The gap shares and probabilities of improvement the manifest records, recomputed."""
+    g = m.gain
+    if g is None:
+        return None
+    shares = analysis.gain_shares(work.gain_job(m), Resampling(g.scheme, g.reps, g.seed, tuple(g.interval)))  # type: ignore[arg-type]
+    by_name = {c.name: c for c in m.comparisons}
+    return {"gap_recovered": shares["clairvoyant"], "full_gap_recovered": shares["full"],
+            "improvement": [{"comparison": row.comparison, **analysis.improvement(by_name[row.comparison])}
+                            for row in g.improvement if row.comparison in by_name]}
+
+
 def record(m: Manifest, analysis: Analysis) -> dict[str, Any]:
     """Every number the manifest records, recomputed (the writer fills its draft with these)."""
     comparisons = {}
@@ -95,8 +108,9 @@ def record(m: Manifest, analysis: Analysis) -> dict[str, Any]:
         "gates": verdicts,
         "sensitivity": [sensitivity_point(m, analysis, k) for k in range(len(m.sensitivity))],
         "matched_count": analysis.matched_count(mc.candidate, mc.policy, mc.draws, mc.seed) if mc is not None else None,
+        "gain": gain(m, analysis),
     }
 
 
-__all__ = ["priced_columns", "record", "release_analysis", "release_design", "robustness_rows", "sensitivity_point",
+__all__ = ["gain", "priced_columns", "record", "release_analysis", "release_design", "robustness_rows", "sensitivity_point",
            "value_column"]

@@ -32,7 +32,7 @@ from wmaudit.release import work
 from wmaudit.release.files import ReleaseDirectory, ReleaseFile
 from wmaudit.release.manifest import Manifest, read_manifest
 from wmaudit.release.preregistration import MAX_PROTOCOL_BYTES, MAX_SEAL_BYTES, check_preregistration
-from wmaudit.release.recompute import release_analysis, robustness_rows, sensitivity_point, value_column
+from wmaudit.release.recompute import gain, release_analysis, robustness_rows, sensitivity_point, value_column
 from wmaudit.release.rows import read_rows
 from wmaudit.release.untrusted import ManifestError
 
@@ -123,6 +123,8 @@ def _recompute(m: Manifest, files: dict[str, ReleaseFile], calculator: Engine, p
     _attempt(report, "sensitivity", lambda: _check_sensitivity(m, analysis, report))
     if m.matched_count is not None:
         _attempt(report, "matched count", lambda: _check_matched_count(m, analysis, report))
+    if m.gain is not None:
+        _attempt(report, "gain", lambda: _check_gain(m, analysis, usable, report))
     report.executed = analysis.executed
 
 
@@ -300,3 +302,26 @@ def _check_matched_count(m: Manifest, analysis: Analysis, report: VerifyReport) 
     report.add("matched count counts", list(mc.counts), got["counts"])
     for key in ("candidate_cost", "random_mean", "p_bench"):
         report.same(f"matched count {key}", getattr(mc, key), got[key])
+
+
+def _check_gain(m: Manifest, analysis: Analysis, usable: set[str], report: VerifyReport) -> None:
+    """The gap shares and probabilities of improvement, recomputed under their resampling."""
+    g = m.gain
+    assert g is not None
+    missing = sorted({g.candidate, g.medium, g.clairvoyant} - usable)
+    if missing:
+        report.add("gain", "recomputable", f"a policy it prices failed: {', '.join(missing)}", ok=False)
+        return
+    got = gain(m, analysis)
+    assert got is not None
+    for name in ("gap_recovered", "full_gap_recovered"):
+        recorded = getattr(g, name)
+        for key in ("point", "low", "high", "numerator", "denominator", "replicates_defined"):
+            report.same(f"gain {name} {key}", recorded[key], got[name][key])
+    again = {row["comparison"]: row for row in got["improvement"]}
+    for row in g.improvement:
+        if row.comparison not in again:
+            report.add(f"gain improvement {row.comparison}", "a listed comparison", "missing", ok=False)
+            continue
+        for key in ("point", "low", "high", "tie_rate"):
+            report.same(f"gain improvement {row.comparison} {key}", row[key], again[row.comparison][key])

@@ -8,6 +8,11 @@ the same jobs as the recorded per-bank rows. ``verify`` runs exactly these jobs 
 refuses any other), and the writer fills a release's recorded numbers from the same schedule of
 its draft, so the budget below is the work that runs.
 
+The gap shares are three bootstraps of per-row differences (``3 × (rows + reps × states +
+rows)``, one pass to form each difference), a probability of improvement one bootstrap of one
+value per state (``2 × rows`` to form the difference and its state means, ``reps × states +
+states`` in the engine).
+
 Work is counted in units of one value a bootstrap replicate averages (a replicate of ``n``
 states costs ``n``; of ``n`` states and ``R`` seeds in the crossed scheme ``R·n + R``), one row of a column pass
 (pricing a policy, a difference, a bootstrap's input reduced to states) and one row drawn by the
@@ -25,6 +30,8 @@ from wmaudit.analysis.jobs import (
     FROZEN,
     Bootstrap,
     BreakEven,
+    GainShares,
+    Improvement,
     Job,
     MatchedCount,
     Part,
@@ -134,7 +141,21 @@ def schedule(m: Manifest) -> list[Job]:
                 add(sensitivity_job(name, c.scheme, c.family_size, _pricing(m, c.candidate, pt.price, pt.thresholds)))
     if m.matched_count is not None:
         add(MatchedCount(m.matched_count.candidate))
+    if m.gain is not None:
+        g = m.gain
+        for policy in (g.candidate, g.medium, g.clairvoyant):
+            add(Pricing(policy, None, FROZEN))
+        add(gain_job(m))
+        names = set(by_name)
+        for row in g.improvement:
+            if row.comparison in names:
+                add(Improvement(row.comparison))
     return jobs
+
+
+def gain_job(m: Manifest) -> GainShares:
+    assert m.gain is not None
+    return GainShares(m.gain.candidate, m.gain.medium, m.gain.clairvoyant)
 
 
 # --- what a job costs ------------------------------------------------------------------------------
@@ -179,6 +200,8 @@ def cost(m: Manifest, job: Job) -> int:
     if isinstance(job, BreakEven):
         c = by_name[job.comparison]
         return 2 * (rows(m) + bootstrap_units(m, c.scheme, ALL, c.reps))
+    if isinstance(job, (GainShares, Improvement)):
+        return rows(m) * (3 if isinstance(job, GainShares) else 2) + engine_units(m, job)
     assert m.matched_count is not None
     return m.matched_count.draws * rows(m) + rows(m)
 
@@ -194,6 +217,13 @@ def engine_units(m: Manifest, job: Job) -> int:
     if isinstance(job, MatchedCount):
         assert m.matched_count is not None
         return m.matched_count.draws * rows(m)
+    if isinstance(job, GainShares):
+        assert m.gain is not None
+        return 3 * bootstrap_units(m, m.gain.scheme, ALL, m.gain.reps)
+    if isinstance(job, Improvement):
+        c = by_name[job.comparison]
+        states = sum(n for _, n in m.banks)
+        return c.reps * states + states
     return 0
 
 

@@ -40,7 +40,10 @@ from wmaudit.release.manifest import (
     Design,
     Difference,
     FileEntry,
+    Gain,
+    GainShare,
     Gate,
+    ImprovementRow,
     Manifest,
     ManifestError,
     MatchedCount,
@@ -120,6 +123,22 @@ class MatchedCountSpec:
     seed: int
 
 
+@dataclass(frozen=True)
+class GainSpec:
+    """What the candidate recovers, to release: its gap shares (Fixed Medium's and Fixed Full's paths
+    from ``medium``, the bound ``clairvoyant``) under one resampling, and the probability of
+    improvement of each of ``comparisons`` under its own."""
+
+    candidate: str
+    medium: str
+    clairvoyant: str
+    scheme: str
+    seed: int
+    reps: int
+    interval: tuple[float, float] = (0.025, 0.975)
+    comparisons: tuple[str, ...] = ()
+
+
 def write_release(
     out_dir: str | os.PathLike[str],
     *,
@@ -138,6 +157,7 @@ def write_release(
     matched_count: MatchedCountSpec | None = None,
     seal: str | os.PathLike[str] | None = None,
     protocol: str | os.PathLike[str] | None = None,
+    gain: GainSpec | None = None,
 ) -> Path:
     """Compute every recorded statistic from ``columns`` (one value per row, rows in the
     canonical order bank, checkpoint pair, state, task) and write the release; returns the
@@ -159,6 +179,13 @@ def write_release(
         optional["matched_count"] = MatchedCount.of(candidate=matched_count.candidate, policy=matched_count.policy,
                                                     draws=matched_count.draws, seed=matched_count.seed, counts=(),
                                                     candidate_cost=0.0, random_mean=0.0, p_bench=1.0)
+    if gain is not None:
+        share = GainShare.of(point=None, low=None, high=None, numerator=0.0, denominator=0.0, replicates_defined=0)
+        optional["gain"] = Gain.of(
+            candidate=gain.candidate, medium=gain.medium, clairvoyant=gain.clairvoyant, scheme=gain.scheme,
+            seed=gain.seed, reps=gain.reps, interval=tuple(gain.interval), gap_recovered=share, full_gap_recovered=share,
+            improvement=tuple(ImprovementRow.of(comparison=name, point=0.0, low=0.0, high=0.0, tie_rate=0.0)
+                              for name in gain.comparisons))
     draft = Manifest.of(
         format=FORMAT, created_by=CreatedBy.of(package="wmaudit", version=__version__), study=dict(study or {}),
         files=(), rows=ROWS_FILE, design=_design(banks, checkpoints, tasks, profiles),
@@ -323,8 +350,13 @@ def _fill(draft: Manifest, recorded: Mapping[str, Any]) -> Manifest:
     if draft.matched_count is not None:
         values = recorded["matched_count"]
         changes["matched_count"] = draft.matched_count.replace(**{**values, "counts": tuple(values["counts"])})
+    if draft.gain is not None:
+        values = recorded["gain"]
+        changes["gain"] = draft.gain.replace(
+            gap_recovered=GainShare.of(**values["gap_recovered"]), full_gap_recovered=GainShare.of(**values["full_gap_recovered"]),
+            improvement=tuple(ImprovementRow.of(**row) for row in values["improvement"]))
     return draft.replace(**changes)
 
 
-__all__ = ["ComparisonSpec", "GateSpec", "ManifestError", "MatchedCountSpec", "PricedPolicy", "SensitivitySpec",
+__all__ = ["ComparisonSpec", "GainSpec", "GateSpec", "ManifestError", "MatchedCountSpec", "PricedPolicy", "SensitivitySpec",
            "expected_keys", "write_release"]
