@@ -329,3 +329,29 @@ def test_a_gain_naming_an_unlisted_policy_is_refused(frozen_run: Path, tmp_path:
     manifest = _edited_release(frozen_run, tmp_path, lambda d: d["gain"].__setitem__("clairvoyant", "oracle"))
     with pytest.raises(ManifestError, match="gain.clairvoyant"):
         wmaudit.verify(manifest)
+
+
+# --- the report -------------------------------------------------------------------------------------------
+
+
+def test_report_opens_with_the_summary_and_shows_the_gain(frozen_run: Path, tmp_path: Path) -> None:
+    from wmaudit.report import write_report
+    from wmaudit.results import read_results
+
+    results = read_results(frozen_run / "infer" / "results.json")
+    write_report(results, tmp_path / "report")
+    text = (tmp_path / "report" / "report.md").read_text()
+    sections = [line for line in text.splitlines() if line.startswith("## ")]
+    assert sections[:2] == ["## Summary", "## Design"]
+    summary = text.split("## Summary", 1)[1].split("## Design", 1)[0].strip().splitlines()
+    prefixes = ["- Decision:", "- Primary effect, ", "- Break-even price λ*:", "- Gap recovered:", "- Power:"]
+    assert len(summary) == 5 and all(line.startswith(p) for line, p in zip(summary, prefixes))
+    assert "Power: not planned" in summary[4]
+    g = results.gain
+    assert g is not None and g.gap_recovered.point is not None
+    assert f"{100 * g.gap_recovered.point:.1f}%" in summary[3]
+    assert "## Gain recovered and paired probability of improvement" in text
+    for i in g.improvement:
+        assert f"| {i.comparison} |" in text
+    assert (tmp_path / "report" / "figures" / "state_profile.png").is_file()
+    assert "figures/state_profile.png" in text

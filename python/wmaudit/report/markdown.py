@@ -494,6 +494,11 @@ def _gain(r: Results) -> list[str]:
         lines += [f"In plain words: of the {w.num(gr.denominator)} by which the clairvoyant lower bound undercuts Fixed "
                   f"Medium, the candidate realizes {w.num(gr.numerator)}, {_share(gr.point)}; the rest remains to the "
                   "bound, which selects from outcomes unavailable at routing time.", ""]
+        medium, candidate, bound = (r.policy(n) for n in ("fixed-medium", g.candidate, "clairvoyant"))
+        if medium is not None and candidate is not None and bound is not None and medium.regret > bound.regret:
+            lines += [f"These shares are of decision cost at the primary price. Taken on the same policies' recorded "
+                      f"regrets instead (latency left out, no interval), the first would be "
+                      f"{_share((medium.regret - candidate.regret) / (medium.regret - bound.regret))}.", ""]
     if g.sweep is not None:
         lines += [f"Sweep metrics on the validation-selected thresholds ({g.sweep.grid_points} settings: never, always "
                   "and the thresholds validation selected at each declared price, replayed on the audit rows); quality "
