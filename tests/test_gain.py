@@ -247,7 +247,7 @@ def test_existing_numbers_are_unchanged_by_the_gain_record(frozen_run: Path, mon
             json.loads((run / "develop" / "develop.json").read_text()),
             json.loads((run / "develop" / "thresholds.json").read_text()), sha256_file(run / "protocol.toml"), lambda _: None)
     with_gain = stage.infer(*args)
-    monkeypatch.setattr(stage, "gain_record", lambda protocol, analysis: None)
+    monkeypatch.setattr(stage, "gain_record", lambda protocol, analysis, grid=None: None)
     without = stage.infer(*args)
     assert with_gain["gain"] is not None and without["gain"] is None
     assert {k: v for k, v in with_gain.items() if k != "gain"} == {k: v for k, v in without.items() if k != "gain"}
@@ -355,3 +355,36 @@ def test_report_opens_with_the_summary_and_shows_the_gain(frozen_run: Path, tmp_
         assert f"| {i.comparison} |" in text
     assert (tmp_path / "report" / "figures" / "state_profile.png").is_file()
     assert "figures/state_profile.png" in text
+
+
+def test_a_recorded_validation_grid_is_the_sweep(frozen_run: Path) -> None:
+    """Development records the whole validation grid (``develop.json`` ``threshold_grid``); the
+    sweep then replays every candidate of it, setting ``k`` the ``k``-th candidate of every pair."""
+    import polars as pl
+
+    from wmaudit._files import sha256_file
+    from wmaudit.pipeline.infer import infer, validation_grid
+    from wmaudit.protocol import load_protocol
+
+    run = frozen_run
+    protocol = load_protocol(run / "protocol.toml")
+    develop = json.loads((run / "develop" / "develop.json").read_text())
+    thresholds = json.loads((run / "develop" / "thresholds.json").read_text())
+    assert "threshold_grid" not in develop  # the frozen run predates it: its sweep is the per-price winners
+    seeds = protocol.checkpoint_seeds
+    candidate = protocol.router_candidate
+    per_seed = {s: ["inf", "-inf"] + [t["threshold"] for t in thresholds if t["policy"] == candidate and t["checkpoint"] == s]
+                for s in seeds}
+    develop["threshold_grid"] = [{"policy": candidate, "checkpoint": s, "candidates": per_seed[s]} for s in seeds]
+    grid = validation_grid(develop, seeds)
+    assert grid is not None and grid[candidate][2] == tuple(per_seed[s][2] for s in seeds)
+    results = infer(protocol, pl.read_parquet(run / "audit" / "rows.parquet"), json.loads((run / "audit" / "audit.json").read_text()),
+                    develop, thresholds, sha256_file(run / "protocol.toml"), lambda _: None)
+    sweep = results["gain"]["sweep"]
+    assert sweep["grid"] == "validation-candidates"
+    distinct = list(dict.fromkeys(grid[candidate]))
+    assert sweep["grid_points"] == len(distinct) and [p["label"] for p in sweep["points"]][:2] == ["never", "always"]
+    assert all(p["label"].startswith("candidate ") for p in sweep["points"][2:])
+    before = json.loads((run / "infer" / "results.json").read_text())
+    assert before["gain"]["sweep"]["grid"] == "validation-selected"
+    assert {k: v for k, v in results.items() if k != "gain"} == {k: v for k, v in before.items() if k != "gain"}

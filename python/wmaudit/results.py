@@ -516,8 +516,9 @@ class SweepInterval(Record):
 class SweepPoint(Record):
     """One threshold setting of the candidate replayed on the audit rows."""
 
-    label: Annotated[str, "`never` (`inf` on every pair), `always` (`-inf`), or `price λ`: the thresholds "
-                          "validation selected at that declared price"]
+    label: Annotated[str, "`never` (`inf` on every pair), `always` (`-inf`), `candidate k` (the `k`-th candidate "
+                          "of every pair's validation grid) or `price λ` (the thresholds validation selected at that "
+                          "declared price)"]
     escalation_rate: Annotated[Rate, "strong-call share: fraction of rows escalated to Full (the scheme's point)"]
     cost: Annotated[float, "mean decision cost at the primary price (the scheme's point)"]
     regret: Annotated[float, "mean regret"]
@@ -528,10 +529,12 @@ class SweepPoint(Record):
 class Sweep(Record):
     """The candidate's thresholds swept on the audit rows, summarized as RouteLLM and RouterBench do."""
 
-    grid: Annotated[str, OneOf(("validation-selected", "audit-score-quantiles")),
-                    "`validation-selected` (the constant endpoints and the thresholds validation selected at each "
-                    "declared price, as sealed) or `audit-score-quantiles` (the endpoints and the float32 quantiles "
-                    "of the audit scores per checkpoint pair, RouteLLM's practice)"]
+    grid: Annotated[str, OneOf(("validation-candidates", "validation-selected", "audit-score-quantiles")),
+                    "`validation-candidates` (the constant endpoints and every candidate threshold of the validation "
+                    "grid development chose from, as it recorded them), `validation-selected` (the endpoints and the "
+                    "thresholds validation selected at each declared price: runs whose development did not record "
+                    "its grid) or `audit-score-quantiles` (the endpoints and the float32 quantiles of the audit scores "
+                    "per checkpoint pair, RouteLLM's practice)"]
     points: Annotated[tuple[SweepPoint, ...], "the curve's points (validation grid only; empty on the audit "
                                               "grid)"]
     grid_points: Annotated[Positive, "number of distinct threshold settings the curve has"]
@@ -589,8 +592,8 @@ class Gain(Record):
                                        "`(cost_M − cost_cand) / (cost_M − cost_clair)`"]
     full_gap_recovered: Annotated[GapShare, "share of the Fixed Medium to Fixed Full gap, "
                                             "`(cost_M − cost_cand) / (cost_M − cost_F)`"]
-    sweep: Annotated[Sweep | None, "sweep metrics on the validation-selected grid; null when the candidate has no "
-                                   "thresholds"]
+    sweep: Annotated[Sweep | None, "sweep metrics on a validation grid (sealed thresholds only); null when the "
+                                   "candidate has no thresholds"]
     optimism: Annotated[Sweep | None, "the same metrics on audit-score quantiles (points only): minus `sweep`, the "
                                       "optimism gap of choosing sweep thresholds from the evaluated scores"]
     improvement: Annotated[tuple[Improvement, ...], "paired probability of improvement per primary comparison"]

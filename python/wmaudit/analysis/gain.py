@@ -42,6 +42,7 @@ PROFILE_LEVELS = tuple(k / 10 for k in range(11))
 #: The CPT levels recorded (RouteLLM reports 20%, 50% and 80%; the issue asks for 50% and 80%).
 CPT_LEVELS = (0.5, 0.8)
 VALIDATION_GRID = "validation-selected"
+VALIDATION_CANDIDATES = "validation-candidates"
 AUDIT_GRID = "audit-score-quantiles"
 
 
@@ -220,15 +221,22 @@ class Gain:
 
     # --- the sweep ---------------------------------------------------------------------------------
 
-    def grid_points(self, policy: str, grid: str, quantiles: int) -> list[tuple[str, tuple[str, ...]]]:
+    def grid_points(self, policy: str, grid: str, quantiles: int = 101,
+                    candidates: Sequence[tuple[str, ...]] | None = None) -> list[tuple[str, tuple[str, ...]]]:
         """The (label, per-checkpoint thresholds) of a sweep: the two constant endpoints, then the
-        thresholds validation selected at each declared price (``validation-selected``) or the
+        thresholds validation selected at each declared price (``validation-selected``), every
+        candidate of the validation grid development chose them from (``validation-candidates``:
+        ``candidates[k]`` one threshold per checkpoint pair, as development recorded it) or the
         float32 quantiles of the audit scores per checkpoint pair (``audit-score-quantiles``,
         RouteLLM's practice); duplicates (the same thresholds on every pair) kept once."""
         p = self.design.policies[policy]
         pairs = len(self.design.checkpoints)
         points = [("never", ("inf",) * pairs), ("always", ("-inf",) * pairs)]
-        if grid == VALIDATION_GRID:
+        if grid == VALIDATION_CANDIDATES:
+            if candidates is None:
+                raise GainError("grid: validation-candidates needs the recorded validation grid")
+            points += [(f"candidate {k}", tuple(texts)) for k, texts in enumerate(candidates)]
+        elif grid == VALIDATION_GRID:
             points += [(f"price {price:g}", tuple(texts)) for price, texts in sorted(p.thresholds.items())]
         elif grid == AUDIT_GRID:
             assert p.score is not None
@@ -236,7 +244,7 @@ class Gain:
                         for rows in self.design.checkpoint_rows]
             points += [(f"quantile {k}", tuple(serialize_threshold(q[k]) for q in per_pair)) for k in range(quantiles)]
         else:
-            raise GainError(f"grid: {grid!r} is not {VALIDATION_GRID} or {AUDIT_GRID}")
+            raise GainError(f"grid: {grid!r} is not {VALIDATION_GRID}, {VALIDATION_CANDIDATES} or {AUDIT_GRID}")
         seen: set[tuple[str, ...]] = set()
         out = []
         for label, texts in points:
@@ -245,13 +253,14 @@ class Gain:
                 out.append((label, texts))
         return out
 
-    def sweep(self, policy: str, mask_of: Any, grid: str, quantiles: int = 101, intervals: bool = True) -> dict[str, Any]:
+    def sweep(self, policy: str, mask_of: Any, grid: str, quantiles: int = 101, intervals: bool = True,
+              candidates: Sequence[tuple[str, ...]] | None = None) -> dict[str, Any]:
         """The candidate's curve on ``grid`` and its RouteLLM and RouterBench summaries (with
         percentile intervals of APGR and CPT when ``intervals``; AIQ is a point)."""
         d, p = self.design, self.design.policies[policy]
         rows = []
         cost_b, share_b = [], []
-        for label, texts in self.grid_points(policy, grid, quantiles):
+        for label, texts in self.grid_points(policy, grid, quantiles, candidates):
             priced = price_rows(p.rule, d.regret_medium, d.regret_full, p.default_ms, p.escalated_ms, d.price,
                                 mask=mask_of(p, texts))
             assert priced.mask is not None
@@ -279,6 +288,7 @@ class Gain:
                                   **{f"cpt{round(x * 100)}": {"point": None if v is None else v / 100}
                                      for x, v in zip(CPT_LEVELS, cpt)}}
         if intervals:
+            assert mb is not None and fb is not None
             S, C = np.stack(share_b, axis=1), np.stack(cost_b, axis=1)
             ok = [routellm_defined(S[b], -mb[b], -fb[b]) for b in range(self.r.reps)]
             metric["replicates_defined"] = int(sum(ok))
@@ -296,5 +306,5 @@ class Gain:
         return out | metric
 
 
-__all__ = ["AUDIT_GRID", "CPT_LEVELS", "Gain", "GainError", "PROFILE_LEVELS", "Resampling", "VALIDATION_GRID", "aiq",
+__all__ = ["AUDIT_GRID", "CPT_LEVELS", "VALIDATION_CANDIDATES", "Gain", "GainError", "PROFILE_LEVELS", "Resampling", "VALIDATION_GRID", "aiq",
            "ratio", "routellm_defined", "routellm_metrics"]

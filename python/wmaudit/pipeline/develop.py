@@ -114,7 +114,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     d.artifacts["latency.json"] = sha256_file(out / "latency.json")
     components = {str(seed): _components(ledger, seed) for seed in protocol.checkpoint_seeds}
     components_p90 = {str(seed): _components(ledger, seed, "p90_ms") for seed in protocol.checkpoint_seeds}
-    thresholds, validation_summary = _choose_thresholds(d, components)
+    thresholds, validation_summary, grid = _choose_thresholds(d, components)
     d.save_json("thresholds.json", thresholds)
     record = {
         "format": "wmaudit-develop/1",
@@ -129,6 +129,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
         "latency_spread": {name: c.round_spread for name, c in sorted(ledger.components.items())},
         "latency_measurement": ledger.machine.get("measurement"),
         "validation": validation_summary,
+        "threshold_grid": grid,
         "artifacts": d.artifacts,
         "torch": torch.__version__,
     }
@@ -243,12 +244,16 @@ def _fit_routers(d: Development) -> None:
 
 
 def _choose_thresholds(d: Development, components: Mapping[str, Mapping[str, float]]
-                       ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+                       ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
     """Every router's threshold per checkpoint pair and price, on validation rows only; the
-    Medium-margin router is matched to the candidate's validation escalation count."""
+    Medium-margin router is matched to the candidate's validation escalation count. Also the
+    whole validation grid each score router's thresholds were chosen from, per checkpoint pair
+    (the endpoints and the float32 validation-score quantiles; the same at every price): the
+    sweep metrics replay it on the audit rows (:mod:`wmaudit.analysis.gain`)."""
     protocol, validation = d.protocol, d.splits.validation
     thresholds: list[dict[str, Any]] = []
     summary: list[dict[str, Any]] = []
+    grid: list[dict[str, Any]] = []
     for seed in protocol.checkpoint_seeds:
         medium, full = d.views[("medium", seed)], d.views[("full", seed)]
         lm = _concat([m.regret[validation].ravel() for m in medium])
@@ -263,6 +268,8 @@ def _choose_thresholds(d: Development, components: Mapping[str, Mapping[str, flo
                 default, escalated = path_costs(lm, lf, paths(policy, components[str(seed)]), price)
                 pick = select_threshold(scores[policy], escalated, default, quantiles=protocol.threshold_quantiles)
                 chosen[policy] = pick
+                if price == protocol.price_grid[0]:
+                    grid.append({"policy": policy, "checkpoint": seed, "candidates": list(pick.candidates)})
                 thresholds.append({"policy": policy, "checkpoint": seed, "price": price, "threshold": pick.threshold,
                                    "validation_cost": pick.cost, "validation_escalations": pick.escalations, "rows": pick.rows})
             if MARGIN_ROUTER in protocol.policies_used:
@@ -271,7 +278,7 @@ def _choose_thresholds(d: Development, components: Mapping[str, Mapping[str, flo
                                    "validation_cost": None, "validation_escalations": int((margin > np.float32(text)).sum()),
                                    "rows": int(margin.size)})
         summary.append({"checkpoint": seed, "regret_medium": float(lm.mean()), "regret_full": float(lf.mean())})
-    return thresholds, summary
+    return thresholds, summary, grid
 
 
 def _components(ledger: Any, seed: int, statistic: str = "median_ms") -> dict[str, float]:

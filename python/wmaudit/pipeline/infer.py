@@ -24,7 +24,7 @@ from wmaudit._core import RNG_IDENTITY, __version__
 from wmaudit.analysis.compute import Analysis
 from wmaudit.analysis.design import ComparisonSpec, Design
 from wmaudit.analysis.engines import CORE
-from wmaudit.analysis.gain import AUDIT_GRID, VALIDATION_GRID, Gain, Resampling
+from wmaudit.analysis.gain import AUDIT_GRID, VALIDATION_CANDIDATES, VALIDATION_GRID, Gain, Resampling
 from wmaudit.analysis.jobs import FROZEN, RESELECTED, GainShares
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
 from wmaudit.protocol import Comparison, Gate, Protocol
@@ -90,6 +90,9 @@ class Context:
     labels: Mapping[str, str]
     kinds: Mapping[str, str]
     p90: tuple[Design, dict[str, Any]] | None = None
+    #: Per score router, the validation grid development chose its thresholds from: each setting
+    #: one threshold string per checkpoint pair (None: not recorded, a run written before it was).
+    threshold_grid: Mapping[str, tuple[tuple[str, ...], ...]] | None = None
 
 
 def comparison_specs(protocol: Declared) -> list[ComparisonSpec]:
@@ -134,7 +137,7 @@ def results(protocol: Declared, design: Design, context: Context, policies: Sequ
         "capacity": _capacity(analysis),
         "model_quality": context.model_quality,
         "clairvoyant": _clairvoyant(analysis, protocol.router_candidate),
-        "gain": gain_record(protocol, analysis),
+        "gain": gain_record(protocol, analysis, context.threshold_grid),
         "serialization_audit": context.serialization_audit,
         "models": context.models,
     }
@@ -178,7 +181,8 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
         serialization_audit=serialization_audit(protocol, rows, design, thresholds),
         labels=LABELS, kinds=KINDS,
         p90=(_design(protocol, rows, audit_record, p90, by_key), {seed: component_totals(p90[seed]) for seed in p90})
-        if p90 else None)
+        if p90 else None,
+        threshold_grid=validation_grid(develop_record, protocol.checkpoint_seeds))
     return results(protocol, design, context, compared_policies(protocol), log)
 
 
@@ -334,10 +338,27 @@ def _clairvoyant(analysis: Analysis, candidate: str) -> dict[str, float]:
     return {"cost": cost, "gap": float(analysis.primary_pricing(candidate).cost.mean()) - cost}
 
 
-def gain_record(protocol: Declared, analysis: Analysis) -> dict[str, Any] | None:
+def validation_grid(develop_record: Mapping[str, Any], seeds: Sequence[int]) -> dict[str, tuple[tuple[str, ...], ...]] | None:
+    """The develop record's validation threshold grid per score router, setting ``k`` holding the
+    ``k``-th candidate of every checkpoint pair (in ``seeds`` order); None when not recorded."""
+    entries = develop_record.get("threshold_grid")
+    if not entries:
+        return None
+    by_key = {(e["policy"], int(e["checkpoint"])): list(e["candidates"]) for e in entries}
+    out = {}
+    for policy in dict.fromkeys(e["policy"] for e in entries):
+        lists = [by_key.get((policy, int(seed))) for seed in seeds]
+        if all(v is not None for v in lists) and len({len(v) for v in lists if v is not None}) == 1:
+            out[policy] = tuple(zip(*lists))  # type: ignore[arg-type]
+    return out
+
+
+def gain_record(protocol: Declared, analysis: Analysis,
+                grid: Mapping[str, tuple[tuple[str, ...], ...]] | None = None) -> dict[str, Any] | None:
     """What the candidate recovers (descriptive, never a gate; :mod:`wmaudit.analysis.gain`): the
     shares of the Medium-to-clairvoyant and Medium-to-Full gaps, the sweep metrics on the
-    validation-selected thresholds and on audit-score quantiles (the optimism gap), and per
+    validation grid development recorded (the thresholds selected at each declared price where it
+    recorded none) and on audit-score quantiles (the optimism gap), and per
     primary comparison the paired probability of improvement and the per-state profile. Null
     when the design has no Fixed Medium paths or no clairvoyant bound."""
     d = analysis.design
@@ -351,7 +372,10 @@ def gain_record(protocol: Declared, analysis: Analysis) -> dict[str, Any] | None
     sweeps = None
     if column.rule == "threshold" and column.score is not None:
         quantiles = int(getattr(protocol, "threshold_quantiles", 101))
-        sweeps = {"validation": g.sweep(candidate, analysis.mask, VALIDATION_GRID),
+        recorded = (grid or {}).get(candidate)
+        sealed = g.sweep(candidate, analysis.mask, VALIDATION_CANDIDATES, candidates=recorded) if recorded \
+            else g.sweep(candidate, analysis.mask, VALIDATION_GRID)
+        sweeps = {"validation": sealed,
                   "audit": g.sweep(candidate, analysis.mask, AUDIT_GRID, quantiles, intervals=False)}
     primary = [c for c in protocol.comparisons if c.primary]
     specs = {c.name: analysis.comparisons[c.name] for c in primary}

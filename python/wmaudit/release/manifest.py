@@ -505,11 +505,11 @@ class Manifest(_Untrusted):
                 if name not in policies:
                     raise fail(f"matched_count.{role}", f"{name[:80]!r} is not a listed policy")
         if self.gain is not None:
-            g = self.gain
-            for role, name in (("candidate", g.candidate), ("medium", g.medium), ("clairvoyant", g.clairvoyant)):
+            gain = self.gain
+            for role, name in (("candidate", gain.candidate), ("medium", gain.medium), ("clairvoyant", gain.clairvoyant)):
                 if name not in policies:
                     raise fail(f"gain.{role}", f"{name[:80]!r} is not a listed policy")
-            rows = [row.comparison for row in g.improvement]
+            rows = [row.comparison for row in gain.improvement]
             for k, name in enumerate(rows):
                 if name not in compared or name in rows[:k]:
                     raise fail(f"gain.improvement[{k}].comparison", f"{name[:80]!r} is not a listed comparison, once")

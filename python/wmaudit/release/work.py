@@ -142,12 +142,12 @@ def schedule(m: Manifest) -> list[Job]:
     if m.matched_count is not None:
         add(MatchedCount(m.matched_count.candidate))
     if m.gain is not None:
-        g = m.gain
-        for policy in (g.candidate, g.medium, g.clairvoyant):
+        gain = m.gain
+        for policy in (gain.candidate, gain.medium, gain.clairvoyant):
             add(Pricing(policy, None, FROZEN))
         add(gain_job(m))
         names = set(by_name)
-        for row in g.improvement:
+        for row in gain.improvement:
             if row.comparison in names:
                 add(Improvement(row.comparison))
     return jobs

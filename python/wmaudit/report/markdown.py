@@ -500,9 +500,13 @@ def _gain(r: Results) -> list[str]:
                       f"regrets instead (latency left out, no interval), the first would be "
                       f"{_share((medium.regret - candidate.regret) / (medium.regret - bound.regret))}.", ""]
     if g.sweep is not None:
-        lines += [f"Sweep metrics on the validation-selected thresholds ({g.sweep.grid_points} settings: never, always "
-                  "and the thresholds validation selected at each declared price, replayed on the audit rows); quality "
-                  "is minus the decision cost, the x-axis the share of rows escalated to Full:", ""]
+        which = ("every candidate threshold of the validation grid development chose from"
+                 if g.sweep.grid == "validation-candidates" else
+                 "the thresholds validation selected at each declared price (this run's development did not record "
+                 "its whole validation grid)")
+        lines += [f"Sweep metrics on sealed thresholds only ({g.sweep.grid_points} settings: never, always and {which}, "
+                  "replayed on the audit rows); quality is minus the decision cost, the x-axis the share of rows "
+                  "escalated to Full:", ""]
         def cell(m: Any, percent: bool = False) -> str:
             if m.point is None:
                 return "–"
@@ -512,10 +516,10 @@ def _gain(r: Results) -> list[str]:
             return f"{value} [{_share(m.low) if percent else f'{m.low:.4f}'}, {_share(m.high) if percent else f'{m.high:.4f}'}]"
 
         rows = []
-        for label, sweep in (("validation-selected (sealed)", g.sweep), ("audit-score quantiles", g.optimism)):
+        for label, sweep in ((f"{g.sweep.grid} (sealed)", g.sweep), ("audit-score quantiles", g.optimism)):
             if sweep is None:
                 continue
-            rows.append([label, sweep.grid_points, cell(sweep.apgr), "–" if sweep.random_apgr is None else
+            rows.append([label, str(sweep.grid_points), cell(sweep.apgr), "–" if sweep.random_apgr is None else
                          f"{sweep.random_apgr:.4f}", cell(sweep.cpt50, True), cell(sweep.cpt80, True),
                          "–" if sweep.aiq is None else f"{sweep.aiq:.6f}"])
         if g.optimism is not None and g.sweep.apgr.point is not None and g.optimism.apgr.point is not None:
@@ -531,7 +535,10 @@ def _gain(r: Results) -> list[str]:
                   "thresholds from the very scores it evaluates, as those projects do; its row shows what that "
                   "practice, and its finer grid, would report instead. The random line escalates a uniformly random "
                   "share of rows.", ""]
-        if g.sweep.points:
+        if len(g.sweep.points) > 12:
+            lines += [f"The curve's {len(g.sweep.points)} points are in the results (`gain.sweep.points`; "
+                      "`load_results(run).sweep`).", ""]
+        elif g.sweep.points:
             lines += _table(["Setting", "Escalation", "Regret", "Latency (ms)", "Decision cost"],
                             [[p.label, w.pct(p.escalation_rate), w.num(p.regret), w.ms(p.latency_ms), w.num(p.cost)]
                              for p in g.sweep.points], "lrrrr")
