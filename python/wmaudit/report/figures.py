@@ -70,7 +70,7 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
      "own panel; the grey column is the frozen primary price."),
     ("state_profile", "Per-state effect profile",
      "Empirical CDF of the task- and checkpoint-averaged candidate − reference effect per physical state for each "
-     "primary comparison (step line), with a pointwise 95% bootstrap band at the deciles of the effects (shaded; "
+     "primary comparison (step line), with a pointwise 95% bootstrap band at the deciles of the effects (red bars; "
      "states resampled under the primary scheme, each point separately, not a simultaneous band); the dashed "
      "line is zero, and the CDF's height there is the share of states on which the candidate is cheaper."),
 )
@@ -354,13 +354,15 @@ def state_profile(results: Results) -> Figure:
                 label="empirical CDF")
         p = profiles.get(c.name)
         if p is not None:
-            ax.fill_between(np.asarray(p.x, dtype=float), np.asarray(p.low, dtype=float), np.asarray(p.high, dtype=float),
-                            color=PRIMARY, alpha=0.2, linewidth=0, label="pointwise 95% band")
+            x, cdf = np.asarray(p.x, dtype=float), np.asarray(p.cdf, dtype=float)
+            low, high = np.asarray(p.low, dtype=float), np.asarray(p.high, dtype=float)
+            ax.errorbar(x, cdf, yerr=[np.maximum(cdf - low, 0), np.maximum(high - cdf, 0)], fmt="o", markersize=2.5,
+                        color=BOUND, ecolor=BOUND, elinewidth=1.2, capsize=2.5, label="pointwise 95% band (deciles)")
         ax.axvline(0.0, color="black", linewidth=0.8, linestyle="--")
         ax.set_ylim(0.0, 1.0)
         ax.set_xlabel("state effect (candidate − reference)")
         ax.set_ylabel("share of states ≤ x")
-        ax.legend(loc="lower right", frameon=False)
+        ax.legend(loc="upper left", frameon=False)
         ax.grid(linewidth=0.3, alpha=0.6)
     return fig
 
