@@ -210,7 +210,9 @@ def test_sweep_metrics_follow_the_formulas_on_the_replayed_curve(scheme: str, ba
     cost = np.array([p["cost"] for p in s["points"]])
     apgr, cpt = routellm_reference(share * 100, -cost, -s["weak_cost"], -s["strong_cost"])
     assert s["apgr"]["point"] == apgr and [s["cpt50"]["point"], s["cpt80"]["point"]] == [c / 100 for c in cpt]
-    assert s["aiq"] == aiq(np.array([p["latency_ms"] for p in s["points"]]), -np.array([p["regret"] for p in s["points"]]))
+    assert s["aiq"]["point"] == aiq(np.array([p["latency_ms"] for p in s["points"]]),
+                                    -np.array([p["regret"] for p in s["points"]]))
+    assert s["aiq"]["low"] <= s["aiq"]["point"] <= s["aiq"]["high"]  # five settings: the hull per replicate is cheap
     if s["replicates_defined"] == r.reps:
         assert s["apgr"]["low"] <= s["apgr"]["high"]
     # audit-score quantiles: the endpoints and the float32 quantiles of the audit scores, points only

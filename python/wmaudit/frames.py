@@ -187,13 +187,12 @@ def gain_frame(results: Results) -> pl.DataFrame:
         for sweep in (g.sweep, g.optimism):
             if sweep is None:
                 continue
-            for name in ("apgr", "cpt50", "cpt80"):
+            for name in ("apgr", "cpt50", "cpt80", "aiq"):
                 m = getattr(sweep, name)
                 rows.append({"statistic": name, "comparison": None, "grid": sweep.grid, "point": m.point, "low": m.low,
-                             "high": m.high, "replicates_defined": sweep.replicates_defined})
-            for name in ("aiq", "random_apgr"):
-                rows.append({"statistic": name, "comparison": None, "grid": sweep.grid, "point": getattr(sweep, name),
-                             "low": None, "high": None, "replicates_defined": None})
+                             "high": m.high, "replicates_defined": None if name == "aiq" else sweep.replicates_defined})
+            rows.append({"statistic": "random_apgr", "comparison": None, "grid": sweep.grid, "point": sweep.random_apgr,
+                         "low": None, "high": None, "replicates_defined": None})
         rows += [{"statistic": "improvement", "comparison": i.comparison, "grid": None, "point": i.point, "low": i.low,
                   "high": i.high, "replicates_defined": None} for i in g.improvement]
     return _frame(rows, GAIN_SCHEMA)

@@ -519,10 +519,11 @@ class SweepPoint(Record):
     label: Annotated[str, "`never` (`inf` on every pair), `always` (`-inf`), `candidate k` (the `k`-th candidate "
                           "of every pair's validation grid) or `price λ` (the thresholds validation selected at that "
                           "declared price)"]
-    escalation_rate: Annotated[Rate, "strong-call share: fraction of rows escalated to Full (the scheme's point)"]
+    escalation_rate: Annotated[Rate, "strong-call share: fraction of rows escalated to Full (the scheme's point: "
+                                     "banks equally weighted under `bank-stratified`, as below)"]
     cost: Annotated[float, "mean decision cost at the primary price (the scheme's point)"]
-    regret: Annotated[float, "mean regret"]
-    latency_ms: Annotated[float, "mean latency, ms per decision unit"]
+    regret: Annotated[float, "mean regret (the scheme's point)"]
+    latency_ms: Annotated[float, "mean latency, ms per decision unit (the scheme's point)"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -549,9 +550,11 @@ class Sweep(Record):
     cpt80: Annotated[SweepInterval, "the same at 80% of the gap"]
     random_apgr: Annotated[float | None, "APGR of the random line at the same shares, `(1 − s) cost_M + s cost_F` "
                                          "(0.5 when the shares span [0, 1])"]
-    aiq: Annotated[float | None, "RouterBench's AIQ in the (latency ms, −regret) plane: area under the "
-                                 "non-decreasing convex hull, extended flat to the largest latency on the hull, over that "
-                                 "latency; a point, no interval"]
+    aiq: Annotated[SweepInterval, "RouterBench's AIQ in the (latency ms, −regret) plane: area under the "
+                                  "non-decreasing convex hull, extended flat to the largest latency on the hull, over "
+                                  "that latency; its interval only where the hull's work (C(n, 3) chords per replicate) "
+                                  "times the replicates is at most 2 × 10⁷ (`wmaudit.analysis.gain.AIQ_WORK`), else "
+                                  "null"]
     replicates_defined: Annotated[int | None, Range(0), "replicates in which APGR is defined (validation grid); "
                                                         "null on the audit grid (no interval)"]
 

@@ -39,6 +39,9 @@ from wmaudit.stats.thresholds import serialize_threshold
 F64 = NDArray[np.float64]
 #: Quantile levels of the per-state effects at which the profile's CDF is drawn with its band.
 PROFILE_LEVELS = tuple(k / 10 for k in range(11))
+#: AIQ's interval is computed only when its hull work (RouterBench's triple loop: C(n, 3) chords per
+#: replicate, in Python) times the replicates is at most this many chords (about 10 s here).
+AIQ_WORK = 20_000_000
 #: The CPT levels recorded (RouteLLM reports 20%, 50% and 80%; the issue asks for 50% and 80%).
 CPT_LEVELS = (0.5, 0.8)
 VALIDATION_GRID = "validation-selected"
@@ -113,7 +116,8 @@ def _hull(points: F64) -> F64:
         for j in range(i, n):
             x1, y1 = p[i]
             x2, y2 = p[j]
-            for k in range(n):
+            # RouterBench visits every k; in x order only i < k < j can lie strictly between
+            for k in range(i + 1, j):
                 x, y = p[k]
                 if x1 < x < x2:
                     chord = float(np.interp(x, [x1, x2], [y1, y2]))
@@ -182,6 +186,15 @@ class Gain:
         r = self.r
         return self.engine.replicates(r.scheme, self.design.bank_arrays(np.ascontiguousarray(values, dtype=np.float64)),
                                       reps=r.reps, seed=r.seed)
+
+    def point(self, values: F64) -> float:
+        """The scheme's point of ``values`` (one per row) without resampling: the mean of the state
+        means (state-clustered) or the mean of the bank means of the state means (bank-stratified),
+        the engines' point bit for bit."""
+        from wmaudit.analysis.engines import ReferenceEngine
+
+        return ReferenceEngine._point(self.r.scheme, [np.ascontiguousarray(b, dtype=np.float64) for b in
+                                                     self.design.bank_arrays(np.ascontiguousarray(values, dtype=np.float64))])
 
     def state_mean(self, per_state: Sequence[F64]) -> tuple[float, F64]:
         """The scheme's point and replicates of one value per state (one array per bank)."""
@@ -258,26 +271,30 @@ class Gain:
         """The candidate's curve on ``grid`` and its RouteLLM and RouterBench summaries (with
         percentile intervals of APGR and CPT when ``intervals``; AIQ is a point)."""
         d, p = self.design, self.design.policies[policy]
+        settings = self.grid_points(policy, grid, quantiles, candidates)
+        n = len(settings)
+        with_aiq = intervals and n * (n - 1) * (n - 2) // 6 * self.r.reps <= AIQ_WORK
         rows = []
-        cost_b, share_b = [], []
-        for label, texts in self.grid_points(policy, grid, quantiles, candidates):
+        boot: dict[str, list[F64]] = {"cost": [], "escalation_rate": [], "regret": [], "latency_ms": []}
+        for label, texts in settings:
             priced = price_rows(p.rule, d.regret_medium, d.regret_full, p.default_ms, p.escalated_ms, d.price,
                                 mask=mask_of(p, texts))
             assert priced.mask is not None
-            share = priced.mask.astype(np.float64)
-            if intervals:
-                (c, cb), (s, sb) = self.mean(priced.cost), self.mean(share)
-                cost_b.append(cb)
-                share_b.append(sb)
-            else:
-                c, s = float(priced.cost.mean()), float(share.mean())
-            rows.append({"label": label, "escalation_rate": s, "cost": c, "regret": float(priced.regret.mean()),
-                         "latency_ms": float(priced.latency.mean())})
+            values = {"cost": priced.cost, "escalation_rate": priced.mask.astype(np.float64), "regret": priced.regret,
+                      "latency_ms": priced.latency}
+            row: dict[str, Any] = {"label": label}
+            for key, v in values.items():
+                if intervals and (key in ("cost", "escalation_rate") or with_aiq):
+                    row[key], b = self.mean(v)
+                    boot[key].append(b)
+                else:
+                    row[key] = self.point(v)
+            rows.append(row)
         share = np.array([r["escalation_rate"] for r in rows])
         quality = -np.array([r["cost"] for r in rows])
         medium, full = self._fixed()
         (m, mb), (f, fb) = (self.mean(medium), self.mean(full)) if intervals else \
-            ((float(medium.mean()), None), (float(full.mean()), None))
+            ((self.point(medium), None), (self.point(full), None))
         out: dict[str, Any] = {"grid": grid, "points": rows if intervals else [], "grid_points": len(rows),
                                "weak_cost": m, "strong_cost": f, "replicates_defined": None}
         defined = routellm_defined(share, -m, -f)
@@ -289,7 +306,7 @@ class Gain:
                                      for x, v in zip(CPT_LEVELS, cpt)}}
         if intervals:
             assert mb is not None and fb is not None
-            S, C = np.stack(share_b, axis=1), np.stack(cost_b, axis=1)
+            S, C = np.stack(boot["escalation_rate"], axis=1), np.stack(boot["cost"], axis=1)
             ok = [routellm_defined(S[b], -mb[b], -fb[b]) for b in range(self.r.reps)]
             metric["replicates_defined"] = int(sum(ok))
             if all(ok):
@@ -302,7 +319,13 @@ class Gain:
             metric[key].setdefault("low", None)
             metric[key].setdefault("high", None)
         latency = np.array([r["latency_ms"] for r in rows])
-        metric["aiq"] = aiq(latency, -np.array([r["regret"] for r in rows])) if len(rows) > 1 and latency.max() > 0 else None
+        point = aiq(latency, -np.array([r["regret"] for r in rows])) if n > 1 and latency.max() > 0 else None
+        low = high = None
+        if with_aiq and point is not None:
+            L, R = np.stack(boot["latency_ms"], axis=1), np.stack(boot["regret"], axis=1)
+            if bool((L.max(axis=1) > 0).all()):
+                low, high = _interval(np.array([aiq(L[b], -R[b]) for b in range(self.r.reps)]), self.r.interval)
+        metric["aiq"] = {"point": point, "low": low, "high": high}
         return out | metric
 
 

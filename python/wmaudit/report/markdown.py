@@ -507,13 +507,13 @@ def _gain(r: Results) -> list[str]:
         lines += [f"Sweep metrics on sealed thresholds only ({g.sweep.grid_points} settings: never, always and {which}, "
                   "replayed on the audit rows); quality is minus the decision cost, the x-axis the share of rows "
                   "escalated to Full:", ""]
-        def cell(m: Any, percent: bool = False) -> str:
+        def cell(m: Any, percent: bool = False, digits: int = 4) -> str:
+            def text(v: float) -> str:
+                return _share(v) if percent else f"{v:.{digits}f}"
+
             if m.point is None:
                 return "–"
-            value = _share(m.point) if percent else f"{m.point:.4f}"
-            if m.low is None:
-                return value
-            return f"{value} [{_share(m.low) if percent else f'{m.low:.4f}'}, {_share(m.high) if percent else f'{m.high:.4f}'}]"
+            return text(m.point) if m.low is None else f"{text(m.point)} [{text(m.low)}, {text(m.high)}]"
 
         rows = []
         for label, sweep in ((f"{g.sweep.grid} (sealed)", g.sweep), ("audit-score quantiles", g.optimism)):
@@ -521,17 +521,17 @@ def _gain(r: Results) -> list[str]:
                 continue
             rows.append([label, str(sweep.grid_points), cell(sweep.apgr), "–" if sweep.random_apgr is None else
                          f"{sweep.random_apgr:.4f}", cell(sweep.cpt50, True), cell(sweep.cpt80, True),
-                         "–" if sweep.aiq is None else f"{sweep.aiq:.6f}"])
+                         cell(sweep.aiq, digits=6)])
         if g.optimism is not None and g.sweep.apgr.point is not None and g.optimism.apgr.point is not None:
+            a, b = g.optimism.aiq.point, g.sweep.aiq.point
             rows.append(["optimism gap (audit − sealed)", "", f"{g.optimism.apgr.point - g.sweep.apgr.point:+.4f}", "",
-                         "", "", "–" if g.optimism.aiq is None or g.sweep.aiq is None
-                         else f"{g.optimism.aiq - g.sweep.aiq:+.6f}"])
+                         "", "", "–" if a is None or b is None else f"{a - b:+.6f}"])
         lines += _table(["Threshold grid", "Settings", "APGR [95%]", "Random APGR", "CPT(50%) [95%]",
-                         "CPT(80%) [95%]", "AIQ"], rows, "lrrrrrr")
+                         "CPT(80%) [95%]", "AIQ [95%]"], rows, "lrrrrrr")
         lines += ["APGR and CPT as RouteLLM computes them (area between the curve and Fixed Medium over the area "
                   "between Fixed Full and Fixed Medium; the strong-call share at which the curve reaches 50% / 80% "
                   "of that gap, clamped to the curve's range when it never does); AIQ as RouterBench computes it, in "
-                  "the (latency, −regret) plane, a point without an interval. The audit-score grid draws its "
+                  "the (latency, −regret) plane (its interval only on grids small enough for RouterBench's hull loop per replicate). The audit-score grid draws its "
                   "thresholds from the very scores it evaluates, as those projects do; its row shows what that "
                   "practice, and its finer grid, would report instead. The random line escalates a uniformly random "
                   "share of rows.", ""]
