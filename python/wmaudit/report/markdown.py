@@ -502,8 +502,8 @@ def _gain(r: Results) -> list[str]:
     if g.sweep is not None:
         which = ("every candidate threshold of the validation grid development chose from"
                  if g.sweep.grid == "validation-candidates" else
-                 "the thresholds validation selected at each declared price (this run's development did not record "
-                 "its whole validation grid)")
+                 "the thresholds validation selected at each declared price, since this run's development did not "
+                 "record its whole validation grid")
         lines += [f"Sweep metrics on sealed thresholds only ({g.sweep.grid_points} settings: never, always and {which}, "
                   "replayed on the audit rows); quality is minus the decision cost, the x-axis the share of rows "
                   "escalated to Full:", ""]
@@ -535,6 +535,12 @@ def _gain(r: Results) -> list[str]:
                   "thresholds from the very scores it evaluates, as those projects do; its row shows what that "
                   "practice, and its finer grid, would report instead. The random line escalates a uniformly random "
                   "share of rows.", ""]
+        ordered = sorted(g.sweep.points, key=lambda p: p.escalation_rate)
+        if any(b.cost > a.cost for a, b in zip(ordered, ordered[1:])):
+            lines += ["The sealed curve's cost does not fall monotonically as the share escalated grows, so CPT — "
+                      "`np.interp` on the curve as RouteLLM computes it, which assumes quality increasing along the "
+                      "share — need not be the first share at which the curve reaches the level; read the curve's "
+                      "points instead.", ""]
         if len(g.sweep.points) > 12:
             lines += [f"The curve's {len(g.sweep.points)} points are in the results (`gain.sweep.points`; "
                       "`load_results(run).sweep`).", ""]
