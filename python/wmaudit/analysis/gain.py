@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit.analysis.design import Design
-from wmaudit.analysis.engines import Engine
+from wmaudit.analysis.engines import Engine, ReferenceEngine
 from wmaudit.errors import WmauditError
 from wmaudit.routing.policies import price_rows
 from wmaudit.stats.thresholds import serialize_threshold
@@ -191,8 +191,6 @@ class Gain:
         """The scheme's point of ``values`` (one per row) without resampling: the mean of the state
         means (state-clustered) or the mean of the bank means of the state means (bank-stratified),
         the engines' point bit for bit."""
-        from wmaudit.analysis.engines import ReferenceEngine
-
         return ReferenceEngine._point(self.r.scheme, [np.ascontiguousarray(b, dtype=np.float64) for b in
                                                      self.design.bank_arrays(np.ascontiguousarray(values, dtype=np.float64))])
 
