@@ -166,6 +166,23 @@ def test_capacity_reversals_per_state_and_model_quality(pusht_run: Path) -> None
         assert heading in report
 
 
+def test_development_records_the_validation_grid_the_sweep_replays(pusht_run: Path) -> None:
+    """Every sealed threshold of a score router is one of the validation candidates development
+    records (``threshold_grid``), and the results' sweep replays that whole grid."""
+    from wmaudit.protocol import load_protocol
+
+    protocol = load_protocol(TINY)
+    develop = json.loads((pusht_run / "develop" / "develop.json").read_text())
+    grid = {(e["policy"], e["checkpoint"]): e["candidates"] for e in develop["threshold_grid"]}
+    assert set(grid) == {(p, s) for p in protocol.score_routers for s in protocol.checkpoint_seeds}
+    assert all(c[:2] == ["inf", "-inf"] and len(c) == protocol.threshold_quantiles + 2 for c in grid.values())
+    for t in json.loads((pusht_run / "develop" / "thresholds.json").read_text()):
+        if (t["policy"], t["checkpoint"]) in grid:
+            assert t["threshold"] in grid[(t["policy"], t["checkpoint"])]
+    sweep = json.loads((pusht_run / "infer" / "results.json").read_text())["gain"]["sweep"]
+    assert sweep["grid"] == "validation-candidates" and 2 <= sweep["grid_points"] <= protocol.threshold_quantiles + 2
+
+
 def test_models_report_parameter_and_mac_counts(pusht_run: Path) -> None:
     develop = json.loads((pusht_run / "develop" / "develop.json").read_text())
     counts = {m["capacity"]: (m["parameters"], m["macs_per_candidate"]) for m in develop["models"]}
