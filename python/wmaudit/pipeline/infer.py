@@ -24,7 +24,8 @@ from wmaudit._core import RNG_IDENTITY, __version__
 from wmaudit.analysis.compute import Analysis
 from wmaudit.analysis.design import ComparisonSpec, Design
 from wmaudit.analysis.engines import CORE
-from wmaudit.analysis.jobs import FROZEN, RESELECTED
+from wmaudit.analysis.gain import AUDIT_GRID, VALIDATION_CANDIDATES, VALIDATION_GRID, Gain, Resampling
+from wmaudit.analysis.jobs import FROZEN, RESELECTED, GainShares
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
 from wmaudit.protocol import Comparison, Gate, Protocol
 from wmaudit.results import FORMAT
@@ -89,6 +90,9 @@ class Context:
     labels: Mapping[str, str]
     kinds: Mapping[str, str]
     p90: tuple[Design, dict[str, Any]] | None = None
+    #: Per score router, the validation grid development chose its thresholds from: each setting
+    #: one threshold string per checkpoint pair (None: not recorded, a run written before it was).
+    threshold_grid: Mapping[str, tuple[tuple[str, ...], ...]] | None = None
 
 
 def comparison_specs(protocol: Declared) -> list[ComparisonSpec]:
@@ -133,6 +137,7 @@ def results(protocol: Declared, design: Design, context: Context, policies: Sequ
         "capacity": _capacity(analysis),
         "model_quality": context.model_quality,
         "clairvoyant": _clairvoyant(analysis, protocol.router_candidate),
+        "gain": gain_record(protocol, analysis, context.threshold_grid),
         "serialization_audit": context.serialization_audit,
         "models": context.models,
     }
@@ -177,7 +182,8 @@ def infer(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[str, Any
         serialization_audit=serialization_audit(protocol, rows, design, thresholds),
         labels=LABELS, kinds=KINDS,
         p90=(_design(protocol, rows, audit_record, p90, by_key), {seed: component_totals(p90[seed]) for seed in p90})
-        if p90 else None)
+        if p90 else None,
+        threshold_grid=validation_grid(develop_record, protocol.checkpoint_seeds))
     return results(protocol, design, context, compared_policies(protocol), log)
 
 
@@ -331,3 +337,54 @@ def _capacity(analysis: Analysis) -> dict[str, Any]:
 def _clairvoyant(analysis: Analysis, candidate: str) -> dict[str, float]:
     cost = float(analysis.primary_pricing("clairvoyant").cost.mean())
     return {"cost": cost, "gap": float(analysis.primary_pricing(candidate).cost.mean()) - cost}
+
+
+def validation_grid(develop_record: Mapping[str, Any], seeds: Sequence[int]) -> dict[str, tuple[tuple[str, ...], ...]] | None:
+    """The develop record's validation threshold grid per score router, setting ``k`` holding the
+    ``k``-th candidate of every checkpoint pair (in ``seeds`` order); None when not recorded."""
+    entries = develop_record.get("threshold_grid")
+    if not entries:
+        return None
+    by_key = {(e["policy"], int(e["checkpoint"])): list(e["candidates"]) for e in entries}
+    out = {}
+    for policy in dict.fromkeys(e["policy"] for e in entries):
+        lists = [by_key.get((policy, int(seed))) for seed in seeds]
+        if all(v is not None for v in lists) and len({len(v) for v in lists if v is not None}) == 1:
+            out[policy] = tuple(zip(*lists))  # type: ignore[arg-type]
+    return out
+
+
+def gain_record(protocol: Declared, analysis: Analysis,
+                grid: Mapping[str, tuple[tuple[str, ...], ...]] | None = None) -> dict[str, Any] | None:
+    """What the candidate recovers (descriptive, never a gate; :mod:`wmaudit.analysis.gain`): the
+    shares of the Medium-to-clairvoyant and Medium-to-Full gaps, the sweep metrics on the
+    validation grid development recorded (the thresholds selected at each declared price where it
+    recorded none) and on audit-score quantiles (the optimism gap), and per
+    primary comparison the paired probability of improvement and the per-state profile. Null
+    when the design has no Fixed Medium paths or no clairvoyant bound."""
+    d = analysis.design
+    candidate = protocol.router_candidate
+    if "fixed-medium" not in d.policies or "clairvoyant" not in d.policies or candidate not in d.policies:
+        return None
+    r = Resampling(protocol.scheme, protocol.reps, protocol.bootstrap_seed, tuple(protocol.interval))  # type: ignore[arg-type]
+    g = Gain(d, analysis.engine, r)
+    gaps = analysis.gain_shares(GainShares(candidate, "fixed-medium", "clairvoyant"), r)
+    column = d.policies[candidate]
+    sweeps = None
+    if column.rule == "threshold" and column.score is not None:
+        quantiles = int(getattr(protocol, "threshold_quantiles", 101))
+        recorded = (grid or {}).get(candidate)
+        sealed = g.sweep(candidate, analysis.mask, VALIDATION_CANDIDATES, candidates=recorded) if recorded \
+            else g.sweep(candidate, analysis.mask, VALIDATION_GRID)
+        sweeps = {"validation": sealed,
+                  "audit": g.sweep(candidate, analysis.mask, AUDIT_GRID, quantiles, intervals=False)}
+    primary = [c for c in protocol.comparisons if c.primary]
+    specs = {c.name: analysis.comparisons[c.name] for c in primary}
+    return {
+        "candidate": candidate, "scheme": r.scheme, "reps": r.reps, "seed": r.seed,
+        "gap_recovered": gaps["clairvoyant"], "full_gap_recovered": gaps["full"],
+        "sweep": None if sweeps is None else sweeps["validation"],
+        "optimism": None if sweeps is None else sweeps["audit"],
+        "improvement": [{"comparison": c.name, **analysis.improvement(specs[c.name])} for c in primary],
+        "profiles": [{"comparison": c.name, **g.state_profile(analysis.bank_state_effects(specs[c.name]))} for c in primary],
+    }
