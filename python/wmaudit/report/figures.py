@@ -55,7 +55,7 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
      "sensitivity quantiles (dotted). Primary comparisons are dark and filled, secondary ones grey and open; "
      "negative values favour the candidate."),
     ("heterogeneity", "Per-state heterogeneity",
-     "Distribution of the task- and checkpoint-averaged candidate − reference effect per physical state for each "
+     "Distribution of the task- and checkpoint-averaged candidate − reference effect per state for each "
      "primary comparison (all comparisons when none is primary); the dashed line is zero, the solid one the mean "
      "state effect."),
     ("regret_latency", "Regret and latency per policy",
@@ -69,7 +69,7 @@ FIGURES: tuple[tuple[str, str, str], ...] = (
      "price λ*; the bar along the bottom of the panel is the 95% interval of the replicate roots). Comparisons with the clairvoyant bound have their "
      "own panel; the grey column is the frozen primary price."),
     ("state_profile", "Per-state effect profile",
-     "Empirical CDF of the task- and checkpoint-averaged candidate − reference effect per physical state for each "
+     "Empirical CDF of the task- and checkpoint-averaged candidate − reference effect per state for each "
      "primary comparison (step line), with a pointwise 95% bootstrap band at the deciles of the effects (red bars; "
      "states resampled under the primary scheme, each point separately, not a simultaneous band); the dashed "
      "line is zero, and the CDF's height there is the share of states on which the candidate is cheaper."),
@@ -161,7 +161,7 @@ def heterogeneity(results: Results) -> Figure:
         ax.axvline(0.0, color="black", linewidth=0.8, linestyle="--")
         ax.axvline(mean, color=BOUND, linewidth=1.2)
         ax.set_xlabel("state effect (candidate − reference)")
-        ax.set_ylabel("physical states")
+        ax.set_ylabel("states")
     return fig
 
 

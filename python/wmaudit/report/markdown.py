@@ -93,8 +93,9 @@ def _header(r: Results) -> list[str]:
     ], "ll")
     units = f" ({proto.units})" if proto.units else ""
     candidates = f"{proto.candidates} candidate actions" if proto.candidates else "its candidate actions"
-    lines += [f"Conventions: regret is in task-loss units{units}; latency is in milliseconds per decision unit (one "
-              f"physical state, one task, {candidates}); decision cost is regret + λ × latency at the "
+    unit = "one logged state, one task" if w.is_table(r) else f"one physical state, one task, {candidates}"
+    lines += [f"Conventions: regret is in task-loss units{units}; latency is in milliseconds per decision unit ({unit}); "
+              f"decision cost is regret + λ × latency at the "
               f"frozen primary price λ = {lam_text} per ms. Every difference is candidate minus reference, so "
               "negative values favour the candidate.", ""]
     return lines
@@ -172,7 +173,7 @@ def _comparisons_and_gates(r: Results) -> list[str]:
 
 def _crossed(r: Results) -> list[str]:
     lines = ["## Crossed sensitivity (empirical sensitivity quantiles)", "",
-             "The crossed sensitivity resamples checkpoint positions and one common physical-state index vector "
+             f"The crossed sensitivity resamples checkpoint positions and one common {w.state_noun(r)} index vector "
              "shared across the sampled positions. Its 2.5%–97.5% values are empirical sensitivity quantiles for "
              "the observed checkpoint distribution, not coverage statements for a broader checkpoint-generating "
              "population.", ""]
@@ -296,8 +297,8 @@ def _robustness(r: Results) -> list[str]:
         lines += (_table(["Comparison", what.capitalize(), "Point", "95% interval (unadjusted)"], rows, "llrr")
                   if rows else [f"No {key.replace('_', '-')} rows are recorded.", ""])
     lines += ["### Per-state heterogeneity", "",
-              "State effects are task- and checkpoint-averaged candidate-minus-reference differences per physical "
-              "state.", ""]
+              f"State effects are task- and checkpoint-averaged candidate-minus-reference differences per "
+              f"{w.state_noun(r)}.", ""]
     rows = []
     for c in r.comparisons:
         e = np.asarray(c.state_effects, dtype=np.float64)
@@ -394,7 +395,7 @@ def _capacity(r: Results) -> list[str]:
                   "establish value available to the routing interface.", ""]
         state = cap.state_level
         if state:
-            lines += [f"Per unique physical state, after averaging the tasks and the checkpoint pairs within the state, "
+            lines += [f"Per unique {w.state_noun(r)}, after averaging the tasks and the checkpoint pairs within the state, "
                       f"on decision cost at the primary price ({_thousands(int(state.states))} states): Full is "
                       f"cheaper on {w.pct(state.full_better_rate)} of states and Medium on "
                       f"{w.pct(state.medium_better_rate)} (ties {w.pct(state.tie_rate)}).", ""]
@@ -507,8 +508,8 @@ def _summary(r: Results) -> list[str]:
     else:
         items.append("Gap recovered: not recorded.")
     if c is not None:
-        items.append(f"Power: not planned — no power analysis was declared and wmaudit has no planner yet, so there is "
-                     f"no planned-versus-realized comparison; the realized 95% interval is "
+        items.append(f"Power: not planned — the seal records no plan (`wmaudit plan` estimates pass rates at audit sizes "
+                     f"before the seal), so there is no planned-versus-realized comparison; the realized 95% interval is "
                      f"{(c.high - c.low) / 2:.3g} wide on each side of the point.")
     else:
         items.append("Power: not planned.")

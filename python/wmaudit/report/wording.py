@@ -492,6 +492,17 @@ def price_sentences(results: Results) -> list[str]:
     return out
 
 
+def is_table(results: Results) -> bool:
+    """Whether the audit started from a user's table of logged outcomes (no simulator)."""
+    return results.protocol.environment == "table"
+
+
+def state_noun(results: Results) -> str:
+    """What one resampled unit is called: a simulator's physical state, a table's state (a
+    logged query or episode)."""
+    return "state" if is_table(results) else "physical state"
+
+
 def scope_sentence(results: Results) -> str:
     proto, design = results.protocol, results.design
     seeds = ", ".join(str(s) for s in design.checkpoints)
@@ -502,8 +513,11 @@ def scope_sentence(results: Results) -> str:
     return (f"Scope: these results hold for the {proto.environment} environment on the {proto.backend} "
             f"backend, these {design.tasks} tasks{profile_text}, these {len(design.checkpoints)} frozen "
             f"checkpoint pairs (seeds {seeds}) and these {design.states} audit states{bank_text}, with the "
-            f"candidate action sets and latency ledger recorded here; they are not evidence about arbitrary world "
-            f"models, other environments or backends, other tasks or checkpoints, or closed-loop deployment.")
+            + ("logged outcomes and latencies recorded here; they are not evidence about other models, other query "
+               "distributions, other tasks or checkpoints, or a deployment whose latencies differ."
+               if is_table(results) else
+               "candidate action sets and latency ledger recorded here; they are not evidence about arbitrary world "
+               "models, other environments or backends, other tasks or checkpoints, or closed-loop deployment."))
 
 
 def latency_check_sentences(results: Results) -> list[str]:
@@ -521,11 +535,12 @@ def state_capacity_sentences(results: Results) -> list[str]:
     state = results.capacity.state_level if results.capacity else None
     if not state:
         return []
-    return [f"Per unique physical state (tasks and checkpoint pairs averaged within the state, decision cost at the "
+    noun = state_noun(results)
+    return [f"Per unique {noun} (tasks and checkpoint pairs averaged within the state, decision cost at the "
             f"primary price), Full is cheaper on {pct(state.full_better_rate)} of the {state.states:,} states and "
             f"Medium on {pct(state.medium_better_rate)}; neither fixed capacity is a statewise oracle in this audit."
             if state.full_better_rate > 0 and state.medium_better_rate > 0 else
-            f"Per unique physical state (tasks and checkpoint pairs averaged, decision cost at the primary price), Full "
+            f"Per unique {noun} (tasks and checkpoint pairs averaged, decision cost at the primary price), Full "
             f"is cheaper on {pct(state.full_better_rate)} and Medium on {pct(state.medium_better_rate)} of the "
             f"{state.states:,} states; this is an observation for these states only."]
 
