@@ -100,8 +100,25 @@ class Splits:
     predictor_validation: slice
 
 
+class InferentialFamily:
+    """The family of a protocol's comparisons, for a simulator protocol and a table audit's alike."""
+
+    comparisons: tuple[Comparison, ...]
+    correction: str
+    alpha: float
+
+    @property
+    def family_size(self) -> int:
+        """Comparisons in the inferential family (the Bonferroni divisor when corrected)."""
+        return sum(c.primary for c in self.comparisons) if self.correction == "bonferroni" else 1
+
+    @property
+    def upper_level(self) -> float:
+        return 1 - self.alpha / self.family_size
+
+
 @dataclass(frozen=True)
-class Protocol:
+class Protocol(InferentialFamily):
     path: Path
     id: str
     description: str
@@ -157,15 +174,6 @@ class Protocol:
     #: Where bank shards and per-checkpoint development run: a Ray address, "auto" or "local"
     #: (``[execution] ray``); None runs them in this process. Outputs are the same bytes either way.
     ray: str | None = None
-
-    @property
-    def family_size(self) -> int:
-        """Comparisons in the inferential family (the Bonferroni divisor when corrected)."""
-        return sum(c.primary for c in self.comparisons) if self.correction == "bonferroni" else 1
-
-    @property
-    def upper_level(self) -> float:
-        return 1 - self.alpha / self.family_size
 
     @property
     def splits(self) -> Splits:

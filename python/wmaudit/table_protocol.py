@@ -45,6 +45,7 @@ from wmaudit._schema import Node
 from wmaudit.protocol import (
     Comparison,
     Gate,
+    InferentialFamily,
     Protocol,
     ProtocolError,
     _comparisons,
@@ -90,7 +91,7 @@ class TableRouter:
 
 
 @dataclass(frozen=True)
-class TableProtocol:
+class TableProtocol(InferentialFamily):
     """A declared audit of logged outcomes. The fields inference and ``verify`` read have the
     names a simulator protocol gives them (:class:`wmaudit.protocol.Protocol`)."""
 
@@ -131,14 +132,6 @@ class TableProtocol:
     backend: str = "logged outcomes"
     task_family: str = "table"
     development_from: str | None = None
-
-    @property
-    def family_size(self) -> int:
-        return sum(c.primary for c in self.comparisons) if self.correction == "bonferroni" else 1
-
-    @property
-    def upper_level(self) -> float:
-        return 1 - self.alpha / self.family_size
 
     @property
     def router(self) -> dict[str, TableRouter]:

@@ -15,11 +15,28 @@ from pathlib import Path
 from typing import Any
 
 from wmaudit._files import sha256_file, staged_directory, write_text_atomically
+from wmaudit.seal import Threshold, check_seal
 
 
 def tree_hashes(root: Path) -> dict[str, str]:
     """Every file below ``root`` by relative path, with its SHA-256."""
     return {p.relative_to(root).as_posix(): sha256_file(p) for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def developed_thresholds(run_dir: Path) -> list[dict[str, Any]]:
+    """The thresholds a run's development chose (``develop/thresholds.json``)."""
+    return json.loads((run_dir / "develop" / "thresholds.json").read_text())  # type: ignore[no-any-return]
+
+
+def sealed_thresholds(run_dir: Path) -> list[Threshold]:
+    """The development's thresholds as the seal records them."""
+    return [Threshold(t["policy"], int(t["checkpoint"]), float(t["price"]), t["threshold"])
+            for t in developed_thresholds(run_dir)]
+
+
+def check_run_seal(run_dir: Path) -> Any:
+    """The run directory's seal, re-checked against every artifact and the development's thresholds."""
+    return check_seal(run_dir / "seal.json", thresholds=sealed_thresholds(run_dir))
 
 
 class StageDirectory:
@@ -60,4 +77,4 @@ class StageDirectory:
         return target
 
 
-__all__ = ["StageDirectory", "tree_hashes"]
+__all__ = ["StageDirectory", "check_run_seal", "developed_thresholds", "sealed_thresholds", "tree_hashes"]

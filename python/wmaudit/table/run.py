@@ -33,10 +33,10 @@ from wmaudit.errors import ArgumentError
 from wmaudit.pipeline import STAGES
 from wmaudit.pipeline.log import Log
 from wmaudit.pipeline.run import RunError, run_directory_lock
-from wmaudit.pipeline.stages import StageDirectory, tree_hashes
+from wmaudit.pipeline.stages import StageDirectory, check_run_seal, developed_thresholds, sealed_thresholds, tree_hashes
 from wmaudit.protocol import read_protocol_file
 from wmaudit.routing import routers
-from wmaudit.seal import SealError, Threshold, check_seal, write_seal
+from wmaudit.seal import SealError, Threshold, write_seal
 from wmaudit.stats import select_threshold
 from wmaudit.table.data import Table, TableError, read_table
 from wmaudit.table.design import policy_paths
@@ -60,13 +60,13 @@ class TableRun:
         self.stages = StageDirectory(dir, log, self.check_seal)
 
     def thresholds(self) -> list[dict[str, Any]]:
-        return json.loads((self.dir / "develop" / "thresholds.json").read_text())  # type: ignore[no-any-return]
+        return developed_thresholds(self.dir)
 
     def sealed_thresholds(self) -> list[Threshold]:
-        return [Threshold(t["policy"], int(t["checkpoint"]), float(t["price"]), t["threshold"]) for t in self.thresholds()]
+        return sealed_thresholds(self.dir)
 
     def check_seal(self) -> Any:
-        return check_seal(self.dir / "seal.json", thresholds=self.sealed_thresholds())
+        return check_run_seal(self.dir)
 
     # --- develop ---------------------------------------------------------------------------------
 
