@@ -296,25 +296,32 @@ def run_protocol(args: argparse.Namespace) -> int:
 
 
 def run_plan(args: argparse.Namespace) -> int:
-    """``plan``: power of the declared comparisons and gates at audit sizes, from a development."""
+    """``plan``: power of the declared comparisons and gates at audit sizes, from a development;
+    a table audit's or a simulator audit's (``[shards] planning_states``)."""
+    from wmaudit.pipeline.plan import PLAN_FILE, plan_simulator, plan_text
     from wmaudit.protocol import read_protocol_file
-    from wmaudit.table.plan import plan_table, plan_text
+    from wmaudit.table.plan import plan_table
     from wmaudit.table_protocol import TableProtocol, parse_any
 
     protocol = parse_any(read_protocol_file(args.protocol), args.protocol)
-    if not isinstance(protocol, TableProtocol):
-        raise CommandError(f"{args.protocol}: wmaudit plan draws pseudo-audits from a table audit's planning states "
-                           "([data] planning_states); a simulator protocol cannot be planned yet")
     sizes = None
     if args.sizes:
         try:
             sizes = [int(part) for part in args.sizes.split(",")]
         except ValueError:
             raise CommandError(f"--sizes: {args.sizes!r} is not a comma-separated list of integers") from None
-    plan = plan_table(protocol, args.development_from, sizes=sizes, pseudo_audits=args.pseudo_audits, seed=args.seed,
-                      progress=lambda line: print(line, file=sys.stderr))
+    record = args.development_from / PLAN_FILE
+    if args.record and (args.development_from / "seal.json").exists():
+        raise CommandError(f"{args.development_from / 'seal.json'}: --record: the run is already sealed; a plan is "
+                           "recorded before the seal")
+    draw = plan_table if isinstance(protocol, TableProtocol) else plan_simulator
+    plan = draw(protocol, args.development_from, sizes=sizes, pseudo_audits=args.pseudo_audits,  # type: ignore[arg-type]
+                seed=args.seed, progress=lambda line: print(line, file=sys.stderr))
     if args.out:
         write_json_atomically(args.out, plan)
+    if args.record:
+        write_json_atomically(record, plan)
+        print(f"plan: recorded in {record}; the seal will record its SHA-256 and the audit size", file=sys.stderr)
     if args.json:
         emit_json(plan)
     else:
@@ -386,8 +393,9 @@ def _add_pipeline_commands(commands: Any) -> None:
 
 def _add_plan_command(commands: Any) -> None:
     plan = _parser(commands, "plan", "power of each declared comparison and gate at audit sizes N, from development "
-                                     "states held out of fitting and selection (table audits)")
-    plan.add_argument("protocol", type=Path, help="the protocol file (a table audit declaring data.planning_states)")
+                                     "states held out of fitting and selection")
+    plan.add_argument("protocol", type=Path, help="the protocol file (a table audit declaring data.planning_states, or a "
+                                                  "simulator audit declaring shards.planning_states)")
     plan.add_argument("--development-from", type=Path, required=True,
                       help="run directory with the protocol's finished development (wmaudit develop PROTOCOL --out DIR)")
     plan.add_argument("--sizes", help="audit sizes N (states per bank), comma-separated (default: the declared N "
@@ -395,6 +403,8 @@ def _add_plan_command(commands: Any) -> None:
     plan.add_argument("--pseudo-audits", type=int, default=200, help="pseudo-audits drawn per size (default 200)")
     plan.add_argument("--seed", type=int, help="seed of the draws (default: the protocol's bootstrap seed)")
     plan.add_argument("--out", type=Path, help="also write the plan (wmaudit-plan/1 JSON) to this file")
+    plan.add_argument("--record", action="store_true", help="also write the plan to DIR/plan.json (before the seal), "
+                                                            "which the seal then records (its SHA-256 and the audit size)")
     _json_flag(plan, "the plan")
 
 

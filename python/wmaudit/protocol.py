@@ -154,6 +154,16 @@ class Protocol:
     #: Where bank shards and per-checkpoint development run: a Ray address, "auto" or "local"
     #: (``[execution] ray``); None runs them in this process. Outputs are the same bytes either way.
     ray: str | None = None
+    #: Development states per bank held out of every fit and selection for ``wmaudit plan``
+    #: (``[shards] planning_states``; 0: none, and the development is what it always was).
+    planning_states: int = 0
+
+    @property
+    def planning(self) -> slice:
+        """Per bank, in shard order, the planning states ``[T + V, T + V + K)``: after router
+        validation, which is the last state any fit or selection reads."""
+        start = self.training_states + self.validation_states
+        return slice(start, start + self.planning_states)
 
     @property
     def family_size(self) -> int:
@@ -407,6 +417,7 @@ def _shards(shards: Node, developing: bool) -> dict[str, Any]:
         "training_states": training, "validation_states": validation, "calibration_states": calibration,
         "predictor_validation_states": shards.get("predictor_validation_states", validation).integer(0, 2**63),
         "predictor_training_states": shards.get("predictor_training_states", max(0, training - calibration)).integer(0, 2**63),
+        "planning_states": shards.get("planning_states", 0).integer(0, 2**63),
     }
     shards.done()
     _check_splits(out, developing)
@@ -438,6 +449,15 @@ def _check_splits(s: dict[str, Any], developing: bool) -> None:
         )
     if developing and (training == 0 or validation == 0):
         raise ProtocolError("shards.training_states: a protocol that develops its own routers needs training and validation states")
+    planning = s["planning_states"]
+    if planning and not developing:
+        raise ProtocolError("shards.planning_states: a protocol that takes its development from another run "
+                            "(protocol.development_from) holds no states out for planning; plan that run's protocol")
+    if planning and training + validation + planning > len(development) * s["states_per_shard"]:
+        raise ProtocolError(
+            f"shards.planning_states: training + validation + planning ({training + validation + planning}) exceed the "
+            f"{len(development) * s['states_per_shard']} development states per bank (shards.development × "
+            "shards.states_per_shard); add a development shard or declare fewer")
 
 
 def _encoder(enc: Node) -> dict[str, Any]:

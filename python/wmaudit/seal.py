@@ -72,8 +72,12 @@ def write_seal(
     thresholds: Sequence[Threshold],
     audit_seeds: Mapping[str, Any],
     bootstrap: Mapping[str, Any],
+    plan: Mapping[str, Any] | None = None,
 ) -> Seal:
-    """Write ``run_dir/seal.json`` (atomically). Every path must lie inside ``run_dir``."""
+    """Write ``run_dir/seal.json`` (atomically). Every path must lie inside ``run_dir``.
+    ``plan`` is what ``wmaudit plan --record`` left (:func:`wmaudit.pipeline.plan.plan_seal_entry`:
+    the plan file's path and SHA-256, its inputs' digests, the audit size); recorded only when
+    given, and re-hashed by :func:`check_seal` like an artifact."""
     run_dir = Path(run_dir)
     record = {
         "format": FORMAT,
@@ -90,6 +94,8 @@ def write_seal(
         "bootstrap": dict(bootstrap),
         "code": code_fingerprint(),
     }
+    if plan is not None:
+        record["plan"] = dict(plan)
     for t in thresholds:
         if not isinstance(t.threshold, str):
             raise ArgumentTypeError(f"thresholds: {t.policy} checkpoint {t.checkpoint} must be a serialized string")
@@ -125,6 +131,8 @@ def check_seal(seal_path: str | os.PathLike[str], *, thresholds: Sequence[Thresh
     rehash("protocol", record["protocol"])
     for entry in record["artifacts"]:
         rehash(f"artifact {entry['name']}", entry)
+    if "plan" in record:
+        rehash("plan", record["plan"])
     if thresholds is not None:
         sealed = {(t["policy"], t["checkpoint"], t["price"]): t["threshold"] for t in record["thresholds"]}
         for t in thresholds:

@@ -65,17 +65,7 @@ def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: 
     frozen models' weights files are (needed only for a protocol that names frozen models)."""
     hashes = sealed_hashes(seal_record)
     develop = json.loads((develop_dir / "develop.json").read_text())
-    projection = None
-    if "develop/projection.json" in hashes:
-        projection = interfaces.StateProjection.from_dict(_load_json(develop_dir / "projection.json", hashes["develop/projection.json"]))
-    frozen = Frozen(develop_dir, hashes, develop["routers"], projection, device, plugins=protocol.architectures,
-                    protocol=protocol, weights_root=weights_root, develop=develop)
-    if protocol.frozen_capacities:
-        lat = [state_latents(adapter, b) for b in banks]
-    else:
-        pca = PCA.from_dict(_load_json(develop_dir / "pca.json", hashes["develop/pca.json"]))
-        lat = [latents(adapter, pca, b) for b in banks]
-    realized = [true_losses(adapter, b) for b in banks]
+    frozen, lat, realized = frozen_inputs(protocol, adapter, develop_dir, hashes, develop, banks, device, weights_root)
     masks: list[dict[str, Any]] = []
     per_seed: dict[int, dict[str, NDArray[Any]]] = {}
     quality: list[dict[str, Any]] = []
@@ -100,6 +90,37 @@ def audit(protocol: Protocol, adapter: Adapter, develop_dir: Path, seal_record: 
                                 "random_candidate_regret": random_candidate_regret(realized), "per_checkpoint": quality}}
     write_text_atomically(out / "audit.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
     return record
+
+
+def frozen_inputs(protocol: Protocol, adapter: Adapter, develop_dir: Path, hashes: Mapping[str, str],
+                  develop: Mapping[str, Any], banks: list[BankArrays], device: str | None,
+                  weights_root: Path | None) -> tuple[Frozen, list[Any], list[NDArray[np.float64]]]:
+    """The frozen development under ``develop_dir`` (each file refused unless it hashes to
+    ``hashes``, seal name → SHA-256), and ``banks``' latents and realized losses, as the audit
+    reads them."""
+    projection = None
+    if "develop/projection.json" in hashes:
+        projection = interfaces.StateProjection.from_dict(_load_json(develop_dir / "projection.json", hashes["develop/projection.json"]))
+    frozen = Frozen(develop_dir, hashes, develop["routers"], projection, device, plugins=protocol.architectures,
+                    protocol=protocol, weights_root=weights_root, develop=develop)
+    if protocol.frozen_capacities:
+        lat = [state_latents(adapter, b) for b in banks]
+    else:
+        pca = PCA.from_dict(_load_json(develop_dir / "pca.json", hashes["develop/pca.json"]))
+        lat = [latents(adapter, pca, b) for b in banks]
+    return frozen, lat, [true_losses(adapter, b) for b in banks]
+
+
+def scored_rows(protocol: Protocol, adapter: Adapter, develop_dir: Path, hashes: Mapping[str, str],
+                develop: Mapping[str, Any], banks: list[BankArrays], device: str | None = None,
+                weights_root: Path | None = None) -> pl.DataFrame:
+    """``banks`` scored by the frozen development exactly as :func:`audit` scores the audit
+    banks (the same functions, float32 router scores), in the same rows table: what the
+    planner's pseudo-audits are drawn from (``develop/planning/rows.parquet``)."""
+    frozen, lat, realized = frozen_inputs(protocol, adapter, develop_dir, hashes, develop, banks, device, weights_root)
+    per_seed = {seed: _score_checkpoint(protocol, adapter, frozen, seed, lat, banks, realized)[0]
+                for seed in protocol.checkpoint_seeds}
+    return _rows_table(protocol, adapter, banks, per_seed)
 
 
 @dataclass(frozen=True)
@@ -135,7 +156,7 @@ class Frozen:
                      realized: list[NDArray[np.float64]]) -> list[ModelView]:
         """A frozen model's decisions on the audit banks: loaded from the weights file whose bytes
         hash to what the seal and the development recorded, calibrated if it was."""
-        from wmaudit.pipeline.develop import load_frozen
+        from wmaudit.pipeline.frozen_load import load_frozen
 
         assert self.protocol is not None and self.develop is not None
         if self.weights_root is None:

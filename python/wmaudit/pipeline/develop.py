@@ -19,6 +19,7 @@ state (:func:`wmaudit.evaluation.model_views.state_latents`).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -48,6 +49,7 @@ from wmaudit.evaluation.model_views import (
 )
 from wmaudit.linalg import PCA, Ridge
 from wmaudit.pipeline.executor import LocalExecutor
+from wmaudit.pipeline.frozen_load import load_frozen
 from wmaudit.pipeline.log import Log
 from wmaudit.protocol import Protocol, Splits
 from wmaudit.routing import interfaces, routers
@@ -110,7 +112,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     ``executor`` runs the per-checkpoint training and router fits (:mod:`wmaudit.pipeline.executor`;
     local by default); ``weights_root`` is where frozen models' weights files are (the run's
     ``weights/``), needed only when the protocol names frozen models."""
-    need = protocol.training_states + protocol.validation_states
+    need = protocol.training_states + protocol.validation_states + protocol.planning_states
     for bank in banks:
         if bank.states < need:
             raise ArgumentError(f"bank {bank.name}: {bank.states} development states, the splits need {need}")
@@ -137,6 +139,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
     components_p90 = {str(seed): _components(ledger, seed, "p90_ms") for seed in protocol.checkpoint_seeds}
     thresholds, validation_summary = _choose_thresholds(d, components)
     d.save_json("thresholds.json", thresholds)
+    planning = _planning_rows(d, weights_root) if protocol.planning_states else None
     record = {
         "format": "wmaudit-develop/1",
         "protocol": protocol.id,
@@ -153,8 +156,51 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
         "artifacts": d.artifacts,
         "torch": _torch_version(),
     }
+    if planning is not None:  # only then: a development without planning states is what it always was
+        record["planning"] = planning
     write_text_atomically(out / "develop.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
     return record
+
+
+#: Where develop writes the planning states' rows (``wmaudit plan`` draws pseudo-audits from them).
+PLANNING_ROWS = "planning/rows.parquet"
+PLANNING_RECORD = "planning/planning.json"
+
+
+def planning_banks(protocol: Protocol, banks: list[BankArrays]) -> list[BankArrays]:
+    """Each development bank's planning states (:attr:`Protocol.planning`) as an audit bank
+    holds them: the base observation's features only."""
+    rows = protocol.planning
+    return [dataclasses.replace(b.take(rows), features=None if b.features is None else b.features[rows, :1])
+            for b in banks]
+
+
+def _planning_rows(d: Development, weights_root: Path | None) -> dict[str, Any]:
+    """The planning states scored by the frozen artifacts just written, with the audit stage's
+    own function (:func:`wmaudit.pipeline.audit.scored_rows`): no fit or selection read them."""
+    from wmaudit.pipeline.audit import scored_rows
+
+    protocol = d.protocol
+    hashes = {f"develop/{name}": sha for name, sha in d.artifacts.items()}
+    for m in d.models:
+        for w in (m.get("frozen") or {}).get("weights", []):
+            hashes[f"weights/{w['path']}"] = w["sha256"]
+    banks = planning_banks(protocol, d.banks)
+    table = scored_rows(protocol, d.adapter, d.out, hashes, {"routers": protocol.score_routers, "models": d.models}, banks,
+                        d.device, weights_root)
+    path = d.out / PLANNING_ROWS
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table.write_parquet(path)
+    d.artifacts[PLANNING_ROWS] = sha256_file(path)
+    rows = protocol.planning
+    record = {"format": "wmaudit-planning/1", "protocol": protocol.id, "states": [rows.start, rows.stop],
+              "rows": table.height, "rows_sha256": d.artifacts[PLANNING_ROWS],
+              "banks": [{"name": b.name, "regime": b.regime, "states": b.states,
+                         "state_ids": [int(i) for i in b.state_ids]} for b in banks]}
+    d.save_json(PLANNING_RECORD, record)
+    d.log(f"develop: {table.height:,} planning rows scored (states {rows.start}-{rows.stop - 1} of each bank, held out "
+          "of every fit and selection)")
+    return {"states": [rows.start, rows.stop], "rows": PLANNING_ROWS, "record": PLANNING_RECORD}
 
 
 def _torch_version() -> str | None:
@@ -164,32 +210,6 @@ def _torch_version() -> str | None:
     except ImportError:
         return None
     return str(torch.__version__)
-
-
-def frozen_spec(protocol: Protocol, adapter: Adapter, capacity: str, seed: int) -> Any:
-    """What a frozen capacity's loader is told for checkpoint ``seed``."""
-    from wmaudit.models.frozen import FrozenSpec
-
-    model = protocol.frozen(capacity)
-    return FrozenSpec(capacity=capacity, checkpoint=seed, observation=model.observation,  # type: ignore[arg-type]
-                      consequence_fields=tuple(adapter.consequence_fields))
-
-
-def load_frozen(protocol: Protocol, adapter: Adapter, capacity: str, index: int, weights_root: Path,
-                sha256: str | None = None) -> tuple[Any, str, Path, str]:
-    """The ``index``-th checkpoint's frozen model of ``capacity``, loaded from its weights file
-    under ``weights_root`` (refused unless its bytes hash to ``sha256`` when given); returns the
-    model, its weights file's declared path, the file and the SHA-256 of the bytes it was built from."""
-    import hashlib
-
-    from wmaudit.models.frozen import load_frozen_model, parse_weights, read_weights_bytes, weights_path
-
-    model, seed = protocol.frozen(capacity), protocol.checkpoint_seeds[index]
-    rel = model.weights_for(index)
-    path = weights_path(weights_root, rel, f"models.{capacity}.weights")
-    data = read_weights_bytes(path, sha256)  # read once: what is hashed is what is loaded
-    loaded = load_frozen_model(model.loader, parse_weights(path, data), frozen_spec(protocol, adapter, capacity, seed))
-    return loaded, rel, path, hashlib.sha256(data).hexdigest()
 
 
 def _load_frozen_capacity(d: Development, capacity: str, weights_root: Path) -> None:

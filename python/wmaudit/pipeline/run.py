@@ -365,12 +365,30 @@ class Run:
         develop = self.dir / "develop"
         artifacts: dict[str, Path] = {f"develop/{rel}": develop / rel for rel in _tree_hashes(develop)}
         artifacts.update(self.weights_artifacts())  # a frozen model's weights, as the run copied them
+        plan = self.plan_entry()
         sealed = write_seal(self.dir, protocol=self.dir / "protocol.toml", artifacts=artifacts,
                             thresholds=self.sealed_thresholds(), audit_seeds=self.audit_seed_manifest(),
-                            bootstrap=self.bootstrap_record())
+                            bootstrap=self.bootstrap_record(), plan=plan)
         self.log(f"seal: wrote {seal_path} ({len(artifacts)} artifacts, {len(self.thresholds())} thresholds, "
                  f"sha256 {sealed.digest[:12]}…)")
+        if plan is not None:
+            self.log(f"seal: recorded the plan {plan['path']} (sha256 {plan['sha256'][:12]}…, audit N = "
+                     f"{plan['states_per_bank']} states per bank)")
         return sealed
+
+    def plan_entry(self) -> dict[str, Any] | None:
+        """What the seal records of ``DIR/plan.json`` (``wmaudit plan --record``), None without one."""
+        from wmaudit.pipeline.develop import PLANNING_ROWS
+        from wmaudit.pipeline.plan import plan_seal_entry, simulator_states_per_bank
+
+        if not (self.dir / "plan.json").is_file():
+            return None
+        develop = self.dir / "develop"
+        inputs = {"protocol_sha256": sha256_file(self.dir / "protocol.toml"),
+                  "develop_sha256": sha256_file(develop / "develop.json")}
+        if (develop / PLANNING_ROWS).is_file():
+            inputs["planning_rows_sha256"] = sha256_file(develop / PLANNING_ROWS)
+        return plan_seal_entry(self.dir, inputs, simulator_states_per_bank(self.protocol))
 
     def audit(self) -> Any:
         sealed = self.check_seal()

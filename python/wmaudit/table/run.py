@@ -158,10 +158,17 @@ class TableRun:
                      "alpha": p.alpha, "correction": p.correction, "family_size": p.family_size,
                      "crossed_sensitivity": p.crossed_sensitivity, "matched_count_draws": p.matched_count_draws,
                      "rng": RNG_IDENTITY}
+        from wmaudit.pipeline.plan import plan_seal_entry
+
+        plan = plan_seal_entry(self.dir, {"protocol_sha256": sha256_file(self.dir / "protocol.toml"),
+                                          "develop_sha256": sha256_file(develop / "develop.json")}, p.audit_states)
         sealed = write_seal(self.dir, protocol=self.dir / "protocol.toml",
                             artifacts={f"develop/{rel}": develop / rel for rel in tree_hashes(develop)},
-                            thresholds=self.sealed_thresholds(), audit_seeds=audit, bootstrap=bootstrap)
+                            thresholds=self.sealed_thresholds(), audit_seeds=audit, bootstrap=bootstrap, plan=plan)
         self.log(f"seal: wrote {seal_path} ({len(self.thresholds())} thresholds, sha256 {sealed.digest[:12]}…)")
+        if plan is not None:
+            self.log(f"seal: recorded the plan {plan['path']} (sha256 {plan['sha256'][:12]}…, audit N = "
+                     f"{plan['states_per_bank']} states per bank)")
         return sealed
 
     # --- audit -----------------------------------------------------------------------------------

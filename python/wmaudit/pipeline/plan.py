@@ -1,0 +1,362 @@
+"""``wmaudit plan``: before the seal, how likely each declared comparison and gate is to pass at
+audit sizes N, from development states nothing was fitted or selected on.
+
+One implementation for both kinds of protocol. A *pool* holds the planning states' rows as the
+audit stage would write them for audit states (canonical order: bank, checkpoint pair, state,
+task), scored by the frozen development. A *pseudo-audit* of size N draws N states per bank from
+the pool, with replacement, keeping every checkpoint pair and task of each state, and is analysed
+as the audit would be — the declared scheme, replicates and seed, the Bonferroni family, every
+gate and the joint decision rule — through the same analysis
+(:class:`wmaudit.analysis.compute.Analysis`) as ``infer``. Over ``pseudo_audits`` draws per N the
+pass rates are estimates of power, with a 95% Wilson interval for the finite number of draws.
+
+How a pool's rows become a :class:`~wmaudit.analysis.design.Design` is the only part that depends
+on the protocol's kind: a table audit's through :func:`wmaudit.table.design.table_design`
+(:mod:`wmaudit.table.plan`), a simulator audit's through
+:func:`wmaudit.pipeline.audit_design.audit_design` priced with the development's latency ledger
+(:func:`plan_simulator`).
+
+The minimum detectable effect at the declared N is a normal approximation, stated as such:
+``(z(upper quantile) + z(0.8)) × sd`` of the pseudo-audits' point estimates, the difference a
+comparison would need for an 80% chance that its one-sided upper bound is below zero.
+
+Draws are deterministic in ``seed``: the pseudo-audit ``k`` of size ``N`` uses
+``SeedSequence([seed, N, k])``. A pool smaller than N repeats states within a pseudo-audit more
+often than a real audit of fresh states would, which the plan records (``pool_states``).
+
+``wmaudit plan --record`` writes the plan to ``DIR/plan.json`` (atomically, before the seal
+only); the seal then records its SHA-256, its inputs' digests and the audit size N
+(:func:`plan_seal_entry`), so a release shows the sample size was planned before the audit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from statistics import NormalDist
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from wmaudit import gates
+from wmaudit._files import sha256_file
+from wmaudit.analysis.compute import Analysis
+from wmaudit.analysis.design import Design
+from wmaudit.analysis.engines import CORE
+from wmaudit.errors import ArgumentError, WmauditError
+from wmaudit.pipeline.infer import comparison_specs
+
+FORMAT = "wmaudit-plan/1"
+#: The power targets the plan reports the smallest N for.
+TARGETS = (0.8, 0.95)
+#: The plan ``wmaudit plan --record`` writes into the development's run directory; the seal records it.
+PLAN_FILE = "plan.json"
+
+#: A pseudo-audit's design: from its rows (positions into the pool's columns) and N per bank.
+DesignOf = Callable[[np.ndarray, int], Design]
+
+
+class PlanError(WmauditError, ValueError):
+    """A plan that cannot be drawn: no planning states, or a development of another protocol."""
+
+
+@dataclass(frozen=True)
+class Pool:
+    """The planning states' scored rows (canonical order) and each bank's pool size."""
+
+    columns: dict[str, Any]
+    banks: tuple[tuple[str, int], ...]
+    checkpoints: int
+    tasks: int
+
+    def subset(self, states: slice) -> Pool:
+        """The pool of each bank's ``states`` (positions within its pool), same order."""
+        rows, at, sizes = [], 0, []
+        for _, size in self.banks:
+            picked = np.arange(size)[states]
+            for r in range(self.checkpoints):
+                start = at + r * size * self.tasks
+                rows.append((start + picked[:, None] * self.tasks + np.arange(self.tasks)[None, :]).ravel())
+            at += self.checkpoints * size * self.tasks
+            sizes.append(picked.size)
+        take = np.concatenate(rows)
+        return Pool({k: v[take] for k, v in self.columns.items()}, tuple((name, n) for (name, _), n in zip(self.banks, sizes)),
+                    self.checkpoints, self.tasks)
+
+
+def pseudo_audit_rows(pool: Pool, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Row positions (into the pool's columns) of a pseudo-audit of ``n`` states per bank, drawn
+    with replacement within each bank, in canonical order (banks, checkpoint pairs, states, tasks)."""
+    out, at = [], 0
+    tasks = np.arange(pool.tasks)
+    for _, size in pool.banks:
+        states = rng.integers(0, size, size=n)
+        for r in range(pool.checkpoints):
+            start = at + r * size * pool.tasks
+            out.append((start + states[:, None] * pool.tasks + tasks[None, :]).ravel())
+        at += pool.checkpoints * size * pool.tasks
+    return np.concatenate(out)
+
+
+def outcome(protocol: Any, design: Design) -> tuple[dict[str, tuple[float, float]], dict[str, bool], bool | None]:
+    """One pseudo-audit's design analysed as the audit would be: each comparison's (point,
+    upper), each gate's verdict and the decision (None when no gate is required)."""
+    analysis = Analysis(design, CORE, comparison_specs(protocol))
+    comparisons = {}
+    for c in protocol.comparisons:
+        s = analysis.primary(analysis.comparisons[c.name])
+        comparisons[c.name] = (s.point, s.upper)
+    verdicts = {g.name: gates.verdict(g.kind, g.bound, [analysis.gate_statistics(analysis.comparisons[name], g.kind)
+                                                        for name in g.comparisons]) == "pass"
+                for g in protocol.gates}
+    required = [g.name for g in protocol.gates if g.required]
+    return comparisons, verdicts, (all(verdicts[name] for name in required) if required else None)
+
+
+def wilson(passes: int, draws: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The 95% Wilson score interval of a pass rate."""
+    if draws == 0:
+        return (0.0, 1.0)
+    p = passes / draws
+    centre = (p + z * z / (2 * draws)) / (1 + z * z / draws)
+    half = z * math.sqrt(p * (1 - p) / draws + z * z / (4 * draws * draws)) / (1 + z * z / draws)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _rate(passes: int, draws: int) -> dict[str, Any]:
+    low, high = wilson(passes, draws)
+    return {"rate": passes / draws, "low": low, "high": high, "passes": passes}
+
+
+def size_summary(protocol: Any, design_of: DesignOf, n: int, row_sets: Iterable[np.ndarray]) -> dict[str, Any]:
+    """Pass rates over the pseudo-audits ``row_sets`` (row positions into the pool, turned into
+    designs by ``design_of``) of ``n`` states per bank: the decision, every gate, every
+    comparison's upper bound below zero, and each comparison's mean point, its spread and the
+    minimum detectable effect at this size."""
+    points: dict[str, list[float]] = {c.name: [] for c in protocol.comparisons}
+    below = {c.name: 0 for c in protocol.comparisons}
+    gate_passes = {g.name: 0 for g in protocol.gates}
+    decisions = draws = 0
+    for rows in row_sets:
+        comparisons, verdicts, decision = outcome(protocol, design_of(rows, n))
+        for name, (point, upper) in comparisons.items():
+            points[name].append(point)
+            below[name] += upper < 0
+        for name, ok in verdicts.items():
+            gate_passes[name] += ok
+        decisions += bool(decision)
+        draws += 1
+    if draws == 0:
+        raise ArgumentError("row_sets: no pseudo-audit to summarize")
+    upper_z = {c.name: NormalDist().inv_cdf(1 - protocol.alpha / (protocol.family_size if c.primary else 1))
+               for c in protocol.comparisons}
+
+    def spread(name: str) -> float | None:
+        return float(np.std(points[name], ddof=1)) if draws > 1 else None
+
+    return {
+        "states_per_bank": n,
+        "decision": _rate(decisions, draws) if any(g.required for g in protocol.gates) else None,
+        "gates": {name: _rate(count, draws) for name, count in gate_passes.items()},
+        "comparisons": {name: {"upper_below_zero": _rate(below[name], draws), "point_mean": float(np.mean(points[name])),
+                               "point_sd": spread(name),
+                               "mde_80": None if (sd := spread(name)) is None
+                               else (upper_z[name] + NormalDist().inv_cdf(0.8)) * sd}
+                        for name in points}}
+
+
+def default_sizes(declared: int) -> list[int]:
+    """The default grid around the declared N per bank: × 1/4, 1/2, 1, 2, 4."""
+    return sorted({max(2, declared // 4), max(2, declared // 2), declared, 2 * declared, 4 * declared})
+
+
+def check_grid(declared: int, sizes: Sequence[int] | None, pseudo_audits: int) -> list[int]:
+    """The size grid (the default around ``declared``, or ``sizes``), checked with ``pseudo_audits``."""
+    grid = sorted(set(default_sizes(declared) if sizes is None else sizes))
+    if not grid or grid[0] < 2:
+        raise ArgumentError("sizes: every audit size must be at least 2 states per bank")
+    if not 1 <= pseudo_audits <= 100_000:
+        raise ArgumentError(f"pseudo_audits: must be in 1 .. 100000, got {pseudo_audits}")
+    return grid
+
+
+def draw_sizes(protocol: Any, pool: Pool, design_of: DesignOf, grid: Sequence[int], pseudo_audits: int, seed: int,
+               progress: Callable[[str], None]) -> list[dict[str, Any]]:
+    """Each size of ``grid`` summarized over ``pseudo_audits`` pseudo-audits, one progress line per size."""
+    at_sizes = []
+    for n in grid:
+        draws = (pseudo_audit_rows(pool, n, np.random.default_rng(np.random.SeedSequence([seed, n, k])))
+                 for k in range(pseudo_audits))
+        at_sizes.append(size_summary(protocol, design_of, n, draws))
+        decision = at_sizes[-1]["decision"]
+        progress(f"plan: N = {n} states per bank: {pseudo_audits} pseudo-audits drawn"
+                 + (f", decision passes {decision['rate']:.0%}" if decision is not None else ""))
+    return at_sizes
+
+
+def smallest(at_sizes: Sequence[dict[str, Any]], protocol: Any) -> dict[str, dict[str, int | None]]:
+    """Per target power, the smallest grid size whose pass-rate estimate reaches it, for the
+    decision, every gate and every comparison's upper bound (None: no size of the grid does)."""
+    def first(rate_of: Callable[[dict[str, Any]], dict[str, Any] | None]) -> dict[str, int | None]:
+        out: dict[str, int | None] = {}
+        for target in TARGETS:
+            hits = [s["states_per_bank"] for s in at_sizes if (r := rate_of(s)) is not None and r["rate"] >= target]
+            out[f"{target:.0%}"] = hits[0] if hits else None
+        return out
+
+    result = {"decision": first(lambda s: s["decision"])}
+    for g in protocol.gates:
+        result[f"gate {g.name}"] = first(lambda s, name=g.name: s["gates"][name])  # type: ignore[misc]
+    for c in protocol.comparisons:
+        result[f"comparison {c.name}"] = first(lambda s, name=c.name: s["comparisons"][name]["upper_below_zero"])  # type: ignore[misc]
+    return result
+
+
+def plan_text(plan: dict[str, Any]) -> str:
+    """The plan as a short table for the terminal."""
+    lines = [f"plan of {plan['protocol']}: {plan['pseudo_audits']} pseudo-audits per size, {plan['scheme']} "
+             f"({plan['reps']} reps), seed {plan['seed']}; pool {plan['pool_states']} states per bank",
+             f"split: {plan['split']}", ""]
+    header = ["N per bank", "decision"] + list(plan["sizes"][0]["gates"])
+    lines.append(" | ".join(header))
+    for s in plan["sizes"]:
+        cells = [f"{s['states_per_bank']}{' (declared)' if s['states_per_bank'] == plan['declared_states_per_bank'] else ''}",
+                 "—" if s["decision"] is None else _cell(s["decision"])]
+        cells += [_cell(r) for r in s["gates"].values()]
+        lines.append(" | ".join(cells))
+    lines.append("")
+    for what, targets in plan["smallest_sizes"].items():
+        lines.append(f"{what}: 80% power at N = {targets['80%'] or 'beyond the grid'}, "
+                     f"95% at N = {targets['95%'] or 'beyond the grid'}")
+    declared = next((s for s in plan["sizes"] if s["states_per_bank"] == plan["declared_states_per_bank"]), None)
+    if declared is not None:
+        for name, c in declared["comparisons"].items():
+            if c["mde_80"] is not None:
+                lines.append(f"{name}: at the declared N an effect of {-c['mde_80']:+.6g} or below has 80% power (normal "
+                             f"approximation); the pseudo-audits' mean point is {c['point_mean']:+.6g}")
+    return "\n".join(lines)
+
+
+def _cell(rate: dict[str, Any]) -> str:
+    return f"{rate['rate']:.0%} [{rate['low']:.0%}, {rate['high']:.0%}]"
+
+
+def plan_record(protocol: Any, declared: int, pool: Pool, grid: Sequence[int], pseudo_audits: int, seed: int,
+                split: str, inputs: dict[str, str], design_of: DesignOf,
+                progress: Callable[[str], None]) -> dict[str, Any]:
+    """The plan (``wmaudit-plan/1``): every size of ``grid`` drawn from ``pool``; ``inputs`` are
+    the digests of what it was drawn from (the seal compares them with what it seals)."""
+    at_sizes = draw_sizes(protocol, pool, design_of, grid, pseudo_audits, seed, progress)
+    return {
+        "format": FORMAT, "protocol": protocol.id, "declared_states_per_bank": declared,
+        "pool_states": dict(pool.banks), "pseudo_audits": pseudo_audits, "seed": seed, "reps": protocol.reps,
+        "scheme": protocol.scheme, "family_size": protocol.family_size, "split": split, "inputs": inputs,
+        "sizes": at_sizes, "smallest_sizes": smallest(at_sizes, protocol),
+    }
+
+
+# --- the simulator's pool and design -------------------------------------------------------------
+
+
+def _simulator_pool(protocol: Any, run_dir: Path) -> tuple[Pool, dict[str, Any], dict[str, str]]:
+    """The planning rows develop wrote under ``run_dir`` (checked against its record), the
+    development record, and the plan's inputs' digests."""
+    from wmaudit.pipeline.develop import PLANNING_ROWS
+
+    if protocol.planning_states == 0:
+        raise PlanError(f"{protocol.path}: shards.planning_states is 0; declare how many development states per bank the "
+                        "planner may use (held out from fitting and selection), then develop again")
+    develop = run_dir / "develop"
+    copy = run_dir / "protocol.toml"
+    if copy.is_file() and copy.read_bytes() != protocol.path.read_bytes():
+        raise PlanError(f"{run_dir}: was developed under another text of {protocol.path.name}; develop again "
+                        f"(`wmaudit develop {protocol.path} --out {run_dir}`)")
+    if not (develop / "develop.json").is_file():
+        raise PlanError(f"{run_dir}: no finished development (run `wmaudit develop PROTOCOL --out {run_dir}` first)")
+    record = json.loads((develop / "develop.json").read_text())
+    planning = record.get("planning")
+    held = 0 if planning is None else planning["states"][1] - planning["states"][0]
+    if held != protocol.planning_states:
+        raise PlanError(f"{run_dir}: its development held out {held} planning states per bank, the protocol "
+                        f"(shards.planning_states) declares {protocol.planning_states}; develop again")
+    path = develop / PLANNING_ROWS
+    sha = sha256_file(path)
+    if sha != record["artifacts"].get(PLANNING_ROWS):
+        raise PlanError(f"{path}: changed since the development recorded it; develop again")
+    rows = pl.read_parquet(path)
+    banks = tuple((str(name), protocol.planning_states) for name in dict.fromkeys(rows["bank"].to_list()))
+    columns = {name: rows[name].to_numpy().astype(str) if rows[name].dtype == pl.String else rows[name].to_numpy()
+               for name in rows.columns}
+    inputs = {"protocol_sha256": hashlib.sha256(protocol.path.read_bytes()).hexdigest(),
+              "develop_sha256": sha256_file(develop / "develop.json"), "planning_rows_sha256": sha}
+    return Pool(columns, banks, len(protocol.checkpoint_seeds), protocol.task_count), record, inputs
+
+
+def simulator_states_per_bank(protocol: Any) -> int:
+    """The declared audit size N of a simulator protocol: its audit shards' states, per bank."""
+    return len(protocol.audit_shards) * protocol.states_per_shard
+
+
+def plan_simulator(protocol: Any, run_dir: Path, *, sizes: Sequence[int] | None = None, pseudo_audits: int = 200,
+                   seed: int | None = None, progress: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
+    """The plan (``wmaudit-plan/1``) of a simulator ``protocol`` from the development under
+    ``run_dir`` (``develop/planning/rows.parquet``), each pseudo-audit's design built as
+    ``infer`` builds the audit's: :func:`~wmaudit.pipeline.audit_design.audit_design` with the
+    development's latency ledger and frozen thresholds, the comparisons' policies."""
+    from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
+
+    declared = simulator_states_per_bank(protocol)
+    grid = check_grid(declared, sizes, pseudo_audits)
+    seed = protocol.bootstrap_seed if seed is None else seed
+    pool, record, inputs = _simulator_pool(protocol, run_dir)
+    thresholds = threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text()))
+    components, policies = record["latency"], compared_policies(protocol)
+
+    def design_of(rows: np.ndarray, n: int) -> Design:
+        frame = pl.DataFrame({k: v[rows] for k, v in pool.columns.items()})
+        return audit_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, _ in pool.banks]}, components,
+                            thresholds, policies)
+
+    s = protocol.planning
+    split = (f"per bank: development states {s.start}-{s.stop - 1} (shard order), after router training "
+             f"(0-{protocol.training_states - 1}: predictors, calibrators, PCA, projection, routers) and router validation "
+             f"({protocol.training_states}-{s.start - 1}: thresholds, epoch selection); nothing was fit or selected on them")
+    return plan_record(protocol, declared, pool, grid, pseudo_audits, seed, split, inputs, design_of, progress)
+
+
+# --- what the seal records -----------------------------------------------------------------------
+
+
+def plan_seal_entry(run_dir: Path, inputs: dict[str, str], declared: int) -> dict[str, Any] | None:
+    """What a seal records of ``run_dir/plan.json`` (None when there is none): its SHA-256, the
+    plan's inputs' digests and the audit size N the seal fixes, with the plan's smallest N for the
+    decision. A plan drawn from other ``inputs`` (another protocol text or development) is refused."""
+    path = run_dir / PLAN_FILE
+    if not path.is_file():
+        return None
+    data = path.read_bytes()
+    try:
+        plan = json.loads(data)
+    except ValueError:
+        raise PlanError(f"{path}: not a {FORMAT} plan (not JSON); remove it or plan again with --record") from None
+    if not isinstance(plan, dict) or plan.get("format") != FORMAT:
+        raise PlanError(f"{path}: format: not a {FORMAT} plan; remove it or plan again with --record")
+    recorded = plan.get("inputs", {})
+    for key, value in inputs.items():
+        if recorded.get(key) != value:
+            raise PlanError(f"{path}: inputs.{key}: the plan was drawn from another {key.removesuffix('_sha256')} than "
+                            "the one being sealed; plan again with --record (or remove the plan)")
+    return {"path": PLAN_FILE, "sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data), "inputs": recorded,
+            "states_per_bank": declared, "planned_sizes": [s["states_per_bank"] for s in plan["sizes"]],
+            "smallest_sizes": plan["smallest_sizes"]["decision"], "pseudo_audits": plan["pseudo_audits"],
+            "seed": plan["seed"]}
+
+
+__all__ = ["FORMAT", "PLAN_FILE", "PlanError", "Pool", "check_grid", "default_sizes", "draw_sizes", "outcome",
+           "plan_record", "plan_seal_entry", "plan_simulator", "plan_text", "pseudo_audit_rows", "simulator_states_per_bank",
+           "size_summary", "smallest", "wilson"]
