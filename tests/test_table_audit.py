@@ -295,7 +295,7 @@ def test_plan_refuses_what_it_cannot_plan_in_one_line(developed, tmp_path: Path)
     path, run_dir = developed
     simulator = Path(__file__).parent / "protocols" / "pusht-tiny.toml"
     refused = wmaudit_cli("plan", simulator, "--development-from", run_dir)
-    assert refused.returncode == 2 and "cannot be planned yet" in refused.stderr.strip().splitlines()[-1]
+    assert refused.returncode == 2 and "shards.planning_states is 0" in refused.stderr.strip().splitlines()[-1]
     other = tmp_path / "llm-cascade.toml"
     other.write_text(path.read_text().replace("planning_states = 200", "planning_states = 0"))
     refused = wmaudit_cli("plan", other, "--development-from", run_dir)

@@ -1,0 +1,135 @@
+"""``wmaudit plan`` on a simulator protocol (``[shards] planning_states``): the planning split,
+the planning rows develop scores, the plan drawn from them and what the seal records of it.
+
+One development of ``tests/protocols/pusht-tiny-plan.toml`` (pusht-tiny with a fourth
+development shard held out for planning) serves every test of the module.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+from wmaudit.protocol import ProtocolError, load_protocol, parse_protocol
+
+PROTOCOLS = Path(__file__).parent / "protocols"
+PLANNED = PROTOCOLS / "pusht-tiny-plan.toml"
+
+
+def wmaudit_cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "wmaudit.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.fixture(scope="module")
+def developed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_dir = tmp_path_factory.mktemp("simplan") / "run"
+    done = wmaudit_cli("develop", PLANNED, "--out", run_dir)
+    assert done.returncode == 0, done.stderr
+    return run_dir
+
+
+def _ids(protocol, rows: slice) -> set[int]:  # type: ignore[no-untyped-def]
+    """The state ids of the development states at positions ``rows`` (shard order; one bank)."""
+    ids = [shard * protocol.states_per_shard + i for shard in protocol.development_shards
+           for i in range(protocol.states_per_shard)]
+    return set(ids[rows])
+
+
+def test_the_planning_rows_are_disjoint_from_every_other_split(developed: Path) -> None:
+    protocol = load_protocol(PLANNED)
+    assert protocol.planning == slice(72, 96)
+    record = json.loads((developed / "develop" / "develop.json").read_text())
+    assert record["planning"]["states"] == [72, 96]
+    assert "planning/rows.parquet" in record["artifacts"]
+    rows = pl.read_parquet(developed / "develop" / "planning" / "rows.parquet")
+    planned = set(rows["state_id"].to_list())
+    assert planned == _ids(protocol, protocol.planning) == set(range(120, 144))  # shard 5's states
+    for name, split in vars(protocol.splits).items():
+        assert split.stop <= protocol.planning.start, name
+        assert not planned & _ids(protocol, split), name
+    audit = {shard * protocol.states_per_shard + i for shard in protocol.audit_shards for i in range(protocol.states_per_shard)}
+    assert not planned & audit
+    # the audit stage's rows table: every bank, checkpoint pair, state and task, every router's float32 score
+    assert rows.height == 24 * 2 * 39
+    assert rows["score.prediction-router"].dtype == pl.Float32
+    assert {"regret_medium", "regret_full", "score.medium-margin-router", "profile"} <= set(rows.columns)
+    assert np.isfinite(rows["regret_medium"].to_numpy()).all()
+
+
+def test_a_plan_is_deterministic_in_its_seed_and_its_grid_holds_the_declared_size(developed: Path) -> None:
+    from wmaudit.pipeline.plan import plan_simulator
+
+    protocol = load_protocol(PLANNED)
+    first = plan_simulator(protocol, developed, sizes=[12, 48], pseudo_audits=4, seed=5)
+    assert first == plan_simulator(protocol, developed, sizes=[12, 48], pseudo_audits=4, seed=5)
+    assert first != plan_simulator(protocol, developed, sizes=[12, 48], pseudo_audits=4, seed=6)
+    assert first["pool_states"] == {"pusht": 24}
+    assert first["declared_states_per_bank"] == 48 == len(protocol.audit_shards) * protocol.states_per_shard
+    lines: list[str] = []
+    default = plan_simulator(protocol, developed, pseudo_audits=2, seed=5, progress=lines.append)
+    grid = [s["states_per_bank"] for s in default["sizes"]]
+    assert 48 in grid and grid == sorted(grid) and len(lines) == len(grid)
+    for s in default["sizes"]:
+        assert set(s["comparisons"]) == {c.name for c in protocol.comparisons}
+        assert set(s["gates"]) == {g.name for g in protocol.gates}
+    assert "72-95" in default["split"]
+
+
+def test_plan_refuses_in_one_line_what_it_cannot_plan(developed: Path, tmp_path: Path) -> None:
+    refused = wmaudit_cli("plan", PROTOCOLS / "pusht-tiny.toml", "--development-from", developed)
+    assert refused.returncode == 2
+    assert len(refused.stderr.strip().splitlines()) == 1 and "shards.planning_states is 0" in refused.stderr
+    other = tmp_path / "pusht-tiny-plan.toml"
+    other.write_text(PLANNED.read_text().replace("reps = 200", "reps = 199"))
+    refused = wmaudit_cli("plan", other, "--development-from", developed)
+    assert refused.returncode == 2 and "was developed under another text" in refused.stderr
+    text = (PROTOCOLS / "pusht-tiny.toml").read_text().replace("predictor_validation_states = 12",
+                                                             "predictor_validation_states = 12\nplanning_states = 24")
+    with pytest.raises(ProtocolError, match=r"shards\.planning_states: .*\(96\) exceed the 72 development states"):
+        parse_protocol(text.encode(), "too-small.toml")
+
+
+def test_the_seal_records_a_recorded_plan(developed: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    shutil.copytree(developed, run_dir)
+    done = wmaudit_cli("plan", PLANNED, "--development-from", run_dir, "--sizes", "12,48", "--pseudo-audits", "3",
+                       "--record", "--json")
+    assert done.returncode == 0, done.stderr
+    plan = json.loads(done.stdout)
+    assert json.loads((run_dir / "plan.json").read_text()) == plan
+    sealed = wmaudit_cli("run", PLANNED, "--out", run_dir, "--until", "seal")
+    assert sealed.returncode == 0, sealed.stderr
+    seal = json.loads((run_dir / "seal.json").read_text())
+    import hashlib
+
+    assert seal["plan"]["sha256"] == hashlib.sha256((run_dir / "plan.json").read_bytes()).hexdigest()
+    assert seal["plan"]["states_per_bank"] == 48 and seal["plan"]["planned_sizes"] == [12, 48]
+    assert seal["plan"]["inputs"] == plan["inputs"]
+    late = wmaudit_cli("plan", PLANNED, "--development-from", run_dir, "--sizes", "12", "--pseudo-audits", "2", "--record")
+    assert late.returncode == 2 and "already sealed" in late.stderr
+    from wmaudit.seal import SealError, check_seal
+
+    (run_dir / "plan.json").write_text("{}")
+    with pytest.raises(SealError, match="plan"):
+        check_seal(run_dir / "seal.json")
+
+
+def test_a_seal_refuses_a_plan_of_another_development(developed: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / "run"
+    shutil.copytree(developed, run_dir)
+    done = wmaudit_cli("plan", PLANNED, "--development-from", run_dir, "--sizes", "12", "--pseudo-audits", "2", "--record")
+    assert done.returncode == 0, done.stderr
+    plan = json.loads((run_dir / "plan.json").read_text())
+    plan["inputs"]["develop_sha256"] = "0" * 64
+    (run_dir / "plan.json").write_text(json.dumps(plan))
+    refused = wmaudit_cli("run", PLANNED, "--out", run_dir, "--until", "seal")
+    assert refused.returncode == 2 and "inputs.develop_sha256" in refused.stderr.strip().splitlines()[-1]
+    assert not (run_dir / "seal.json").exists()
