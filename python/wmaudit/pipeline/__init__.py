@@ -2,3 +2,7 @@
 infer → report → release)."""
 
 STAGES = ("develop", "seal", "audit", "infer", "report", "release")
+#: Where develop writes the planning states' rows and their record (``[shards] planning_states``),
+#: inside ``develop/``; ``wmaudit plan`` draws pseudo-audits from them.
+PLANNING_ROWS = "planning/rows.parquet"
+PLANNING_RECORD = "planning/planning.json"

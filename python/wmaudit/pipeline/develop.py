@@ -48,6 +48,7 @@ from wmaudit.evaluation.model_views import (
     true_losses,
 )
 from wmaudit.linalg import PCA, Ridge
+from wmaudit.pipeline import PLANNING_RECORD, PLANNING_ROWS
 from wmaudit.pipeline.executor import LocalExecutor
 from wmaudit.pipeline.frozen_load import load_frozen
 from wmaudit.pipeline.log import Log
@@ -160,11 +161,6 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
         record["planning"] = planning
     write_text_atomically(out / "develop.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
     return record
-
-
-#: Where develop writes the planning states' rows (``wmaudit plan`` draws pseudo-audits from them).
-PLANNING_ROWS = "planning/rows.parquet"
-PLANNING_RECORD = "planning/planning.json"
 
 
 def planning_banks(protocol: Protocol, banks: list[BankArrays]) -> list[BankArrays]:

@@ -266,7 +266,7 @@ def plan_record(protocol: Any, declared: int, pool: Pool, grid: Sequence[int], p
 def _simulator_pool(protocol: Any, run_dir: Path) -> tuple[Pool, dict[str, Any], dict[str, str]]:
     """The planning rows develop wrote under ``run_dir`` (checked against its record), the
     development record, and the plan's inputs' digests."""
-    from wmaudit.pipeline.develop import PLANNING_ROWS
+    from wmaudit.pipeline import PLANNING_ROWS
 
     if protocol.planning_states == 0:
         raise PlanError(f"{protocol.path}: shards.planning_states is 0; declare how many development states per bank the "
@@ -317,8 +317,11 @@ def plan_simulator(protocol: Any, run_dir: Path, *, sizes: Sequence[int] | None 
     thresholds = threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text()))
     components, policies = record["latency"], compared_policies(protocol)
 
+    wanted = ["checkpoint", "task", "profile", "regret_medium", "regret_full",
+              *(name for name in pool.columns if name.startswith("score."))]
+
     def design_of(rows: np.ndarray, n: int) -> Design:
-        frame = pl.DataFrame({k: v[rows] for k, v in pool.columns.items()})
+        frame = pl.DataFrame({k: pool.columns[k][rows] for k in wanted})
         return audit_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, _ in pool.banks]}, components,
                             thresholds, policies)
 

@@ -378,7 +378,7 @@ class Run:
 
     def plan_entry(self) -> dict[str, Any] | None:
         """What the seal records of ``DIR/plan.json`` (``wmaudit plan --record``), None without one."""
-        from wmaudit.pipeline.develop import PLANNING_ROWS
+        from wmaudit.pipeline import PLANNING_ROWS
         from wmaudit.pipeline.plan import plan_seal_entry, simulator_states_per_bank
 
         if not (self.dir / "plan.json").is_file():
