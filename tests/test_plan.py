@@ -133,3 +133,36 @@ def test_a_seal_refuses_a_plan_of_another_development(developed: Path, tmp_path:
     refused = wmaudit_cli("run", PLANNED, "--out", run_dir, "--until", "seal")
     assert refused.returncode == 2 and "inputs.develop_sha256" in refused.stderr.strip().splitlines()[-1]
     assert not (run_dir / "seal.json").exists()
+
+
+def test_planning_rows_are_what_the_audit_stage_computes(tmp_path: Path) -> None:
+    """On a cheap frozen-model protocol with planning states: develop's planning rows come from
+    the audit stage's own scoring, so the same function applied to the sealed audit banks gives
+    ``audit/rows.parquet`` exactly, and the frozen models' weights are checked as the audit checks them."""
+    from wmaudit.examples import byo
+    from wmaudit.pipeline.audit import scored_rows, sealed_hashes
+    from wmaudit.pipeline.log import Log
+    from wmaudit.pipeline.run import Run
+
+    examples = Path(byo.__file__).parent
+    shutil.copytree(examples / "byo-frozen-weights", tmp_path / "byo-frozen-weights")
+    text = (examples / "byo-frozen.toml").read_text()
+    planned = tmp_path / "byo-frozen-plan.toml"
+    planned.write_text(text.replace("development = [0, 1, 2]", "development = [0, 1, 2, 5]")
+                       .replace("predictor_validation_states = 12", "predictor_validation_states = 12\nplanning_states = 24"))
+    run_dir = tmp_path / "run"
+    done = wmaudit_cli("run", planned, "--out", run_dir, "--until", "audit")
+    assert done.returncode == 0, done.stderr
+    protocol = load_protocol(run_dir / "protocol.toml")
+    develop = json.loads((run_dir / "develop" / "develop.json").read_text())
+    seal = json.loads((run_dir / "seal.json").read_text())
+    assert "develop/planning/rows.parquet" in sealed_hashes(seal)
+    run = Run(protocol, run_dir, Log(quiet=True))
+    again = scored_rows(protocol, run.adapter, run_dir / "develop", sealed_hashes(seal), develop, run.banks("audit"),
+                        weights_root=run.weights_root)
+    assert again.equals(pl.read_parquet(run_dir / "audit" / "rows.parquet"))
+    rows = pl.read_parquet(run_dir / "develop" / "planning" / "rows.parquet")
+    assert rows.columns == again.columns and rows.height == again.height // 2  # 24 planning states, 48 audit states
+    done = wmaudit_cli("plan", planned, "--development-from", run_dir, "--sizes", "12,48", "--pseudo-audits", "2", "--json")
+    assert done.returncode == 0, done.stderr
+    assert [s["states_per_bank"] for s in json.loads(done.stdout)["sizes"]] == [12, 48]

@@ -327,7 +327,8 @@ def plan_simulator(protocol: Any, run_dir: Path, *, sizes: Sequence[int] | None 
 
     s = protocol.planning
     split = (f"per bank: development states {s.start}-{s.stop - 1} (shard order), after router training "
-             f"(0-{protocol.training_states - 1}: predictors, calibrators, PCA, projection, routers) and router validation "
+             f"(0-{protocol.training_states - 1}: whatever the protocol fits — predictors, calibrators, PCA, projection, "
+             "routers) and router validation "
              f"({protocol.training_states}-{s.start - 1}: thresholds, epoch selection); nothing was fit or selected on them")
     return plan_record(protocol, declared, pool, grid, pseudo_audits, seed, split, inputs, design_of, progress)
 
