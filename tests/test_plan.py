@@ -166,3 +166,22 @@ def test_planning_rows_are_what_the_audit_stage_computes(tmp_path: Path) -> None
     done = wmaudit_cli("plan", planned, "--development-from", run_dir, "--sizes", "12,48", "--pseudo-audits", "2", "--json")
     assert done.returncode == 0, done.stderr
     assert [s["states_per_bank"] for s in json.loads(done.stdout)["sizes"]] == [12, 48]
+
+
+def test_a_table_audits_seal_records_a_recorded_plan(tmp_path: Path) -> None:
+    from wmaudit.examples.llm_cascade import write_study
+
+    protocol = write_study(tmp_path, only="development")
+    run_dir = tmp_path / "run"
+    done = wmaudit_cli("develop", protocol, "--out", run_dir)
+    assert done.returncode == 0, done.stderr
+    done = wmaudit_cli("plan", protocol, "--development-from", run_dir, "--sizes", "30", "--pseudo-audits", "2", "--record")
+    assert done.returncode == 0, done.stderr
+    sealed = wmaudit_cli("run", protocol, "--out", run_dir)  # stops after the seal: the audit table is not there yet
+    assert sealed.returncode == 0, sealed.stderr
+    seal = json.loads((run_dir / "seal.json").read_text())
+    import hashlib
+
+    assert seal["plan"]["sha256"] == hashlib.sha256((run_dir / "plan.json").read_bytes()).hexdigest()
+    assert seal["plan"]["planned_sizes"] == [30] and seal["plan"]["states_per_bank"] == 600
+    assert set(seal["plan"]["inputs"]) == {"protocol_sha256", "develop_sha256"}
