@@ -44,6 +44,8 @@ BAD = [
     ("self comparison", lambda t: t.replace('reference = "fixed-medium"', 'reference = "prediction-router"'), "comparisons[0].reference: compares"),
     ("gate on unknown comparison", lambda t: t.replace('comparisons = ["prediction-vs-fixed-medium",', 'comparisons = ["nope",'), "gates[0].comparisons: 'nope'"),
     ("unknown gate kind", lambda t: t.replace('kind = "upper_below"', 'kind = "vibes"'), "gates[0].kind"),
+    ("early stopping by name", lambda t: t.replace("early_stopping = true", 'early_stopping = "rows"'), "router.early_stopping: must be true (held-out rows"),
+    ("early stopping as a number", lambda t: t.replace("early_stopping = true", "early_stopping = 1"), "router.early_stopping: must be true"),
     ("transformer without heads", lambda t: t.replace('medium = { architecture = "residual-mlp"', 'medium = { architecture = "token-transformer"'), "models.medium.heads: missing"),
     ("not toml", lambda t: t + "\n[[[broken", "not valid TOML"),
 ]
@@ -57,6 +59,20 @@ def test_bad_protocols_name_file_and_key(tmp_path, case, change, words):
         load_protocol(path)
     message = str(info.value)
     assert message.startswith(str(path)) and words in message, message
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_protocols_keep_scikit_learns_row_early_stopping(name):
+    assert load_protocol(AUDIT / name).router_early_stopping is True
+
+
+@pytest.mark.parametrize(("declared", "parsed"), [("true", True), ("false", False), ('"states"', "states")])
+def test_router_early_stopping_declares_rows_off_or_states(tmp_path, declared, parsed):
+    path = tmp_path / "p.toml"
+    path.write_text((AUDIT / "pusht-demo.toml").read_text().replace("early_stopping = true", f"early_stopping = {declared}"))
+    assert load_protocol(path).router_early_stopping == parsed
+    if parsed is not True:
+        assert isinstance(load_protocol(path).router_early_stopping, type(parsed))
 
 
 def test_protocol_check_cli(tmp_path):

@@ -150,3 +150,16 @@ def test_held_out_rows_flatter_a_router_that_memorizes_states_and_held_out_state
     assert states.held_out_r2 - states_fresh < (rows.held_out_r2 - rows_fresh) / 4
     assert states.epochs_run < rows.epochs_run
     assert states_fresh > rows_fresh  # and the router it keeps has memorized less
+
+
+def test_develop_groups_router_rows_by_state_across_banks():
+    """develop's rows are bank after bank, each state-major over its tasks: the ids follow."""
+    from types import SimpleNamespace
+
+    from wmaudit.pipeline.develop import router_groups
+
+    banks = [SimpleNamespace(states=5), SimpleNamespace(states=4)]
+    groups = router_groups(banks, slice(1, 4), tasks=2)  # type: ignore[arg-type]
+    assert groups.tolist() == [1, 1, 2, 2, 3, 3, 6, 6, 7, 7, 8, 8]
+    held = held_out_states(groups, 0)
+    assert not set(groups[held]) & set(groups[~held])

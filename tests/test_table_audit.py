@@ -42,6 +42,8 @@ def test_the_example_runs_every_stage_and_its_release_verifies(finished: Path) -
     kinds = {p["name"]: p["kind"] for p in results["policies"]}
     assert kinds["difficulty"] == "input-router" and kinds["self-check"] == "sequential-router"
     assert all(c["scheme"] == "bank-stratified" for c in results["comparisons"])
+    fits = json.loads((finished / "develop" / "develop.json").read_text())["router_fits"]
+    assert fits and all(f["early_stopping"] == "rows" and f["held_out_states"] is None for f in fits)  # the example's `true`
     report = verify(finished / "release" / "manifest.json")
     assert report.checks and all(c.ok for c in report.checks), [c for c in report.checks if not c.ok][:3]
     reference = verify(finished / "release" / "manifest.json", engine="reference")
@@ -317,3 +319,24 @@ def test_protocol_check_reads_the_tables_that_are_there(tmp_path: Path) -> None:
     pl.read_parquet(tmp_path / "development.parquet").drop("self_check").write_parquet(tmp_path / "development.parquet")
     bad = wmaudit_cli("protocol", "check", protocol)
     assert bad.returncode == 2 and "column 'self_check' is missing (a router names it)" in bad.stderr
+
+
+def test_a_table_audit_with_state_grouped_early_stopping_runs_and_verifies(tmp_path: Path) -> None:
+    """``[router] early_stopping = "states"``: every fitted router holds out whole states (its
+    record in develop.json says so), and the run goes through the release's verify."""
+    protocol = write_study(tmp_path)
+    text = protocol.read_text()
+    assert "early_stopping = true" in text
+    protocol.write_text(text.replace("early_stopping = true", 'early_stopping = "states"', 1))
+    done = wmaudit_cli("run", protocol, "--out", tmp_path / "run")
+    assert done.returncode in (0, 1), done.stderr
+    record = json.loads((tmp_path / "run" / "develop" / "develop.json").read_text())
+    fits = record["router_fits"]
+    assert {(f["policy"], f["checkpoint"]) for f in fits} == {
+        (r.name, seed) for r in load_any(protocol).routers if r.fitted for seed in load_any(protocol).checkpoint_seeds}
+    for fit in fits:
+        assert fit["early_stopping"] == "states" and 1 <= fit["chosen_epoch"] <= fit["epochs_run"]
+        assert len(fit["held_out_r2_curve"]) == fit["epochs_run"] and fit["held_out_states"] >= 2
+        assert fit["held_out_r2"] == max(v for v in fit["held_out_r2_curve"] if v is not None)
+    report = verify(tmp_path / "run" / "release" / "manifest.json")
+    assert report.checks and all(c.ok for c in report.checks), [c for c in report.checks if not c.ok][:3]

@@ -23,6 +23,7 @@ from wmaudit.errors import WmauditError
 from wmaudit.gates import GATE_KINDS
 from wmaudit.models.frozen import OBSERVATIONS, WEIGHTS_SUFFIXES
 from wmaudit.routing import policies
+from wmaudit.routing.routers import STATES
 from wmaudit.stats.bootstrap import PRIMARY_SCHEMES
 from wmaudit.world.registry import World, WorldError, builtin_names, builtin_world
 
@@ -134,7 +135,8 @@ class Protocol:
     router_candidate: str
     router_hidden: tuple[int, ...]
     router_max_iter: int
-    router_early_stopping: bool
+    #: ``True`` (held-out rows, scikit-learn's), ``False`` or ``"states"`` (held-out states, ours).
+    router_early_stopping: bool | str
     #: Score routers to fit beyond those the comparisons use (a later confirmation may reuse them).
     router_fit: tuple[str, ...]
     threshold_quantiles: int
@@ -532,11 +534,22 @@ def _check_frozen(protocol: Protocol) -> None:
                             "drop the router or observe the state")
 
 
+def early_stopping(node: Node) -> bool | str:
+    """``[router] early_stopping``: ``true`` (scikit-learn's: 10% of rows held out), ``false``
+    (stop on the training loss) or ``"states"`` (ours: 10% of states held out)."""
+    if isinstance(node.value, bool):
+        return node.value
+    if node.value == STATES:
+        return STATES
+    raise node.fail(f'must be true (held-out rows, scikit-learn\'s), false or "{STATES}" (held-out states), '
+                    f"got {node.value!r}")
+
+
 def _router(router: Node) -> dict[str, Any]:
     out = {"router_candidate": router["candidate"].string(ROUTERS), "router_hidden": router["hidden"].integers(1, 65536),
            "threshold_quantiles": router["threshold_quantiles"].integer(0, 100_000),
            "router_max_iter": router.get("max_iter", 200).integer(1, 100_000),
-           "router_early_stopping": router.get("early_stopping", True).boolean(),
+           "router_early_stopping": early_stopping(router.get("early_stopping", True)),
            "router_fit": router.get("fit", []).strings(ROUTERS)}
     router.done()
     return out

@@ -52,6 +52,7 @@ from wmaudit.protocol import (
     _head,
     _inference,
     _prices,
+    early_stopping,
     parse_protocol,
     read_protocol_file,
 )
@@ -113,7 +114,8 @@ class TableProtocol:
     router_candidate: str
     router_hidden: tuple[int, ...]
     router_max_iter: int
-    router_early_stopping: bool
+    #: ``True`` (held-out rows, scikit-learn's), ``False`` or ``"states"`` (held-out states, ours).
+    router_early_stopping: bool | str
     threshold_quantiles: int
     price_grid: tuple[float, ...]
     primary_price: float
@@ -210,7 +212,7 @@ def _parse(path: Path, raw: dict[str, Any]) -> TableProtocol:
     settings: dict[str, Any] = {"router_candidate": router["candidate"].string(names),
                 "router_hidden": router.get("hidden", [64, 32]).integers(1, 65536),
                 "router_max_iter": router.get("max_iter", 200).integer(1, 100_000),
-                "router_early_stopping": router.get("early_stopping", True).boolean(),
+                "router_early_stopping": early_stopping(router.get("early_stopping", True)),
                 "threshold_quantiles": router.get("threshold_quantiles", 101).integer(0, 100_000)}
     router.done()
     prices = _prices(top["prices"].object())

@@ -94,6 +94,8 @@ class Development:
     models: list[dict[str, Any]] = field(default_factory=list)
     projection: interfaces.StateProjection | None = None
     routers: dict[tuple[str, int], Any] = field(default_factory=dict)
+    #: Per fitted router: what its early stopping did (:meth:`RouterFit.to_dict`).
+    router_fits: list[dict[str, Any]] = field(default_factory=list)
     executor: Any = field(default_factory=LocalExecutor)
 
     def save_json(self, name: str, record: Any) -> None:
@@ -145,6 +147,7 @@ def develop(protocol: Protocol, adapter: Adapter, banks: list[BankArrays], encod
         "banks": [{"name": b.name, "regime": b.regime, "states": b.states, "shards_sha256": list(b.shard_sha256)} for b in banks],
         "models": d.models,
         "routers": protocol.score_routers,
+        "router_fits": d.router_fits,
         "latency": components,
         "latency_p90": components_p90,
         "latency_spread": {name: c.round_spread for name, c in sorted(ledger.components.items())},
@@ -316,14 +319,25 @@ def _freeze_capacity(d: Development, capacity: str, checkpoints: Mapping[tuple[s
 
 
 def _fit_router(x: Any, target: Any, hidden: tuple[int, ...], seed: int, max_iter: int,
-                early_stopping: bool) -> tuple[Any, tuple[int, int]]:
-    """One router, fitted (what a Ray task runs), and the shape of its training rows."""
-    return routers.fit_router(x, target, hidden=hidden, seed=seed, max_iter=max_iter, early_stopping=early_stopping), x.shape
+                early_stopping: bool | str, groups: Any = None) -> tuple[Any, tuple[int, int]]:
+    """One router, fitted (what a Ray task runs): its :class:`~wmaudit.routing.routers.RouterFit`
+    and the shape of its training rows."""
+    return routers.fit_router_record(x, target, hidden=hidden, seed=seed, max_iter=max_iter,
+                                     early_stopping=early_stopping, groups=groups), x.shape
+
+
+def router_groups(banks: list[BankArrays], states: slice, tasks: int) -> NDArray[np.int64]:
+    """The state id of every router row of ``states`` (banks in order, each state-major over its
+    ``tasks``, as :func:`~wmaudit.evaluation.interface_rows.router_rows` builds them): bank index ×
+    the largest bank's states + the state's index, distinct across banks."""
+    width = max(b.states for b in banks)
+    return _concat([np.repeat(k * width + np.arange(b.states, dtype=np.int64)[states], tasks) for k, b in enumerate(banks)])
 
 
 def _fit_routers(d: Development) -> None:
     """Score routers on training rows, per checkpoint pair (fits on the executor); the
-    current-state projection first."""
+    current-state projection first. What each router's early stopping did is recorded in
+    ``d.router_fits`` (develop.json's ``router_fits``)."""
     wanted, training = d.protocol.score_routers, d.splits.training
     block = interfaces.prediction_block_dim(d.protocol.candidates, len(d.adapter.consequence_fields))
     if "current-state-actions-router" in wanted:
@@ -334,19 +348,26 @@ def _fit_routers(d: Development) -> None:
         d.save_json("projection.json", d.projection.to_dict())
     (d.out / "routers").mkdir(parents=True, exist_ok=True)
     keys = [(policy, seed) for seed in d.protocol.checkpoint_seeds for policy in wanted]
+    stopping = d.protocol.router_early_stopping
+    groups = router_groups(d.banks, training, len(d.adapter.family.tasks)) if stopping == routers.STATES else None
 
     def calls() -> Iterator[tuple[Any, ...]]:  # built one at a time: a local run holds one feature matrix
         for policy, seed in keys:
             medium, full = d.views[("medium", seed)], d.views[("full", seed)]
             target = _concat([(m.regret[training] - f.regret[training]).ravel() for m, f in zip(medium, full)])
             x = _concat([router_rows(policy, d.adapter, one, m, d.projection, training) for one, m in zip(d.lat, medium)])
-            yield x, target, tuple(d.protocol.router_hidden), seed, d.protocol.router_max_iter, d.protocol.router_early_stopping
+            if groups is not None and groups.shape != target.shape:
+                raise DevelopError(f"router {policy}: {groups.size} state ids for {target.size} training rows")
+            yield x, target, tuple(d.protocol.router_hidden), seed, d.protocol.router_max_iter, stopping, groups
 
-    for (policy, seed), (model, shape) in zip(keys, d.executor.map(_fit_router, calls())):
+    for (policy, seed), (fit, shape) in zip(keys, d.executor.map(_fit_router, calls())):
         name = f"routers/{policy}-{seed}.json"
-        d.artifacts[name] = routers.save_router(model, d.out / name)
-        d.routers[(policy, seed)] = model
-        d.log(f"develop: router {policy} seed {seed} fit on {shape[0]:,} training rows × {shape[1]} features")
+        d.artifacts[name] = routers.save_router(fit.router, d.out / name)
+        d.routers[(policy, seed)] = fit.router
+        d.router_fits.append({"policy": policy, "checkpoint": seed, **fit.to_dict()})
+        r2 = "" if fit.held_out_r2 is None else f", held-out {fit.mode} R² {fit.held_out_r2:.4f}"
+        d.log(f"develop: router {policy} seed {seed} fit on {shape[0]:,} training rows × {shape[1]} features "
+              f"(early stopping {fit.mode}: epoch {fit.chosen_epoch} of {fit.epochs_run}{r2})")
 
 
 def _choose_thresholds(d: Development, components: Mapping[str, Mapping[str, float]]

@@ -59,6 +59,14 @@ class Table:
             parts.append(np.tile(np.repeat(np.arange(states), self.tasks), len(self.checkpoints)))
         return np.concatenate(parts)
 
+    def state_groups(self) -> NDArray[np.int64]:
+        """Each row's state, distinct across banks: bank index × the largest bank's states + the
+        state's position in its bank (what ``early_stopping = "states"`` groups by)."""
+        width = max(n for _, n in self.banks)
+        bank = np.concatenate([np.full(n * len(self.checkpoints) * self.tasks, k, dtype=np.int64)
+                               for k, (_, n) in enumerate(self.banks)])
+        return bank * width + self.state_index()
+
     def rows_of(self, bank_states: Sequence[slice]) -> NDArray[np.int64]:
         """Row positions of the states ``bank_states[b]`` of each bank (every checkpoint pair, every task)."""
         out, at = [], 0

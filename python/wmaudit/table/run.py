@@ -93,20 +93,26 @@ class TableRun:
         (staging / "routers").mkdir()
         artifacts = {DEVELOPMENT_COPY: sha256_file(staging / DEVELOPMENT_COPY)}
         scores: dict[tuple[str, int], np.ndarray] = {}
+        groups = table.state_groups() if p.router_early_stopping == routers.STATES else None
+        fits: list[dict[str, Any]] = []
         for router in p.routers:
             for r, seed in enumerate(p.checkpoint_seeds):
                 train_rows, val_rows = training[checkpoint[training] == r], validation[checkpoint[validation] == r]
                 if router.fitted:
                     features = np.column_stack([table.values[f] for f in router.features])
                     target = table.values["regret_medium"] - table.values["regret_full"]
-                    model = routers.fit_router(features[train_rows], target[train_rows], hidden=p.router_hidden,
-                                               seed=seed % 2**32, max_iter=p.router_max_iter,
-                                               early_stopping=p.router_early_stopping)
+                    fit = routers.fit_router_record(features[train_rows], target[train_rows], hidden=p.router_hidden,
+                                                    seed=seed % 2**32, max_iter=p.router_max_iter,
+                                                    early_stopping=p.router_early_stopping,
+                                                    groups=None if groups is None else groups[train_rows])
                     name = f"routers/{router.name}-{seed}.json"
-                    artifacts[name] = routers.save_router(model, staging / name)
-                    scores[(router.name, seed)] = routers.scores(model, features[val_rows])
+                    artifacts[name] = routers.save_router(fit.router, staging / name)
+                    scores[(router.name, seed)] = routers.scores(fit.router, features[val_rows])
+                    fits.append({"policy": router.name, "checkpoint": seed, **fit.to_dict()})
+                    r2 = "" if fit.held_out_r2 is None else f", held-out {fit.mode} R² {fit.held_out_r2:.4f}"
                     self.log(f"develop: router {router.name} checkpoint {seed} fit on {train_rows.size:,} training rows × "
-                             f"{features.shape[1]} features")
+                             f"{features.shape[1]} features (early stopping {fit.mode}: epoch {fit.chosen_epoch} of "
+                             f"{fit.epochs_run}{r2})")
                 else:
                     scores[(router.name, seed)] = table.values[router.score or ""][val_rows].astype(np.float32)
         thresholds = self._thresholds(table, validation, checkpoint, scores)
@@ -117,6 +123,7 @@ class TableRun:
                                   "banks": [{"name": n, "states": s} for n, s in table.banks]},
                   "splits": {"validation_states": p.validation_states, "planning_states": p.planning_states},
                   "routers": [{"name": r.name, "kind": r.kind, "fitted": r.fitted} for r in p.routers],
+                  "router_fits": fits,
                   "artifacts": artifacts}
         write_text_atomically(staging / "develop.json", json.dumps(record, indent=2, sort_keys=True) + "\n")
 
