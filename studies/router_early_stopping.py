@@ -15,8 +15,9 @@ ours; its stopping split is drawn inside the 90%, from the router seed) — with
 hidden layers and iteration budget. Reported per fit: R² on its training rows, R² on the
 evaluation states, the R² on its own stopping split at the chosen epoch, epochs run and chosen,
 and — priced with the run's measured latencies at the primary price — the validation cost of
-the threshold chosen on the router-validation states as develop chooses it (Fixed Medium's
-cost beside it). Nothing is written into RUN_DIR; the table goes to stdout (and ``--out``).
+the threshold chosen on the router-validation states as develop chooses it (beside it the
+same router never escalating: Medium plus the router's own latency). Nothing is written into
+RUN_DIR; the table goes to stdout (and ``--out``).
 """
 
 from __future__ import annotations
@@ -149,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
                        "evaluation_r2": r_squared(target[evaluation], fit.router.predict(x[evaluation])),
                        "stopping_r2": fit.held_out_r2, "epochs_run": fit.epochs_run, "chosen_epoch": fit.chosen_epoch,
                        "curve": list(fit.curve), "validation_cost": pick.cost, "validation_escalations": pick.escalations,
-                       "validation_rows": pick.rows, "fixed_medium_cost": float(default.mean()), "seconds": seconds}
+                       "validation_rows": pick.rows, "never_escalating_cost": float(default.mean()), "seconds": seconds}
                 results.append(row)
                 say(f"{seed} {policy} {fit.mode}: train R² {row['training_r2']:.4f}, evaluation-state R² "
                     f"{row['evaluation_r2']:.4f}, stopping R² {row['stopping_r2']:.4f}, epochs {fit.epochs_run} "
@@ -166,12 +167,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def markdown(results: list[dict[str, Any]], price: float, max_iter: int) -> str:
     lines = [f"| checkpoint | router | early stopping | training R² | evaluation-state R² | stopping-split R² | "
-             f"epochs run / chosen (of {max_iter}) | validation cost at λ = {price} | Fixed Medium |",
+             f"epochs run / chosen (of {max_iter}) | validation cost at λ = {price} | never escalating |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(f"| {r['checkpoint']} | {r['router']} | {r['early_stopping']} | {r['training_r2']:.4f} | "
                      f"{r['evaluation_r2']:.4f} | {r['stopping_r2']:.4f} | {r['epochs_run']} / {r['chosen_epoch']} | "
-                     f"{r['validation_cost']:.5f} | {r['fixed_medium_cost']:.5f} |")
+                     f"{r['validation_cost']:.5f} | {r['never_escalating_cost']:.5f} |")
     return "\n".join(lines)
 
 
