@@ -43,7 +43,6 @@ from wmaudit._files import (
     WriteFailed,
     clear_staging_leftovers,
     sha256_file,
-    staged_directory,
     write_bytes_atomically,
     write_text_atomically,
 )
@@ -53,12 +52,12 @@ from wmaudit.evaluation import bank_data
 from wmaudit.pipeline import STAGES
 from wmaudit.pipeline.executor import executor as make_executor
 from wmaudit.pipeline.log import Log
+from wmaudit.pipeline.stages import StageDirectory, check_run_seal, developed_thresholds, sealed_thresholds, tree_hashes
 from wmaudit.protocol import Protocol, check_environment, load_protocol, parse_protocol, read_protocol_file
 from wmaudit.routing.policies import THRESHOLD_POLICIES
 from wmaudit.seal import (
     SealError,
     Threshold,
-    check_seal,
     claim_outputs,
     code_fingerprint,
     write_seal,
@@ -159,10 +158,6 @@ def run_directory_lock(out: str | os.PathLike[str]) -> Iterator[Path]:
         os.close(fd)
 
 
-def _tree_hashes(root: Path) -> dict[str, str]:
-    return {p.relative_to(root).as_posix(): sha256_file(p) for p in sorted(root.rglob("*")) if p.is_file()}
-
-
 def _digest(record: Any) -> str:
     return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()
 
@@ -186,39 +181,16 @@ class Run:
         self._encoder: Any = None
         self.executor = make_executor(self.ray or self.protocol.ray)
 
-    # --- stage bookkeeping ---------------------------------------------------------------------
-
-    def _record_path(self, stage: str) -> Path:
-        return self.dir / "stages" / f"{stage}.json"
+    # --- stage bookkeeping (pipeline.stages) -------------------------------------------------------
 
     def up_to_date(self, stage: str, inputs: dict[str, Any]) -> bool:
-        path = self._record_path(stage)
-        if not path.is_file():
-            return False
-        try:
-            record = json.loads(path.read_text())
-        except ValueError:
-            return False
-        target = self.dir / stage
-        return record.get("inputs") == inputs and target.is_dir() and _tree_hashes(target) == record.get("outputs")
+        return StageDirectory(self.dir, self.log, self.check_seal).up_to_date(stage, inputs)
 
     def stage(self, stage: str, inputs: dict[str, Any], build: Callable[[Path], None]) -> Path:
-        """Build ``DIR/<stage>`` in a staging directory and rename it into place, or skip it.
-        After a stage under a seal is moved into place, the seal is checked again (the
-        protocol's postcheck): nothing it covers may have changed while the stage ran."""
-        target = self.dir / stage
-        if self.up_to_date(stage, inputs):
-            self.log(f"{stage}: up to date, skipped")
-            return target
-        with staged_directory(target) as staging:
-            build(staging)
-            outputs = _tree_hashes(staging)
-        if (self.dir / "seal.json").exists():
-            self.check_seal()  # before the record: a stage that fails its postcheck is never "up to date"
-        write_text_atomically(self._record_path(stage), json.dumps({"stage": stage, "inputs": inputs, "outputs": outputs},
-                                                                   indent=2, sort_keys=True) + "\n")
-        self.log(f"{stage}: done ({len(outputs)} files)")
-        return target
+        """Build ``DIR/<stage>`` in a staging directory and rename it into place, or skip it
+        (:class:`wmaudit.pipeline.stages.StageDirectory`: under a seal, the seal is checked again
+        before the stage's record is written)."""
+        return StageDirectory(self.dir, self.log, self.check_seal).stage(stage, inputs, build)
 
     # --- shared pieces -------------------------------------------------------------------------
 
@@ -280,13 +252,13 @@ class Run:
                 "matched_count_draws": p.matched_count_draws, "rng": RNG_IDENTITY}
 
     def thresholds(self) -> list[dict[str, Any]]:
-        return json.loads((self.dir / "develop" / "thresholds.json").read_text())  # type: ignore[no-any-return]
+        return developed_thresholds(self.dir)
 
     def sealed_thresholds(self) -> list[Threshold]:
-        return [Threshold(t["policy"], int(t["checkpoint"]), float(t["price"]), t["threshold"]) for t in self.thresholds()]
+        return sealed_thresholds(self.dir)
 
     def check_seal(self) -> Any:
-        return check_seal(self.dir / "seal.json", thresholds=self.sealed_thresholds())
+        return check_run_seal(self.dir)
 
     # --- the stages ----------------------------------------------------------------------------
 
@@ -363,7 +335,7 @@ class Run:
         if (self.dir / "audit-banks").exists() or (self.dir / "audit").exists():
             raise SealError(f"{self.dir}: audit outputs exist from before the seal; start a new run directory")
         develop = self.dir / "develop"
-        artifacts: dict[str, Path] = {f"develop/{rel}": develop / rel for rel in _tree_hashes(develop)}
+        artifacts: dict[str, Path] = {f"develop/{rel}": develop / rel for rel in tree_hashes(develop)}
         artifacts.update(self.weights_artifacts())  # a frozen model's weights, as the run copied them
         plan = self.plan_entry()
         sealed = write_seal(self.dir, protocol=self.dir / "protocol.toml", artifacts=artifacts,
@@ -405,7 +377,7 @@ class Run:
                             f"({sealed_as} sealed)")
         claim_outputs(sealed, self.dir / "audit-banks")
         banks = self.banks("audit")
-        check_seal(self.dir / "seal.json", thresholds=self.sealed_thresholds())  # nothing moved while generating
+        self.check_seal()  # nothing moved while generating
 
         def build(staging: Path) -> None:
             from wmaudit.pipeline.audit import audit
