@@ -33,7 +33,7 @@ import numpy as np
 
 from wmaudit.examples.llm_cascade import PROTOCOL, draw_table
 from wmaudit.pipeline.audit_design import threshold_keys
-from wmaudit.table.plan import planning_pool, pseudo_audit_rows, size_summary
+from wmaudit.table.plan import planning_pool, pool_design, pseudo_audit_rows, size_summary, wilson
 from wmaudit.table.run import run_table
 from wmaudit.table_protocol import TableProtocol, load_any
 
@@ -75,13 +75,12 @@ def main(argv: list[str] | None = None) -> int:
     for n in sizes:
         draws = (pseudo_audit_rows(planning, n, np.random.default_rng(np.random.SeedSequence([protocol.bootstrap_seed, n, k])))
                  for k in range(args.audits))
-        predicted = size_summary(protocol, thresholds, planning, n, draws)
+        predicted = size_summary(protocol, pool_design(protocol, planning, thresholds), n, draws)
         disjoint = (realized.subset(slice(k * n, (k + 1) * n)) for k in range(args.audits))
-        outcomes = [size_summary(protocol, thresholds, audit, n, [np.arange(audit.columns["bank"].size)]) for audit in disjoint]
+        outcomes = [size_summary(protocol, pool_design(protocol, audit, thresholds), n, [np.arange(audit.columns["bank"].size)])
+                    for audit in disjoint]
         realized_rates = {key: sum(o_rows[key]["passes"] for o_rows in map(_table_rows, outcomes))
                           for key in _table_rows(outcomes[0])}
-        from wmaudit.table.plan import wilson
-
         for key, p in _table_rows(predicted).items():
             passes = realized_rates[key]
             low, high = wilson(passes, args.audits)

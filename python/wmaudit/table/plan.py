@@ -73,18 +73,24 @@ def default_sizes(protocol: TableProtocol) -> list[int]:
     return _default_sizes(protocol.audit_states)
 
 
+def pool_design(protocol: TableProtocol, pool: Pool,
+                thresholds: dict[tuple[str, int, float], str]) -> Callable[[np.ndarray, int], Design]:
+    """The design of a pseudo-audit: rows of ``pool`` (``n`` states per bank) with the sealed
+    ``thresholds``, as the audit stage's rows would give it."""
+    def design_of(rows: np.ndarray, n: int) -> Design:
+        frame = scored_frame({k: v[rows] for k, v in pool.columns.items()})
+        return table_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, _ in pool.banks]}, thresholds)
+
+    return design_of
+
+
 def plan_table(protocol: TableProtocol, run_dir: Path, *, sizes: Sequence[int] | None = None, pseudo_audits: int = 200,
                seed: int | None = None, progress: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
     """The plan (``wmaudit-plan/1``) of ``protocol`` from the development under ``run_dir``."""
     grid = check_grid(protocol.audit_states, sizes, pseudo_audits)
     seed = protocol.bootstrap_seed if seed is None else seed
     pool = planning_pool(protocol, run_dir)
-    thresholds = threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text()))
-
-    def design_of(rows: np.ndarray, n: int) -> Design:
-        frame = scored_frame({k: v[rows] for k, v in pool.columns.items()})
-        return table_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, _ in pool.banks]}, thresholds)
-
+    design_of = pool_design(protocol, pool, threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text())))
     split = (f"per bank: the {protocol.planning_states} development states before the last {protocol.validation_states} "
              "(which choose thresholds); the states before those fit the routers")
     return plan_record(protocol, protocol.audit_states, pool, grid, pseudo_audits, seed, split,
@@ -92,4 +98,4 @@ def plan_table(protocol: TableProtocol, run_dir: Path, *, sizes: Sequence[int] |
 
 
 __all__ = ["FORMAT", "PlanError", "Pool", "default_sizes", "plan_inputs", "plan_table", "plan_text", "planning_pool",
-           "pseudo_audit_rows", "size_summary", "wilson"]
+           "pool_design", "pseudo_audit_rows", "size_summary", "wilson"]
