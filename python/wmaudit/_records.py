@@ -23,12 +23,14 @@ characters of the value it is about.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import re
 import types
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from functools import partial
+from pathlib import Path
 from typing import Annotated, Any, ClassVar, Self, Union, get_args, get_origin, get_type_hints
 
 import numpy as np
@@ -764,5 +766,25 @@ def render_tables(text: str, records: dict[str, type[Record]]) -> str:
     return _TABLE.sub(table, text)
 
 
+def regenerate(prog: str, format: str, schema_text: Callable[[], str], render_docs: Callable[[str], str],
+               schema_file: Path, doc_file: Path, argv: Sequence[str] | None = None) -> int:
+    """The ``--schema`` / ``--docs`` command of a format whose records generate its JSON Schema
+    and its documentation's field tables (``python -m wmaudit.results``, ``… release.manifest``)."""
+    parser = argparse.ArgumentParser(prog=prog, description=f"Regenerate what the {format} records define.")
+    parser.add_argument("--schema", nargs="?", const=schema_file, type=Path, metavar="PATH",
+                        help=f"write the JSON Schema (default {schema_file})")
+    parser.add_argument("--docs", nargs="?", const=doc_file, type=Path, metavar="PATH",
+                        help=f"rewrite the field tables of the format's documentation (default {doc_file})")
+    args = parser.parse_args(argv)
+    if args.schema is None and args.docs is None:
+        parser.error("nothing to do: give --schema, --docs or both")
+    if args.schema is not None:
+        args.schema.write_text(schema_text(), encoding="utf-8")
+    if args.docs is not None:
+        args.docs.write_text(render_docs(args.docs.read_text(encoding="utf-8")), encoding="utf-8")
+    return 0
+
+
 __all__ = ["NONEMPTY", "NO_NULL", "UNIQUE", "Keys", "MappingRecord", "OneOf", "Pattern", "Range", "Reading", "Record",
-           "RecordDefinitionError", "Size", "Valid", "When", "field_table", "json_schema", "render_tables", "whole"]
+           "RecordDefinitionError", "Size", "Valid", "When", "field_table", "json_schema", "regenerate", "render_tables",
+           "whole"]

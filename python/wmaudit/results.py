@@ -12,7 +12,6 @@ field tables of ``docs/results-format.md``: ``python -m wmaudit.results --schema
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -21,7 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
-from wmaudit._records import NO_NULL, NONEMPTY, UNIQUE, Keys, OneOf, Range, Record, json_schema, render_tables
+from wmaudit._records import (NO_NULL, NONEMPTY, UNIQUE, Keys, OneOf, Range, Record, json_schema, regenerate,
+                              render_tables)
 from wmaudit._schema import Node
 from wmaudit.errors import WmauditError
 from wmaudit.gates import GATE_KINDS, GateStatistics
@@ -798,20 +798,7 @@ def render_docs(text: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m wmaudit.results",
-                                     description="Regenerate what the wmaudit-results/1 records define.")
-    parser.add_argument("--schema", nargs="?", const=SCHEMA_FILE, type=Path, metavar="PATH",
-                        help=f"write the JSON Schema (default {SCHEMA_FILE})")
-    parser.add_argument("--docs", nargs="?", const=DOC_FILE, type=Path, metavar="PATH",
-                        help=f"rewrite the field tables of the format's documentation (default {DOC_FILE})")
-    args = parser.parse_args(argv)
-    if args.schema is None and args.docs is None:
-        parser.error("nothing to do: give --schema, --docs or both")
-    if args.schema is not None:
-        args.schema.write_text(schema_text(), encoding="utf-8")
-    if args.docs is not None:
-        args.docs.write_text(render_docs(args.docs.read_text(encoding="utf-8")), encoding="utf-8")
-    return 0
+    return regenerate("python -m wmaudit.results", FORMAT, schema_text, render_docs, SCHEMA_FILE, DOC_FILE, argv)
 
 
 __all__ = [

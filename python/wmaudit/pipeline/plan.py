@@ -263,22 +263,29 @@ def plan_record(protocol: Any, declared: int, pool: Pool, grid: Sequence[int], p
 # --- the simulator's pool and design -------------------------------------------------------------
 
 
+def development_record(protocol: Any, run_dir: Path, field: str) -> dict[str, Any]:
+    """The finished development under ``run_dir`` that a plan of ``protocol`` may draw from
+    (``develop.json``): refused in one line when the protocol holds no planning states
+    (``field``), when the run was developed under another text of it, or when it has none."""
+    if protocol.planning_states == 0:
+        raise PlanError(f"{protocol.path}: {field} is 0; declare how many development states per bank the "
+                        "planner may use (held out from fitting and selection), then develop again")
+    copy = run_dir / "protocol.toml"
+    if copy.is_file() and copy.read_bytes() != protocol.path.read_bytes():
+        raise PlanError(f"{run_dir}: was developed under another text of {protocol.path.name}; develop again "
+                        f"(`wmaudit develop {protocol.path} --out {run_dir}`)")
+    if not (run_dir / "develop" / "develop.json").is_file():
+        raise PlanError(f"{run_dir}: no finished development (run `wmaudit develop PROTOCOL --out {run_dir}` first)")
+    return json.loads((run_dir / "develop" / "develop.json").read_text())  # type: ignore[no-any-return]
+
+
 def _simulator_pool(protocol: Any, run_dir: Path) -> tuple[Pool, dict[str, Any], dict[str, str]]:
     """The planning rows develop wrote under ``run_dir`` (checked against its record), the
     development record, and the plan's inputs' digests."""
     from wmaudit.pipeline import PLANNING_ROWS
 
-    if protocol.planning_states == 0:
-        raise PlanError(f"{protocol.path}: shards.planning_states is 0; declare how many development states per bank the "
-                        "planner may use (held out from fitting and selection), then develop again")
+    record = development_record(protocol, run_dir, "shards.planning_states")
     develop = run_dir / "develop"
-    copy = run_dir / "protocol.toml"
-    if copy.is_file() and copy.read_bytes() != protocol.path.read_bytes():
-        raise PlanError(f"{run_dir}: was developed under another text of {protocol.path.name}; develop again "
-                        f"(`wmaudit develop {protocol.path} --out {run_dir}`)")
-    if not (develop / "develop.json").is_file():
-        raise PlanError(f"{run_dir}: no finished development (run `wmaudit develop PROTOCOL --out {run_dir}` first)")
-    record = json.loads((develop / "develop.json").read_text())
     planning = record.get("planning")
     held = 0 if planning is None else planning["states"][1] - planning["states"][0]
     if held != protocol.planning_states:

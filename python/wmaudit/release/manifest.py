@@ -14,7 +14,6 @@ links, one entry per checkpoint pair, unique names, the design's size). Anything
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -37,6 +36,7 @@ from wmaudit._records import (
     Valid,
     When,
     json_schema,
+    regenerate,
     render_tables,
     whole,
 )
@@ -577,20 +577,7 @@ def render_docs(text: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m wmaudit.release.manifest",
-                                     description=f"Regenerate what the {FORMAT} records define.")
-    parser.add_argument("--schema", nargs="?", const=SCHEMA_FILE, type=Path, metavar="PATH",
-                        help=f"write the JSON Schema (default {SCHEMA_FILE})")
-    parser.add_argument("--docs", nargs="?", const=DOC_FILE, type=Path, metavar="PATH",
-                        help=f"rewrite the field tables of the format's documentation (default {DOC_FILE})")
-    args = parser.parse_args(argv)
-    if args.schema is None and args.docs is None:
-        parser.error("nothing to do: give --schema, --docs or both")
-    if args.schema is not None:
-        args.schema.write_text(schema_text(), encoding="utf-8")
-    if args.docs is not None:
-        args.docs.write_text(render_docs(args.docs.read_text(encoding="utf-8")), encoding="utf-8")
-    return 0
+    return regenerate("python -m wmaudit.release.manifest", FORMAT, schema_text, render_docs, SCHEMA_FILE, DOC_FILE, argv)
 
 
 __all__ = ["FORMAT", "KEY_COLUMNS", "MAX_COMPARISONS", "MAX_FILES", "MAX_FILE_BYTES", "MAX_GATES", "MAX_MANIFEST_BYTES",

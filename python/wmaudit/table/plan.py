@@ -26,6 +26,7 @@ from wmaudit.pipeline.plan import (
     PlanError,
     Pool,
     check_grid,
+    development_record,
     plan_record,
     plan_text,
     pseudo_audit_rows,
@@ -41,17 +42,8 @@ from wmaudit.table_protocol import TableProtocol
 
 def planning_pool(protocol: TableProtocol, run_dir: Path) -> Pool:
     """The planning states of the development under ``run_dir``, scored by its frozen routers."""
-    if protocol.planning_states == 0:
-        raise PlanError(f"{protocol.path}: data.planning_states is 0; declare how many development states per bank the "
-                        "planner may use (held out from fitting and selection), then develop again")
+    record = development_record(protocol, run_dir, "data.planning_states")
     develop = run_dir / "develop"
-    copy = run_dir / "protocol.toml"
-    if copy.is_file() and copy.read_bytes() != protocol.path.read_bytes():
-        raise PlanError(f"{run_dir}: was developed under another text of {protocol.path.name}; develop again "
-                        f"(`wmaudit develop {protocol.path} --out {run_dir}`)")
-    if not (develop / "develop.json").is_file():
-        raise PlanError(f"{run_dir}: no finished development (run `wmaudit develop PROTOCOL --out {run_dir}` first)")
-    record = json.loads((develop / "develop.json").read_text())
     if record.get("splits", {}).get("planning_states") != protocol.planning_states:
         raise PlanError(f"{run_dir}: its development held out {record.get('splits', {}).get('planning_states', 0)} "
                         f"planning states per bank, the protocol declares {protocol.planning_states}; develop again")
