@@ -340,3 +340,20 @@ def test_a_table_audit_with_state_grouped_early_stopping_runs_and_verifies(tmp_p
         assert fit["held_out_r2"] == max(v for v in fit["held_out_r2_curve"] if v is not None)
     report = verify(tmp_path / "run" / "release" / "manifest.json")
     assert report.checks and all(c.ok for c in report.checks), [c for c in report.checks if not c.ok][:3]
+
+
+def test_a_table_path_is_a_file_never_a_pattern_or_a_fifo(study, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    import os
+
+    from wmaudit.table.data import TableError
+
+    protocol, frame, bad = study
+    frame.write_parquet(tmp_path / "dev-a.parquet")
+    with pytest.raises(TableError, match=r"dev-\*\.parquet: no such table"):
+        read_table(tmp_path / "dev-*.parquet", protocol)  # polars would have expanded the glob
+    os.mkfifo(tmp_path / "fifo.parquet")
+    with pytest.raises(TableError, match="a FIFO, not a regular file"):
+        read_table(tmp_path / "fifo.parquet", protocol)
+    bad.write_text("state,task\n1,0\n")
+    with pytest.raises(TableError, match="not a readable Parquet table"):
+        read_table(bad, protocol)

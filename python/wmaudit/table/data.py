@@ -13,6 +13,7 @@ then checkpoint pair (declared order), state (in the order each first appears) a
 from __future__ import annotations
 
 import hashlib
+import io
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +23,7 @@ import numpy as np
 import polars as pl
 from numpy.typing import NDArray
 
-from wmaudit._files import sha256_file
+from wmaudit._files import open_regular_file
 from wmaudit.errors import WmauditError
 from wmaudit.table_protocol import TableProtocol
 
@@ -101,10 +102,15 @@ def needed_columns(protocol: TableProtocol) -> dict[str, str]:
 
 def read_table(path: Path, protocol: TableProtocol) -> Table:
     """The table at ``path`` checked against ``protocol`` and in canonical order."""
-    if not path.is_file():
-        raise _fail(path, "no such table")
+    try:  # by handle, read once: polars given a path would expand glob characters in it
+        with open_regular_file(path) as handle:
+            data = handle.read()
+    except FileNotFoundError:
+        raise _fail(path, "no such table") from None
+    except OSError as err:
+        raise _fail(path, f"cannot read ({err.strerror or err})") from None
     try:
-        frame = pl.read_parquet(path)
+        frame = pl.read_parquet(io.BytesIO(data))
     except Exception as err:  # polars raises several types for unreadable files
         raise _fail(path, f"not a readable Parquet table ({type(err).__name__})") from None
     c = protocol.columns
@@ -137,7 +143,7 @@ def read_table(path: Path, protocol: TableProtocol) -> Table:
     values["regret_medium"] = values[c["loss_medium"]] - (oracle if oracle is not None else 0.0)
     values["regret_full"] = values[c["loss_full"]] - (oracle if oracle is not None else 0.0)
     values["medium_ms"], values["full_ms"] = values[c["medium_ms"]], values[c["full_ms"]]
-    return Table(path, sha256_file(path), tuple((name, len(bank_states[name])) for name in protocol.banks), bank_states,
+    return Table(path, hashlib.sha256(data).hexdigest(), tuple((name, len(bank_states[name])) for name in protocol.banks), bank_states,
                  protocol.task_count, protocol.checkpoint_seeds, _profiles(path, frame, protocol, task), values)
 
 
