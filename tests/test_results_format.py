@@ -73,6 +73,10 @@ def every_field(frozen_text: str) -> dict[str, Any]:
         model["frozen"] = {"loader": "pkg.mod:load_medium", "observation": "state", "calibrate": True,  # a frozen model's record
                            "weights": [{"checkpoint": int(s), "path": "weights/medium.npz", "sha256": "ab" * 32, "bytes": 926}
                                        for s in seeds]}
+    for c in r["comparisons"]:  # Romano–Wolf members' records
+        c["correction"] = "romano-wolf"
+        c["stepdown"] = {"hypothesis_bound": 0, "bonferroni_upper_quantile": 0.99, "level": 0.985, "step": 2,
+                         "rejected": False, "crossed": {"level": 0.9875, "step": 1, "rejected": False}}
     r["price_grid"][0] = 0
     r["gates"][0]["bound"] = 0
     r["clairvoyant"]["gap"] = 0

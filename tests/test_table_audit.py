@@ -357,3 +357,25 @@ def test_a_table_path_is_a_file_never_a_pattern_or_a_fifo(study, tmp_path: Path)
     bad.write_text("state,task\n1,0\n")
     with pytest.raises(TableError, match="not a readable Parquet table"):
         read_table(bad, protocol)
+
+
+def test_a_recorded_plan_is_printed_beside_the_realized_result(tmp_path: Path) -> None:
+    protocol = write_study(tmp_path)
+    run_dir = tmp_path / "run"
+    assert wmaudit_cli("develop", protocol, "--out", run_dir).returncode == 0
+    done = wmaudit_cli("plan", protocol, "--development-from", run_dir, "--sizes", "150,600", "--pseudo-audits", "5",
+                       "--record")
+    assert done.returncode == 0, done.stderr
+    finished = wmaudit_cli("run", protocol, "--out", run_dir)
+    assert finished.returncode in (0, 1), finished.stderr
+    plan = json.loads((run_dir / "plan.json").read_text())
+    results = json.loads((run_dir / "infer" / "results.json").read_text())
+    at = next(s for s in plan["sizes"] if s["states_per_bank"] == 600)
+    assert results["plan"]["states_per_bank"] == 600 and results["plan"]["decision"] == at["decision"]
+    assert results["plan"]["gates"] == at["gates"]
+    report = (run_dir / "report" / "report.md").read_text()
+    assert "## Planned before the seal, realized after it" in report
+    assert f"of 5 pseudo-audits at the sealed N = 600 states per bank" in report
+    assert f"realized: **{results['decision']['verdict']}**" in report
+    assert all(c.ok for c in verify(run_dir / "release" / "manifest.json").checks)
+

@@ -23,6 +23,7 @@ from wmaudit.stats import (
     matched_count_benchmark,
     replay_divergence,
     replay_thresholds,
+    romano_wolf_stepdown,
     select_threshold,
     serialize_threshold,
 )
@@ -68,6 +69,7 @@ __all__ = [
     "matched_count_benchmark",
     "replay_divergence",
     "replay_thresholds",
+    "romano_wolf_stepdown",
     "select_threshold",
     "serialize_threshold",
     "ThresholdSelection",

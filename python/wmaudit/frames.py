@@ -31,7 +31,8 @@ BREAK_EVEN = {"break_even_status": pl.String, "break_even_price": pl.Float64, "b
 COMPARISONS_SCHEMA = {"comparison": pl.String, "candidate": pl.String, "reference": pl.String, "primary": pl.Boolean,
                       "scheme": pl.String, "reps": pl.Int64, "seed": pl.Int64, "family_size": pl.Int64,
                       "upper_quantile": pl.Float64, **{k: pl.Float64 for k in INTERVAL},
-                      **{f"crossed_{k}": pl.Float64 for k in INTERVAL}, **BREAK_EVEN}
+                      **{f"crossed_{k}": pl.Float64 for k in INTERVAL}, "correction": pl.String,
+                      "stepdown_step": pl.Int64, "stepdown_rejected": pl.Boolean, **BREAK_EVEN}
 ROBUSTNESS_SCHEMA = {"comparison": pl.String, "primary": pl.Boolean, "kind": pl.String, "unit": pl.String,
                      "point": pl.Float64, "low": pl.Float64, "high": pl.Float64}
 SENSITIVITY_SCHEMA = {"thresholds": pl.String, "price": pl.Float64, "comparison": pl.String,
@@ -120,6 +121,8 @@ def comparisons_frame(results: Results) -> pl.DataFrame:
             "scheme": c.scheme, "reps": c.reps, "seed": c.seed, "family_size": c.family_size,
             "upper_quantile": c.upper_quantile, **{k: getattr(c, k) for k in INTERVAL},
             **{f"crossed_{k}": None if c.crossed is None else getattr(c.crossed, k) for k in INTERVAL},
+            "correction": c.correction, "stepdown_step": None if c.stepdown is None else c.stepdown.step,
+            "stepdown_rejected": None if c.stepdown is None else c.stepdown.rejected,
             **{key: None if be is None else getattr(be, key.removeprefix("break_even_")) for key in BREAK_EVEN},
         })
     return _frame(rows, COMPARISONS_SCHEMA)

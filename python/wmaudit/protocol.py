@@ -19,6 +19,7 @@ from typing import Any
 from wmaudit import plugins
 from wmaudit._files import open_regular_file
 from wmaudit._schema import Node
+from wmaudit.analysis.design import BONFERRONI, ROMANO_WOLF
 from wmaudit.errors import WmauditError
 from wmaudit.gates import GATE_KINDS
 from wmaudit.models.frozen import OBSERVATIONS, WEIGHTS_SUFFIXES
@@ -105,13 +106,25 @@ class InferentialFamily:
     """The family of a protocol's comparisons, for a simulator protocol and a table audit's alike."""
 
     comparisons: tuple[Comparison, ...]
+    gates: tuple[Gate, ...]
     correction: str
     alpha: float
 
     @property
     def family_size(self) -> int:
-        """Comparisons in the inferential family (the Bonferroni divisor when corrected)."""
-        return sum(c.primary for c in self.comparisons) if self.correction == "bonferroni" else 1
+        """Comparisons in the inferential family (the Bonferroni divisor, or the stepdown's family,
+        when corrected)."""
+        return sum(c.primary for c in self.comparisons) if self.correction != "none" else 1
+
+    def family_fields(self, comparison: Comparison) -> dict[str, Any]:
+        """How ``comparison``'s upper bound is corrected: primary comparisons form the family
+        (Bonferroni's, or the Romano–Wolf stepdown's, testing each against the bound of the
+        ``upper_below`` gates that name it; None: no such gate, never rejected, only bounded); a
+        secondary one is alone."""
+        stepdown = self.correction == ROMANO_WOLF and comparison.primary
+        return {"family_size": self.family_size if comparison.primary else 1,
+                "correction": ROMANO_WOLF if stepdown else BONFERRONI,
+                "hypothesis_bound": hypothesis_bounds(self.comparisons, self.gates).get(comparison.name) if stepdown else None}
 
     @property
     def upper_level(self) -> float:
@@ -311,6 +324,7 @@ def _parse(path: Path, raw: dict[str, Any]) -> Protocol:
     inference = _inference(top["inference"].object(), world.schemes if world is not None else PRIMARY_SCHEMES)
     comparisons = _comparisons(top["comparisons"], inference["matched_count_draws"])
     gates = _gates(top.get("gates", []), [c.name for c in comparisons])
+    _check_family(inference, comparisons, gates)
     execution = top.get("execution", {}).object()
     ray = execution.get("ray", None).string() if "ray" in execution else None
     execution.done()
@@ -631,7 +645,7 @@ def _inference(inf: Node, schemes: tuple[str, ...]) -> dict[str, Any]:
     if len(interval) != 2 or not 0 <= interval[0] <= interval[1] <= 1:
         raise ProtocolError("inference.interval: must be [low, high] with 0 <= low <= high <= 1")
     out |= {"interval": (interval[0], interval[1]), "alpha": inf["alpha"].finite(1e-12, 0.5),
-            "correction": inf["correction"].string(("bonferroni", "none")),
+            "correction": inf["correction"].string((BONFERRONI, ROMANO_WOLF, "none")),
             "crossed_sensitivity": inf["crossed_sensitivity"].boolean(),
             "matched_count_draws": inf["matched_count_draws"].integer(0, 10_000_000)}
     inf.done()
@@ -659,6 +673,26 @@ def _comparisons(entries: Node, draws: int, policy_names: tuple[str, ...] = POLI
     if draws == 0 and any("matched-random" in (c.candidate, c.reference) for c in comparisons):
         raise ProtocolError("inference.matched_count_draws: a matched-random comparison needs draws")
     return tuple(comparisons)
+
+
+def hypothesis_bounds(comparisons: tuple[Comparison, ...], gates: tuple[Gate, ...]) -> dict[str, float]:
+    """Each primary comparison's ``upper_below`` bound; one comparison held below two bounds is
+    refused, since a stepdown tests one hypothesis per comparison."""
+    out: dict[str, float] = {}
+    primary = {c.name for c in comparisons if c.primary}
+    for g in gates:
+        if g.kind != "upper_below":
+            continue
+        for name in g.comparisons:
+            if name in primary and out.setdefault(name, g.bound) != g.bound:
+                raise ProtocolError(f"gates: {name!r} is held below {out[name]:g} and {g.bound:g} by upper_below gates; "
+                                    "inference.correction = \"romano-wolf\" tests one bound per primary comparison")
+    return out
+
+
+def _check_family(inference: dict[str, Any], comparisons: tuple[Comparison, ...], gates: tuple[Gate, ...]) -> None:
+    if inference["correction"] == ROMANO_WOLF:
+        hypothesis_bounds(comparisons, gates)
 
 
 def _gates(entries: Node, names: list[str]) -> tuple[Gate, ...]:

@@ -198,7 +198,7 @@ class Interval(Record):
     point: Annotated[float, "the difference"]
     low: Annotated[float, "lower empirical quantile (2.5%)"]
     high: Annotated[float, "upper empirical quantile (97.5%)"]
-    upper: Annotated[float, "the quantile at the comparison's `upper_quantile`"]
+    upper: Annotated[float, "the quantile at the comparison's `upper_quantile` (under the stepdown, at `stepdown.crossed.level`)"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -278,23 +278,51 @@ class BreakEvenPrice(Record):
 
 
 @dataclass(frozen=True, kw_only=True)
+class SteppedBound(Record):
+    """Where the Romano–Wolf stepdown decided one member under one scheme."""
+
+    level: Annotated[Fraction, "quantile level of the member's upper bound at the step that decided it"]
+    step: Annotated[Positive, "that step (1-based): where its hypothesis was rejected, or the last step"]
+    rejected: Annotated[bool, "whether `theta >= hypothesis_bound` was rejected (the upper bound below it)"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Stepdown(Record):
+    """A primary comparison's Romano–Wolf stepdown (`[inference] correction = "romano-wolf"`): its
+    family is every primary comparison, on the same replicates; each member's replicates are
+    balanced by their own upper-tail ranks, the active members' common tail level is the largest
+    whose family tail is at most `α` (or `α / active` if larger), members whose upper bound falls
+    below their bound leave, and the step repeats. Each level is at most Bonferroni's."""
+
+    hypothesis_bound: Annotated[float | None, "the bound its `upper_below` gate holds it below (the hypothesis "
+                                              "tested); null when no such gate names it (bounded, never rejected)"]
+    bonferroni_upper_quantile: Annotated[Fraction, "`1 − α / family_size`, the level Bonferroni would use"]
+    level: Annotated[Fraction, "quantile level of `upper` (equals `upper_quantile`)"]
+    step: Annotated[Positive, "the step that decided it"]
+    rejected: Annotated[bool, "whether its hypothesis was rejected"]
+    crossed: Annotated[SteppedBound | None, "the same stepdown on the crossed sensitivity's replicates; null when it is "
+                                            "off"]
+
+
+@dataclass(frozen=True, kw_only=True)
 class Comparison(Record):
     """A paired candidate-minus-reference comparison at the primary price."""
 
     name: Annotated[str, "identifier (unique), e.g. `router-vs-full`"]
     candidate: Annotated[str, "policy names"]
     reference: Annotated[str, "policy names"]
-    primary: Annotated[bool, "part of the primary (gated, Bonferroni) family, else secondary"]
+    primary: Annotated[bool, "part of the primary (gated, corrected) family, else secondary"]
     scheme: Annotated[str, OneOf(PRIMARY_SCHEMES),
                       "resampling scheme of the interval: `state-clustered` (tasks and checkpoints averaged within "
                       "state, states resampled) or `bank-stratified` (states resampled within each bank, bank means "
                       "averaged)"]
     reps: Annotated[Positive, "bootstrap replicates"]
     seed: Annotated[Count, "bootstrap seed (NumPy `SeedSequence`, PCG64)"]
-    family_size: Annotated[Positive, "size of the Bonferroni family: the number of primary comparisons when the "
-                                     "protocol's `[inference] correction` is `bonferroni`, 1 when it is `none`; 1 for "
-                                     "a secondary comparison"]
-    upper_quantile: Annotated[Fraction, "quantile of the one-sided upper bound, `1 − α / family_size`"]
+    family_size: Annotated[Positive, "size of the family: the number of primary comparisons when the protocol's "
+                                     "`[inference] correction` is `bonferroni` or `romano-wolf`, 1 when it is `none`; "
+                                     "1 for a secondary comparison"]
+    upper_quantile: Annotated[Fraction, "quantile of the one-sided upper bound: `1 − α / family_size` (Bonferroni), or "
+                                        "the stepdown's level"]
     point: Annotated[float, "the difference in mean decision cost at the primary price (task-, checkpoint- and "
                             "state-averaged; banks equally weighted where there are several)"]
     low: Annotated[float, "the bootstrap quantiles at the protocol's interval levels (2.5% and 97.5%: the 95% "
@@ -302,6 +330,10 @@ class Comparison(Record):
     high: Annotated[float, "the bootstrap quantiles at the protocol's interval levels (2.5% and 97.5%: the 95% "
                            "percentile interval)"]
     upper: Annotated[float, "the bootstrap quantile at `upper_quantile` (one-sided upper bound)"]
+    correction: Annotated[str, OneOf(("bonferroni", "romano-wolf")),
+                          "how `upper` is corrected for the family: `bonferroni` (also a family of one) or "
+                          "`romano-wolf`; absent means `bonferroni`"] = "bonferroni"
+    stepdown: Annotated[Stepdown | None, NO_NULL, "the Romano–Wolf stepdown (below); absent under Bonferroni"] = None
     crossed: Annotated[Interval | None,
                        "crossed sensitivity `{point, low, high, upper}` (scheme `crossed-seed-state`): checkpoint "
                        "positions and one common state-index vector resampled; reported as **empirical sensitivity "
@@ -670,6 +702,51 @@ class Model(Record):
 
 
 @dataclass(frozen=True, kw_only=True)
+class PlannedRate(Record):
+    """A pass rate the plan predicted over its pseudo-audits, with its 95% Wilson interval."""
+
+    rate: Annotated[Fraction, "share of pseudo-audits that pass"]
+    low: Annotated[Fraction, "95% Wilson interval"]
+    high: Annotated[Fraction, "95% Wilson interval"]
+    passes: Annotated[Count, "pseudo-audits that pass"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlannedComparison(Record):
+    """What the plan predicted of one comparison at the sealed size."""
+
+    upper_below_zero: Annotated[PlannedRate, "share of pseudo-audits whose upper bound is below zero"]
+    mde_80: Annotated[NonNegative | None, "the effect (its magnitude, below zero) with 80% power at the sealed size, "
+                                          "normal approximation at Bonferroni's level; null from one pseudo-audit"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SmallestSize(Record):
+    """The smallest size of the plan's grid reaching a target power (null: none of the grid does)."""
+
+    at_80: Annotated[Positive | None, "states per bank for 80%"]
+    at_95: Annotated[Positive | None, "states per bank for 95%"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Plan(Record):
+    """The plan the seal recorded (`wmaudit plan --record`), read back at the sealed size, so
+    the realized result can be read beside what was predicted before the audit."""
+
+    sha256: Annotated[str, "SHA-256 (hex) of `plan.json` as the seal recorded it"]
+    states_per_bank: Annotated[Positive, "the sealed audit size N per bank"]
+    pseudo_audits: Annotated[Positive, "pseudo-audits per size"]
+    seed: Annotated[Count, "the plan's seed"]
+    split: Annotated[str, "which development states the pseudo-audits were drawn from"]
+    decision: Annotated[PlannedRate | None, "the decision's predicted pass rate at the sealed N; null when no gate is "
+                                            "required or the grid has no such size"]
+    gates: Annotated[dict[str, PlannedRate], "gate name → predicted pass rate at the sealed N"]
+    comparisons: Annotated[dict[str, PlannedComparison], "comparison name → what was predicted of it at the sealed N"]
+    smallest_sizes: Annotated[dict[str, SmallestSize], "`decision`, `gate NAME` or `comparison NAME` → the smallest "
+                                                      "planned N for 80% and 95% power"]
+
+
+@dataclass(frozen=True, kw_only=True)
 class Results(Record):
     """The inference results of one audit (format wmaudit-results/1): every number a report shows, already computed.
     Policy and comparison names are unique, `candidate` names a policy, and every gate's comparisons are listed
@@ -711,6 +788,8 @@ class Results(Record):
                                  "(below); null when the design has no Fixed Medium or clairvoyant"] = None
     serialization_audit: Annotated[tuple[ThresholdAudit, ...], "threshold replay audit rows (below)"]
     models: Annotated[tuple[Model, ...], "the frozen predictors (below)"]
+    plan: Annotated[Plan | None, NO_NULL, "the plan the seal recorded, at the sealed size (below); absent when the seal "
+                                          "records none"] = None
 
     def check(self, node: Node) -> None:
         policies = _unique(node["policies"], [p.name for p in self.policies])
@@ -745,10 +824,11 @@ def _unique(entries: Node, names: list[str]) -> list[str]:
 #: Every record of the format by name, as the ``<!-- fields: NAME -->`` markers of the doc name them.
 RECORDS: dict[str, type[Record]] = {cls.__name__: cls for cls in (
     Results, CreatedBy, ProtocolSummary, Design, Bank, LatencyTotals, LatencyCheck, LatencyFlag, LatencyMeasurement,
-    Policy, PolicyCheckpoint, Comparison, Interval, CheckpointInterval, BankPoint, ProfilePoint, BreakEvenPrice, Gate,
+    Policy, PolicyCheckpoint, Comparison, Stepdown, SteppedBound, Interval, CheckpointInterval, BankPoint, ProfilePoint, BreakEvenPrice, Gate,
     Decision, PricePoint, Difference, P90Sensitivity, MatchedCount, Capacity, CapacityCheckpoint, StateCapacity,
     ModelQuality, CheckpointQuality, ModelFit, Clairvoyant, Gain, GapShare, Sweep, SweepPoint, SweepInterval, Improvement,
-    StateProfile, ThresholdAudit, Model, Training, FrozenFit, WeightsFile)}
+    StateProfile, ThresholdAudit, Model, Training, FrozenFit, WeightsFile, Plan, PlannedRate, PlannedComparison,
+    SmallestSize)}
 
 
 def check_results(results: Any) -> Results:

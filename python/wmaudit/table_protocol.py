@@ -48,6 +48,7 @@ from wmaudit.protocol import (
     InferentialFamily,
     Protocol,
     ProtocolError,
+    _check_family,
     _comparisons,
     _gates,
     _head,
@@ -213,6 +214,7 @@ def _parse(path: Path, raw: dict[str, Any]) -> TableProtocol:
     policy_names = ("fixed-medium", "fixed-full", *names, "matched-random", "clairvoyant")
     comparisons = _comparisons(top["comparisons"], inference["matched_count_draws"], policy_names)
     gates = _gates(top.get("gates", []), [c.name for c in comparisons])
+    _check_family(inference, comparisons, gates)
     top.done()
     if inference["scheme"] != "state-clustered" and len(data["banks"]) < 2:
         raise ProtocolError(f"inference.scheme: {inference['scheme']} needs several banks (data.banks)")

@@ -14,6 +14,7 @@ pub mod quantile;
 pub mod reduce;
 pub mod rng;
 pub mod selection;
+pub mod stepdown;
 pub mod threshold;
 
 pub use error::{Error, InvalidInput, OutOfMemory, Result};

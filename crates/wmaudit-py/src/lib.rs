@@ -14,7 +14,7 @@ use pyo3::types::PyDict;
 use wmaudit_core::bootstrap::{self, ArrayView, BootstrapSummary, Levels};
 use wmaudit_core::error::reserve;
 use wmaudit_core::threshold::{self, Thresholds};
-use wmaudit_core::{digest, linalg, matched, quantile, rng, selection, Error, InvalidInput, OutOfMemory};
+use wmaudit_core::{digest, linalg, matched, quantile, rng, selection, stepdown, Error, InvalidInput, OutOfMemory};
 
 fn value_error(err: InvalidInput) -> PyErr {
     PyValueError::new_err(err.to_string())
@@ -315,6 +315,30 @@ fn quantiles<'py>(py: Python<'py>, values: PyReadonlyArray1<'py, f64>, levels: V
     detached(py, || quantile::quantiles(values, &levels))
 }
 
+/// The Romano–Wolf stepdown of a family whose joint replicates are the rows of `replicates`
+/// `(members, reps)`: per member its upper bound's quantile level, the bound, the deciding step
+/// and whether `bounds[j]` was rejected.
+#[pyfunction]
+fn romano_wolf_stepdown<'py>(
+    py: Python<'py>,
+    replicates: PyReadonlyArrayDyn<'py, f64>,
+    bounds: Vec<f64>,
+    alpha: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let shape = replicates.shape().to_vec();
+    if shape.len() != 2 {
+        return Err(PyValueError::new_err(format!("replicates: must be (members, reps), got shape {shape:?}")));
+    }
+    let values = row_major("replicates", &replicates, 2, "(members, reps)")?;
+    let s = detached(py, || stepdown::stepdown(&values, shape[0], &bounds, alpha))?;
+    let out = PyDict::new(py);
+    out.set_item("level", s.level)?;
+    out.set_item("upper", s.upper)?;
+    out.set_item("step", s.step)?;
+    out.set_item("rejected", s.rejected)?;
+    Ok(out)
+}
+
 /// Outcomes `(states, candidates, 5)` of the rapier2d PushT replica for `actions` shaped
 /// `(states, candidates, horizon, 2)`; parallel over states.
 #[pyfunction]
@@ -519,6 +543,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mask_digest, m)?)?;
     m.add_function(wrap_pyfunction!(sha256_hex, m)?)?;
     m.add_function(wrap_pyfunction!(quantiles, m)?)?;
+    m.add_function(wrap_pyfunction!(romano_wolf_stepdown, m)?)?;
     m.add_function(wrap_pyfunction!(break_even, m)?)?;
     m.add_function(wrap_pyfunction!(pusht_rapier_rollouts, m)?)?;
     m.add_function(wrap_pyfunction!(pca_fit, m)?)?;

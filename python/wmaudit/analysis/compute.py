@@ -22,9 +22,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from wmaudit import gates as gate_rules
-from wmaudit.analysis.design import Compared, Design, PolicyColumns, profile_names
-from wmaudit.analysis.engines import Engine, Summary
+from wmaudit.analysis.design import ROMANO_WOLF, Compared, Design, PolicyColumns, profile_names
+from wmaudit.analysis.engines import Engine, Stepped, Summary
 from wmaudit.analysis.gain import Gain, Resampling
+from wmaudit.analysis.jobs import Stepdown as StepdownJob
 from wmaudit.analysis.jobs import (
     ALL,
     FROZEN,
@@ -167,6 +168,8 @@ class Analysis:
 
     def bootstrap(self, job: Bootstrap) -> Summary:
         c = self.comparisons[job.comparison]
+        if self._stepped_down(c, job):
+            return self._once(job, lambda: self.stepped(c, job.scheme).summary)
 
         def run() -> Summary:
             diff = self._part(self.differences(job.comparison, job.price, job.thresholds), job.part)
@@ -174,6 +177,35 @@ class Analysis:
                                          family_size=job.family_size)
 
         return self._once(job, run)
+
+    @staticmethod
+    def _stepped_down(c: Compared, job: Bootstrap) -> bool:
+        """Whether ``job`` is a Romano–Wolf member's family bootstrap (all rows, primary price)."""
+        return c.correction == ROMANO_WOLF and job.part == ALL and job.price is None and job.family_size == c.family_size
+
+    def family(self, c: Compared) -> tuple[str, ...]:
+        """The Romano–Wolf family ``c`` belongs to: the members declared with ``c``'s scheme, in order."""
+        members = tuple(name for name, m in self.comparisons.items() if m.correction == ROMANO_WOLF and m.scheme == c.scheme)
+        if len(members) != c.family_size:
+            raise AnalysisError(f"comparison {c.name}: its Romano–Wolf family under {c.scheme} has {len(members)} members, "
+                                f"its family_size says {c.family_size}")
+        return members
+
+    def stepdown_job(self, c: Compared, scheme: str) -> StepdownJob:
+        return StepdownJob(scheme, self.family(c))
+
+    def stepped(self, c: Compared, scheme: str) -> Stepped:
+        """``c`` after the stepdown of its family bootstrapped under ``scheme``."""
+        job = self.stepdown_job(c, scheme)
+
+        def run() -> dict[str, Stepped]:
+            members = [self.comparisons[name] for name in job.members]
+            differences = [self.differences(m.name) for m in members]
+            out = self.engine.stepdown(scheme, differences, [m.hypothesis_bound for m in members], reps=c.reps, seed=c.seed,
+                                       interval=c.interval, alpha=c.alpha)
+            return dict(zip(job.members, out))
+
+        return self._once(job, run)[c.name]
 
     def primary(self, c: Compared) -> Summary:
         return self.bootstrap(Bootstrap(c.name, c.scheme, ALL, None, FROZEN, c.family_size))

@@ -117,11 +117,22 @@ class Compared(Protocol):
     def alpha(self) -> float: ...
     @property
     def family_size(self) -> int: ...
+    @property
+    def correction(self) -> str: ...
+    @property
+    def hypothesis_bound(self) -> float | None: ...
+
+
+#: How a family's upper bounds are corrected: Bonferroni's ``1 − α/m`` (with ``m = 1`` also
+#: no correction), or the Romano–Wolf stepdown over the family's joint replicates.
+BONFERRONI, ROMANO_WOLF = "bonferroni", "romano-wolf"
+CORRECTIONS = (BONFERRONI, ROMANO_WOLF)
 
 
 @dataclass(frozen=True)
 class ComparisonSpec:
-    """A comparison: its two policies and how it is bootstrapped (a release records the same fields)."""
+    """A comparison: its two policies, how it is bootstrapped and how its upper bound is corrected
+    (a release records the same fields)."""
 
     name: str
     candidate: str
@@ -132,6 +143,10 @@ class ComparisonSpec:
     interval: tuple[float, float] = (0.025, 0.975)
     alpha: float = 0.05
     family_size: int = 1
+    #: A Romano–Wolf member's upper bound is stepped down with the other members of its scheme,
+    #: testing ``theta >= hypothesis_bound`` (None: never rejected, only bounded).
+    correction: str = BONFERRONI
+    hypothesis_bound: float | None = None
 
 
 def profile_names(profiles: Sequence[str] | None) -> list[str]:
@@ -139,4 +154,4 @@ def profile_names(profiles: Sequence[str] | None) -> list[str]:
     return list(dict.fromkeys(profiles or ()))
 
 
-__all__ = ["Compared", "ComparisonSpec", "Design", "PolicyColumns", "profile_names"]
+__all__ = ["BONFERRONI", "CORRECTIONS", "ROMANO_WOLF", "Compared", "ComparisonSpec", "Design", "PolicyColumns", "profile_names"]

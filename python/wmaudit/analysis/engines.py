@@ -11,8 +11,8 @@ Both engines share everything that is not numerics — the manifest reader, the 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -33,6 +33,25 @@ class Summary:
     scheme: str
 
 
+@dataclass(frozen=True)
+class Stepped:
+    """A family member's bootstrap after the Romano–Wolf stepdown: its summary (``upper`` the
+    stepdown bound), the bound's quantile level, the step that decided it and whether its
+    hypothesis was rejected."""
+
+    summary: Summary
+    level: float
+    step: int
+    rejected: bool
+
+
+def _stepped(points: Sequence[tuple[float, float, float]], scheme: str, raw: Mapping[str, Sequence[Any]]) -> list[Stepped]:
+    """``raw`` per member (``level``, ``upper``, ``step``, ``rejected``) beside each member's point and interval."""
+    return [Stepped(Summary(point, low, high, float(raw["upper"][j]), scheme), float(raw["level"][j]), int(raw["step"][j]),
+                    bool(raw["rejected"][j]))
+            for j, (point, low, high) in enumerate(points)]
+
+
 class Engine(Protocol):
     name: str
 
@@ -50,6 +69,9 @@ class Engine(Protocol):
                    interval: tuple[float, float]) -> dict[str, Any]: ...
 
     def replicates(self, scheme: str, banks: Sequence[F64], *, reps: int, seed: int) -> tuple[float, F64]: ...
+
+    def stepdown(self, scheme: str, members: Sequence[Sequence[F64]], bounds: Sequence[float | None], *, reps: int,
+                 seed: int, interval: tuple[float, float], alpha: float) -> list[Stepped]: ...
 
 
 class CoreEngine:
@@ -92,6 +114,18 @@ class CoreEngine:
         r = bootstrap(scheme, banks, reps=reps, seed=seed, keep_replicates=True)
         assert r.bootstrap_distribution is not None
         return float(r.point), np.asarray(r.bootstrap_distribution, dtype=np.float64)
+
+    def stepdown(self, scheme: str, members: Sequence[Sequence[F64]], bounds: Sequence[float | None], *, reps: int,
+                 seed: int, interval: tuple[float, float], alpha: float) -> list[Stepped]:
+        """Each member bootstrapped with the same seed (so the same resamples), then the
+        Romano–Wolf stepdown over their replicates."""
+        from wmaudit.stats.bootstrap import bootstrap
+        from wmaudit.stats.stepdown import romano_wolf_stepdown
+
+        runs = [bootstrap(scheme, banks, reps=reps, seed=seed, interval=interval, alpha=alpha,
+                          family_size=len(members), keep_replicates=True) for banks in members]
+        stepped = romano_wolf_stepdown(np.stack([np.asarray(r.bootstrap_distribution) for r in runs]), bounds, alpha)
+        return _stepped([(r.point, r.low, r.high) for r in runs], scheme, asdict(stepped))
 
 
 class ReferenceEngine:
@@ -137,6 +171,16 @@ class ReferenceEngine:
         else:
             replicates = ref.scheme_replicates(scheme, banks, reps, seed)
         return self._point(scheme, banks), replicates
+
+    def stepdown(self, scheme: str, members: Sequence[Sequence[F64]], bounds: Sequence[float | None], *, reps: int,
+                 seed: int, interval: tuple[float, float], alpha: float) -> list[Stepped]:
+        from wmaudit.stats import reference as ref
+
+        runs = [self.replicates(scheme, banks, reps=reps, seed=seed) for banks in members]
+        points = [(point, float(np.quantile(y, interval[0])), float(np.quantile(y, interval[1]))) for point, y in runs]
+        stepped = ref.romano_wolf_stepdown(np.stack([y for _, y in runs]),
+                                           [-np.inf if b is None else float(b) for b in bounds], alpha)
+        return _stepped(points, scheme, stepped)
 
     def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]:
         from wmaudit.stats import reference as ref

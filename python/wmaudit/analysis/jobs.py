@@ -2,7 +2,7 @@
 
 A :data:`Job` is a policy priced over every row at one price (:class:`Pricing`), one bootstrap
 of a comparison's differences (:class:`Bootstrap`: all rows, or one checkpoint pair, bank or
-task profile), a break-even price (:class:`BreakEven`) or the matched-count benchmark
+task profile), the stepdown of a Romano–Wolf family (:class:`Stepdown`), a break-even price (:class:`BreakEven`) or the matched-count benchmark
 (:class:`MatchedCount`). ``verify`` schedules the jobs a release implies before reading it
 (:mod:`wmaudit.release.work`) and runs no others.
 """
@@ -46,6 +46,15 @@ class Bootstrap:
 
 
 @dataclass(frozen=True)
+class Stepdown:
+    """The Romano–Wolf stepdown of a family (its ``members``, comparisons of one declared scheme)
+    bootstrapped under ``scheme``: every member's replicates, then the steps."""
+
+    scheme: str
+    members: tuple[str, ...]
+
+
+@dataclass(frozen=True)
 class BreakEven:
     comparison: str
 
@@ -72,7 +81,7 @@ class Improvement:
     comparison: str
 
 
-Job = Pricing | Bootstrap | BreakEven | MatchedCount | GainShares | Improvement
+Job = Pricing | Bootstrap | Stepdown | BreakEven | MatchedCount | GainShares | Improvement
 
 
 def pricing(policy: str, price: float | None, thresholds: str, primary: float | None) -> Pricing:
@@ -111,5 +120,5 @@ def sensitivity_job(comparison: str, scheme: str, family_size: int, at: Pricing)
 
 
 __all__ = ["ALL", "FROZEN", "RESELECTED", "ROW_KINDS", "BreakEven", "Bootstrap", "GainShares", "Improvement", "Job",
-           "MatchedCount", "Part", "Pricing",
+           "MatchedCount", "Part", "Pricing", "Stepdown",
            "pricing", "row_job", "row_part", "row_scheme", "sensitivity_job"]

@@ -22,7 +22,7 @@ import polars as pl
 from wmaudit import gates
 from wmaudit._core import RNG_IDENTITY, __version__
 from wmaudit.analysis.compute import Analysis
-from wmaudit.analysis.design import ComparisonSpec, Design
+from wmaudit.analysis.design import ROMANO_WOLF, Compared, ComparisonSpec, Design
 from wmaudit.analysis.engines import CORE
 from wmaudit.analysis.gain import AUDIT_GRID, VALIDATION_CANDIDATES, VALIDATION_GRID, Gain, Resampling
 from wmaudit.analysis.jobs import FROZEN, RESELECTED, GainShares
@@ -60,6 +60,7 @@ class Declared(TypingProtocol):
     def alpha(self) -> float: ...
     @property
     def family_size(self) -> int: ...
+    def family_fields(self, comparison: Comparison) -> dict[str, Any]: ...
     @property
     def crossed_sensitivity(self) -> bool: ...
     @property
@@ -96,9 +97,9 @@ class Context:
 
 
 def comparison_specs(protocol: Declared) -> list[ComparisonSpec]:
-    """The protocol's comparisons as the analysis takes them (Bonferroni family for primary ones)."""
+    """The protocol's comparisons as the analysis takes them."""
     return [ComparisonSpec(c.name, c.candidate, c.reference, protocol.scheme, protocol.bootstrap_seed, protocol.reps,
-                           tuple(protocol.interval), protocol.alpha, protocol.family_size if c.primary else 1)  # type: ignore[arg-type]
+                           tuple(protocol.interval), protocol.alpha, **protocol.family_fields(c))  # type: ignore[arg-type]
             for c in protocol.comparisons]
 
 
@@ -193,13 +194,27 @@ def _comparison(protocol: Declared, analysis: Analysis, c: Comparison, log: Any)
     crossed = _interval(analysis.under(spec, CROSSED)) if protocol.crossed_sensitivity else None
     rows = analysis.rows(spec, ["per_checkpoint", "per_bank", "per_profile"])
     log(f"infer: {c.name}: {result.point:+.6f} [{result.low:+.6f}, {result.high:+.6f}], upper {result.upper:+.6f}")
+    stepdown = _stepdown(analysis, spec, protocol.crossed_sensitivity) if spec.correction == ROMANO_WOLF else None
     return {
         "name": c.name, "candidate": c.candidate, "reference": c.reference, "primary": c.primary, "scheme": result.scheme,
         "reps": protocol.reps, "seed": protocol.bootstrap_seed, "family_size": spec.family_size,
-        "upper_quantile": 1 - protocol.alpha / spec.family_size, **_interval(result), "crossed": crossed, **rows,
+        "upper_quantile": stepdown["level"] if stepdown else 1 - protocol.alpha / spec.family_size,
+        **({"correction": spec.correction, "stepdown": stepdown} if stepdown else {}),
+        **_interval(result), "crossed": crossed, **rows,
         "state_effects": analysis.state_effects(spec),
         "break_even": analysis.break_even(spec) if c.primary else None,
     }
+
+
+def _stepdown(analysis: Analysis, spec: Compared, crossed: bool) -> dict[str, Any]:
+    """A Romano–Wolf member's stepdown: the bound it tests, the step that decided it, its upper
+    bound's quantile level, and the same under the crossed sensitivity."""
+    def entry(scheme: str) -> dict[str, Any]:
+        s = analysis.stepped(spec, scheme)
+        return {"level": s.level, "step": s.step, "rejected": s.rejected}
+
+    return {"hypothesis_bound": spec.hypothesis_bound, "bonferroni_upper_quantile": 1 - spec.alpha / spec.family_size,
+            **entry(spec.scheme), "crossed": entry(CROSSED) if crossed else None}
 
 
 def _gate_detail(kind: str, by_name: Mapping[str, Mapping[str, Any]], names: Sequence[str]) -> str:

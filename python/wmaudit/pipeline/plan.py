@@ -368,6 +368,25 @@ def plan_seal_entry(run_dir: Path, inputs: dict[str, str], declared: int) -> dic
             "seed": plan["seed"]}
 
 
+def sealed_plan(run_dir: Path, seal_record: dict[str, Any]) -> dict[str, Any] | None:
+    """The plan the seal recorded, at the sealed size, as results record it (``Plan``); None
+    when the seal records no plan. The seal's check has re-hashed ``plan.json`` already."""
+    entry = seal_record.get("plan")
+    if entry is None:
+        return None
+    plan = json.loads((run_dir / entry["path"]).read_text())
+    declared = int(entry["states_per_bank"])
+    at = next((s for s in plan["sizes"] if s["states_per_bank"] == declared), None)
+    return {
+        "sha256": entry["sha256"], "states_per_bank": declared, "pseudo_audits": plan["pseudo_audits"], "seed": plan["seed"],
+        "split": plan["split"], "decision": None if at is None else at["decision"],
+        "gates": {} if at is None else at["gates"],
+        "comparisons": {} if at is None else {name: {"upper_below_zero": c["upper_below_zero"], "mde_80": c["mde_80"]}
+                                              for name, c in at["comparisons"].items()},
+        "smallest_sizes": {what: {"at_80": t["80%"], "at_95": t["95%"]} for what, t in plan["smallest_sizes"].items()},
+    }
+
+
 __all__ = ["FORMAT", "PLAN_FILE", "PlanError", "Pool", "check_grid", "default_sizes", "draw_sizes", "outcome",
-           "plan_record", "plan_seal_entry", "plan_simulator", "plan_text", "pseudo_audit_rows", "simulator_states_per_bank",
+           "plan_record", "plan_seal_entry", "plan_simulator", "plan_text", "pseudo_audit_rows", "sealed_plan", "simulator_states_per_bank",
            "size_summary", "smallest", "wilson"]

@@ -85,9 +85,8 @@ def write_design_release(protocol: Declared, design: Design, policies: Sequence[
 def _comparisons(protocol: Declared) -> list[ComparisonSpec]:
     out = []
     for c in protocol.comparisons:
-        family = protocol.family_size if c.primary else 1
         common = dict(seed=protocol.bootstrap_seed, reps=protocol.reps, interval=protocol.interval, alpha=protocol.alpha,
-                      family_size=family)
+                      **protocol.family_fields(c))
         out.append(ComparisonSpec(c.name, c.candidate, c.reference, protocol.scheme, rows=True, break_even=c.primary,
                                   **common))  # type: ignore[arg-type]
         if protocol.crossed_sensitivity:  # released too, so verify recomputes the sensitivity quantiles

@@ -396,12 +396,16 @@ class Run:
 
         def build(staging: Path) -> None:
             from wmaudit.pipeline.infer import infer
+            from wmaudit.pipeline.plan import sealed_plan
             from wmaudit.results import results_text
 
             results = infer(self.protocol, pl.read_parquet(audit_dir / "rows.parquet"),
                             json.loads((audit_dir / "audit.json").read_text()),
                             json.loads((self.dir / "develop" / "develop.json").read_text()), self.thresholds(),
                             sha256_file(self.dir / "protocol.toml"), self.log)
+            plan = sealed_plan(self.dir, sealed.record)
+            if plan is not None:
+                results["plan"] = plan
             write_text_atomically(staging / "results.json", results_text(results))
 
         self.stage("infer", inputs, build)

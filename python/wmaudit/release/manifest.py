@@ -41,6 +41,7 @@ from wmaudit._records import (
     whole,
 )
 from wmaudit._schema import Node
+from wmaudit.analysis.design import CORRECTIONS
 from wmaudit.gates import GATE_KINDS
 from wmaudit.release.files import ReleaseDirectory, ReleaseFile, check_relative
 from wmaudit.release.untrusted import MAX_ENTRIES, NAME, SHA256, ManifestError, fail, parse_json
@@ -220,7 +221,8 @@ class Recorded(_UntrustedObject):
     point: Annotated[float, "the mean difference"]
     low: Annotated[float, "`np.quantile(replicates, interval[0])`"]
     high: Annotated[float, "`np.quantile(replicates, interval[1])`"]
-    upper: Annotated[float, "`np.quantile(replicates, 1 - alpha / family_size)`, the one-sided upper bound"]
+    upper: Annotated[float, "`np.quantile(replicates, 1 - alpha / family_size)`, the one-sided upper bound (under "
+                            "`romano-wolf`, at the stepdown's level)"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -298,8 +300,15 @@ class Comparison(_Untrusted):
     interval: Annotated[tuple[Annotated[float, Range(0.0, 1.0)], Annotated[float, Range(0.0, 1.0)]],
                         "quantile levels `[low, high]` of the interval, `low ≤ high`"]
     alpha: Annotated[float, Range(0.0, 1.0, open=True), "the family's level"]
-    family_size: Annotated[int, Range(1, 100_000), "size of the Bonferroni family"]
+    family_size: Annotated[int, Range(1, 100_000), "size of the family its upper bound is corrected for"]
     rng: Annotated[Name, "the RNG identity, `numpy-pcg64`"]
+    correction: Annotated[str, OneOf(CORRECTIONS),
+                          "`bonferroni`: `upper` at `1 − alpha / family_size`; `romano-wolf`: `upper` from the "
+                          "stepdown over the joint replicates of every `romano-wolf` comparison of the same scheme "
+                          "(`family_size` of them, `wmaudit.stats.reference.romano_wolf_stepdown`)"] = "bonferroni"
+    hypothesis_bound: Annotated[float | None, NO_NULL,
+                                "under `romano-wolf`, the bound its hypothesis `theta >= bound` is tested against "
+                                "(absent: never rejected, only bounded)"] = None
     recorded: Annotated[Recorded, "`{point, low, high, upper}` (below)"]
     rows: Annotated[RecordedRows, "robustness rows (below)"] = field(default_factory=RecordedRows.of)
     break_even: Annotated[BreakEven | None, "the frozen-threshold break-even price (below)"] = None

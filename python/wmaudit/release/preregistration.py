@@ -147,7 +147,7 @@ def _check_comparisons(m: Manifest, seal: SealedFacts, protocol: Any, report: Ve
     report.add("bootstrap seed (seal)", seal.bootstrap_seed, protocol.bootstrap_seed)
     report.add("bootstrap replicates (seal)", seal.bootstrap_reps, protocol.reps)
     for c in protocol.comparisons:
-        family = protocol.family_size if c.primary else 1
+        family = protocol.family_fields(c)
         expected = [(c.name, protocol.scheme)] + ([(f"{c.name}.crossed", CROSSED)] if protocol.crossed_sensitivity else [])
         for name, scheme in expected:
             got = released.get(name)
@@ -155,12 +155,13 @@ def _check_comparisons(m: Manifest, seal: SealedFacts, protocol: Any, report: Ve
                 report.add(f"comparison {name} (declared)", "released", "missing", ok=False)
                 continue
             declared = (c.candidate, c.reference, scheme, protocol.bootstrap_seed, protocol.reps, tuple(protocol.interval),
-                        protocol.alpha, family)
-            actual = (got.candidate, got.reference, got.scheme, got.seed, got.reps, got.interval, got.alpha, got.family_size)
+                        protocol.alpha, family["family_size"], family["correction"], family["hypothesis_bound"])
+            actual = (got.candidate, got.reference, got.scheme, got.seed, got.reps, got.interval, got.alpha, got.family_size,
+                      got.correction, got.hypothesis_bound)
             same = all(a == b or (isinstance(a, float) and isinstance(b, float) and math.isclose(a, b, rel_tol=0, abs_tol=0))
                        for a, b in zip(declared, actual))
             report.add(f"comparison {name} is the declared one (candidate, reference, scheme, seed, reps, interval, alpha, "
-                       f"family)", declared, actual, ok=same)
+                       f"family, correction, hypothesis bound)", declared, actual, ok=same)
     extra = set(released) - {n for c in protocol.comparisons for n in (c.name, f"{c.name}.crossed")}
     report.add("comparisons not declared by the protocol", [], sorted(extra))
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from wmaudit.analysis.design import profile_names
+from wmaudit.analysis.design import ROMANO_WOLF, profile_names
 from wmaudit.analysis.jobs import (
     ALL,
     FROZEN,
@@ -36,6 +36,7 @@ from wmaudit.analysis.jobs import (
     MatchedCount,
     Part,
     Pricing,
+    Stepdown,
     pricing,
     row_job,
     sensitivity_job,
@@ -116,6 +117,8 @@ def schedule(m: Manifest) -> list[Job]:
     for p in m.policies:
         add(Pricing(p.name, None, FROZEN))
     for c in m.comparisons:
+        if c.correction == ROMANO_WOLF:
+            add(stepdown_job(m, c))
         add(Bootstrap(c.name, c.scheme, ALL, None, FROZEN, c.family_size))
         for kind, labels in recorded_rows(m, c):
             for label in labels:
@@ -151,6 +154,22 @@ def schedule(m: Manifest) -> list[Job]:
             if row.comparison in names:
                 add(Improvement(row.comparison))
     return jobs
+
+
+def stepdown_job(m: Manifest, c: Comparison) -> Stepdown:
+    """The stepdown of ``c``'s family: every Romano–Wolf comparison of its scheme, in order."""
+    return Stepdown(c.scheme, tuple(x.name for x in m.comparisons if x.correction == ROMANO_WOLF and x.scheme == c.scheme))
+
+
+def stepdown_units(m: Manifest, job: Stepdown) -> int:
+    """The stepdown beside its members' bootstraps (which their own jobs count): ranking each
+    member's replicates (``R·⌈log2 R⌉``) and, at each of at most ``m`` steps, the family minima
+    of ``m`` members and their sort."""
+    by_name = {c.name: c for c in m.comparisons}
+    members = len(job.members)
+    reps = max((by_name[name].reps for name in job.members if name in by_name), default=0)
+    log = max(1, (reps - 1).bit_length())
+    return members * reps * (log + 1) + members * (members * reps + reps * log)
 
 
 def gain_job(m: Manifest) -> GainShares:
@@ -195,6 +214,8 @@ def cost(m: Manifest, job: Job) -> int:
     by_name = {c.name: c for c in m.comparisons}
     if isinstance(job, Pricing):
         return rows(m)
+    if isinstance(job, Stepdown):
+        return stepdown_units(m, job)
     if isinstance(job, Bootstrap):
         return rows(m) + bootstrap_units(m, job.scheme, job.part, by_name[job.comparison].reps)
     if isinstance(job, BreakEven):
@@ -224,6 +245,8 @@ def engine_units(m: Manifest, job: Job) -> int:
         c = by_name[job.comparison]
         states = sum(n for _, n in m.banks)
         return c.reps * states + states
+    if isinstance(job, Stepdown):
+        return stepdown_units(m, job)
     return 0
 
 
@@ -243,8 +266,12 @@ def columns_read(m: Manifest) -> set[str]:
 def memory_bytes(m: Manifest) -> int:
     """Per-row memory verify needs at most: the columns it reads (8 bytes each, keys 40), the
     regret, latency and cost it keeps per policy at the primary price and the costs of one
-    sensitivity point, and a few working arrays."""
-    return rows(m) * (40 + 8 * (len(columns_read(m)) + 4 * len(m.policies) + 6))
+    sensitivity point, and a few working arrays; and a stepdown's replicates (sorted, and their
+    ranks) of its whole family."""
+    families = {stepdown_job(m, c) for c in m.comparisons if c.correction == ROMANO_WOLF}
+    stepdown = max((24 * len(f.members) * c.reps + 8 * c.reps for f in families for c in m.comparisons
+                    if c.name in f.members), default=0)
+    return rows(m) * (40 + 8 * (len(columns_read(m)) + 4 * len(m.policies) + 6)) + stepdown
 
 
 def check_budget(m: Manifest, jobs: Iterable[Job] | None = None) -> list[Job]:
@@ -263,4 +290,5 @@ def check_budget(m: Manifest, jobs: Iterable[Job] | None = None) -> list[Job]:
 
 
 __all__ = ["MAX_MEMORY_BYTES", "MAX_WORK_UNITS", "check_budget", "columns_read", "cost", "engine_units", "memory_bytes",
-           "priced", "recorded_rows", "row_labels", "schedule", "sensitivity_comparisons", "work_units"]
+           "priced", "recorded_rows", "row_labels", "schedule", "sensitivity_comparisons", "stepdown_job", "stepdown_units",
+           "work_units"]

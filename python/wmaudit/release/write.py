@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike
 from wmaudit._core import __version__
 from wmaudit._files import sha256_file, staged_directory
 from wmaudit._records import Record
+from wmaudit.analysis.design import BONFERRONI
 from wmaudit.analysis.design import ComparisonSpec as Compared
 from wmaudit.analysis.engines import CORE
 from wmaudit.errors import AlreadyWritten, ArgumentError
@@ -251,9 +252,16 @@ def _policy_entry(p: PricedPolicy, checkpoints: int) -> Policy:
 
 
 def _comparison_entry(c: ComparisonSpec) -> Comparison:
+    """The manifest entry; a Bonferroni comparison leaves ``correction`` out (as releases before
+    the stepdown did), a stepdown member records its hypothesis bound where it has one."""
+    stepdown: dict[str, Any] = {}
+    if c.correction != BONFERRONI:
+        stepdown["correction"] = c.correction
+        if c.hypothesis_bound is not None:
+            stepdown["hypothesis_bound"] = c.hypothesis_bound
     return Comparison.of(name=c.name, candidate=c.candidate, reference=c.reference, scheme=c.scheme, seed=c.seed,
                          reps=c.reps, interval=tuple(c.interval), alpha=c.alpha, family_size=c.family_size,
-                         rng="numpy-pcg64", recorded=Recorded.of(point=0.0, low=0.0, high=0.0, upper=0.0))
+                         rng="numpy-pcg64", recorded=Recorded.of(point=0.0, low=0.0, high=0.0, upper=0.0), **stepdown)
 
 
 _ROW_RECORDS: dict[str, type[Record]] = {"per_checkpoint": CheckpointRow, "per_bank": BankRow, "per_profile": ProfileRow}

@@ -51,7 +51,7 @@ CANDIDATE = "#c0392b"
 FIGURES: tuple[tuple[str, str, str], ...] = (
     ("forest", "Comparison forest plot",
      "Candidate − reference priced decision cost at the frozen primary price: points with 95% percentile-bootstrap "
-     "intervals, the one-sided Bonferroni upper bound (red tick) and, where recorded, the crossed empirical "
+     "intervals, the one-sided upper bound corrected for the family (red tick) and, where recorded, the crossed empirical "
      "sensitivity quantiles (dotted). Primary comparisons are dark and filled, secondary ones grey and open; "
      "negative values favour the candidate."),
     ("heterogeneity", "Per-state heterogeneity",
@@ -126,7 +126,8 @@ def forest(results: Results) -> Figure:
         Line2D([], [], color=SECONDARY, marker="o", markerfacecolor="white", linewidth=2.2,
                label="secondary: point and 95% interval"),
         Line2D([], [], color=BOUND, marker="|", markersize=10, markeredgewidth=2.0, linestyle="none",
-               label="one-sided Bonferroni upper bound"),
+               label="one-sided upper bound (Romano–Wolf stepdown)"
+               if any(c.correction == "romano-wolf" for c in results.comparisons) else "one-sided Bonferroni upper bound"),
     ]
     if any_crossed:
         handles.append(Line2D([], [], color=SECONDARY, linestyle="dotted", linewidth=1.0,

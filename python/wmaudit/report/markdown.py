@@ -142,7 +142,7 @@ def _comparisons_and_gates(r: Results) -> list[str]:
     lines += ["## Primary comparisons", ""]
     if primary:
         lines += ["Intervals are 2.5%–97.5% percentile-bootstrap intervals under the recorded resampling scheme; the "
-                  "one-sided upper bound is the bootstrap quantile at the listed level (Bonferroni over the family). "
+                  f"one-sided upper bound is the bootstrap quantile at the listed level ({w.correction_words(primary)}). "
                   "They are approximate statements conditional on the fixed tasks, banks and checkpoint pairs.", ""]
         lines += _comparison_table(r, primary)
     else:
@@ -182,7 +182,7 @@ def _crossed(r: Results) -> list[str]:
         lines += _table(["Comparison", "Role", "Point", "2.5%–97.5% empirical sensitivity quantiles",
                          "Upper empirical sensitivity quantile"],
                         [[c.name, "primary" if c.primary else "secondary", w.signed(x.point), w.interval(x.low, x.high),
-                          f"{w.signed(x.upper)} (at {c.upper_quantile:g})"] for c, x in crossed],
+                          f"{w.signed(x.upper)} (at {w.crossed_level(c):g})"] for c, x in crossed],
                         "llrlr")
     else:
         lines += ["No crossed sensitivity is recorded.", ""]
@@ -507,13 +507,71 @@ def _summary(r: Results) -> list[str]:
                      f"realized-loss clairvoyant lower bound, {_share_interval(gr)} ({g.scheme}, descriptive).")
     else:
         items.append("Gap recovered: not recorded.")
-    if c is not None:
+    p = r.plan
+    if p is not None:
+        items.append(_planned_power(r, p))
+    elif c is not None:
         items.append(f"Power: not planned — the seal records no plan (`wmaudit plan` estimates pass rates at audit sizes "
                      f"before the seal), so there is no planned-versus-realized comparison; the realized 95% interval is "
                      f"{(c.high - c.low) / 2:.3g} wide on each side of the point.")
     else:
         items.append("Power: not planned.")
     return lines + [f"- {_cell(item)}" for item in items] + [""]
+
+
+def _rate(rate: Any) -> str:
+    return f"{_share(rate.rate)} [{_share(rate.low)}, {_share(rate.high)}]"
+
+
+def _needed(p: Any, what: str) -> str:
+    s = p.smallest_sizes.get(what)
+    if s is None:
+        return "not planned"
+    return (f"80% power at N = {s.at_80 if s.at_80 is not None else 'beyond the planned grid'}, 95% at N = "
+            f"{s.at_95 if s.at_95 is not None else 'beyond the planned grid'}")
+
+
+def _planned_power(r: Results, p: Any) -> str:
+    realized = r.decision.verdict if r.decision is not None else "no decision rule"
+    if p.decision is None:
+        return (f"Power: planned before the seal at N = {p.states_per_bank} states per bank ({p.pseudo_audits} "
+                f"pseudo-audits), with no required gate to predict; realized: {realized}.")
+    return (f"Power: planned before the seal — the decision passes in {_rate(p.decision)} of {p.pseudo_audits} "
+            f"pseudo-audits at the sealed N = {p.states_per_bank} states per bank ({_needed(p, 'decision')}); realized: "
+            f"**{realized}**.")
+
+
+def _plan(r: Results) -> list[str]:
+    """The plan the seal recorded beside what the audit realized, gate by gate and comparison by comparison."""
+    p = r.plan
+    if p is None:
+        return []
+    lines = ["## Planned before the seal, realized after it", "",
+             f"`wmaudit plan --record` drew {p.pseudo_audits} pseudo-audits per size (seed {p.seed}) from development "
+             f"states that fitted and selected nothing ({p.split.rstrip('.')}). The seal fixed N = {p.states_per_bank} "
+             f"states per bank and recorded the plan (SHA-256 `{p.sha256[:12]}…`). "
+             "Each planned rate is the share of pseudo-audits at the sealed N that pass, with its 95% Wilson interval; "
+             "one realized audit passes or fails, so a single outcome can fall on either side of any rate but 0% or "
+             "100%.", ""]
+    rows = [["decision", _rate(p.decision) if p.decision is not None else "–",
+             r.decision.verdict if r.decision is not None else "–", _needed(p, "decision")]]
+    for g in r.gates:
+        planned = p.gates.get(g.name)
+        rows.append([f"gate {g.name}", _rate(planned) if planned is not None else "not planned", g.verdict,
+                     _needed(p, f"gate {g.name}")])
+    lines += _table(["", "planned pass rate at the sealed N", "realized", "smallest planned N"], rows, "llll")
+    rows = []
+    for c in w.primary_comparisons(r):
+        planned = p.comparisons.get(c.name)
+        if planned is None:
+            continue
+        mde = "–" if planned.mde_80 is None else w.signed(-planned.mde_80)
+        rows.append([c.name, _rate(planned.upper_below_zero), "yes" if c.upper < 0 else "no", mde, w.signed(c.point),
+                     _needed(p, f"comparison {c.name}")])
+    if rows:
+        lines += _table(["Comparison", "planned P(upper < 0)", "realized upper < 0", "planned 80% MDE", "realized point",
+                         "smallest planned N"], rows, "llllrl")
+    return lines
 
 
 def _gain(r: Results) -> list[str]:
@@ -650,7 +708,7 @@ def _models(r: Results) -> list[str]:
     return lines
 
 
-SECTIONS = (_header, _summary, _design, _operating_points, _comparisons_and_gates, _crossed, _robustness, _break_even, _prices,
+SECTIONS = (_header, _summary, _design, _operating_points, _comparisons_and_gates, _plan, _crossed, _robustness, _break_even, _prices,
             _matched_count, _capacity, _model_quality, _latency_ledger, _clairvoyant, _gain, _serialization_audit, _models)
 
 

@@ -261,7 +261,7 @@ def comparison_sentences(results: Results) -> list[str]:
             f"{comparison_label(results, c)} ({c.name}, primary): point estimate {signed(c.point)} "
             f"({direction}), 95% interval {interval(c.low, c.high)} ({c.scheme} percentile bootstrap, "
             f"{c.reps} replicates, seed {c.seed}), one-sided upper bound {signed(c.upper)} at quantile "
-            f"{c.upper_quantile:g} (family of {c.family_size})."
+            f"{c.upper_quantile:g} ({family_words(c)})."
         )
         rows = c.per_checkpoint
         if rows:
@@ -610,6 +610,9 @@ __all__ = [
     "clairvoyant_sentences",
     "comparison_sentences",
     "conclusions",
+    "correction_words",
+    "crossed_level",
+    "family_words",
     "find_forbidden",
     "gate_sentences",
     "kappa_sentences",
@@ -618,3 +621,28 @@ __all__ = [
     "price_sentences",
     "scope_sentence",
 ]
+
+
+def family_words(c: Comparison) -> str:
+    """How a comparison's upper bound is corrected, in words."""
+    d = c.stepdown
+    if c.correction != "romano-wolf" or d is None:
+        return f"family of {c.family_size}"
+    tested = "no upper-bound gate, never rejected" if d.hypothesis_bound is None else (
+        f"{'rejected' if d.rejected else 'not rejected'} against {d.hypothesis_bound:g}")
+    return (f"Romano–Wolf stepdown over the family of {c.family_size}, decided at step {d.step}, {tested}; "
+            f"Bonferroni's level would be {d.bonferroni_upper_quantile:g}")
+
+
+def correction_words(comparisons: Sequence[Comparison]) -> str:
+    """The family correction of ``comparisons``' upper bounds, for the table's caption."""
+    if any(c.correction == "romano-wolf" for c in comparisons):
+        return ("Romano–Wolf stepdown over the family, on the same replicates: each level is at most Bonferroni's "
+                "1 − α/m and steps down as hypotheses are rejected")
+    return "Bonferroni over the family"
+
+
+def crossed_level(c: Comparison) -> float:
+    """The quantile level of ``c``'s crossed upper sensitivity quantile."""
+    d = c.stepdown
+    return d.crossed.level if d is not None and d.crossed is not None else c.upper_quantile

@@ -14,6 +14,7 @@ from wmaudit.stats.bootstrap import (
     bootstrap_stratified,
     frame_banks,
 )
+from wmaudit.stats.stepdown import Stepdown, romano_wolf_stepdown
 from wmaudit.stats.thresholds import (
     Divergence,
     ThresholdSelection,
@@ -47,7 +48,9 @@ __all__ = [
     "replay_divergence",
     "replay_per_checkpoint",
     "replay_thresholds",
+    "romano_wolf_stepdown",
     "select_threshold",
     "serialize_threshold",
+    "Stepdown",
     "ThresholdSelection",
 ]

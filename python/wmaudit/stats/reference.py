@@ -85,6 +85,40 @@ def summarize(
     }
 
 
+def romano_wolf_stepdown(replicates: NDArray[np.float64], bounds: Sequence[float], alpha: float) -> dict[str, list]:
+    """Romano–Wolf stepdown on the rows of ``replicates`` (the family's joint replicates), each
+    balanced by its own upper-tail ranks ``v[j, k] = #{l: y[j, l] >= y[j, k]}``. At each step the
+    active comparisons' level is ``1 − a``, ``a`` the largest tail level whose family tail (share
+    of replicates with an active ``v <= a·R``) is at most ``alpha``, or ``alpha / |active|`` if
+    larger, never above ``alpha``; bounds below ``bounds[j]`` are rejected and leave. See ``crates/wmaudit-core/src/stepdown.rs``."""
+    y = np.asarray(replicates, dtype=np.float64)
+    members, reps = y.shape
+    ordered = np.sort(y, axis=1)
+    tail = np.stack([reps - np.searchsorted(ordered[j], y[j], side="left") for j in range(members)])
+    keep = int(np.floor(alpha * reps))
+    out: dict[str, list] = {"level": [None] * members, "upper": [None] * members, "step": [0] * members,
+                            "rejected": [False] * members}
+    active, step = list(range(members)), 1
+    while True:
+        minima = np.sort(tail[active].min(axis=0))
+        t = reps if keep >= reps else int(minima[keep]) - 1
+        if t / reps >= alpha:
+            level = 1 - alpha
+        elif t / reps > alpha / len(active):
+            level = 1.0 - t / reps
+        else:
+            level = 1 - alpha / len(active)
+        uppers = {j: float(np.quantile(ordered[j], level)) for j in active}
+        rejected = {j for j in active if uppers[j] < bounds[j]}
+        for j in active:
+            if j in rejected or not rejected:
+                out["level"][j], out["upper"][j], out["step"][j], out["rejected"][j] = level, uppers[j], step, j in rejected
+        active = [j for j in active if j not in rejected]
+        if not rejected or not active:
+            return out
+        step += 1
+
+
 def matched_count_draws(
     cost_medium: Sequence[NDArray[np.float64]],
     cost_full: Sequence[NDArray[np.float64]],

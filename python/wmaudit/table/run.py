@@ -221,12 +221,16 @@ class TableRun:
                   "audit_sha256": sha256_file(audit_dir / "audit.json")}
 
         def build(staging: Path) -> None:
+            from wmaudit.pipeline.plan import sealed_plan
             from wmaudit.results import results_text
             from wmaudit.table.infer import infer_table
 
             results = infer_table(self.protocol, pl.read_parquet(audit_dir / "rows.parquet"),
                                   json.loads((audit_dir / "audit.json").read_text()), self.thresholds(),
                                   sha256_file(self.dir / "protocol.toml"), self.log)
+            plan = sealed_plan(self.dir, sealed.record)
+            if plan is not None:
+                results["plan"] = plan
             write_text_atomically(staging / "results.json", results_text(results))
 
         self.stages.stage("infer", inputs, build)
