@@ -1,6 +1,7 @@
 """Is ``wmaudit plan`` calibrated? Predicted against realized pass rates, on development data alone.
 
     python studies/plan_calibration.py OUT_DIR [--sizes 25,50,100] [--audits 200]
+    python studies/plan_calibration.py OUT_DIR --protocol P.toml --development-from RUN_DIR [--sizes ...]
 
 On the table example (:mod:`wmaudit.examples.llm_cascade`, its protocol with a larger planning
 pool) it develops once — routers fitted and thresholds chosen on the example's usual fitting and
@@ -12,6 +13,13 @@ validation states — and splits the held-out planning states of each bank in tw
 - the **realized half** is cut into ``--audits`` *disjoint* audits of N fresh states per bank,
   each analysed exactly as a sealed audit would be (the declared scheme, replicates, family,
   gates), giving the realized pass rates.
+
+With ``--protocol`` and ``--development-from`` it does the same on a simulator protocol's
+finished development (``[shards] planning_states``; the planning rows ``wmaudit develop``
+scored as the audit stage scores). A simulator development rarely holds ``--audits`` disjoint
+audits of the larger sizes; the realized audits are then subsamples of the realized half without
+replacement, which overlap, and the table says so (``realized_from``): their rate is that of an
+audit drawn from that finite half, and its Wilson interval is narrower than it should be.
 
 Both rates carry 95% Wilson intervals; a row *agrees* when the two rates differ by less than
 1.96 standard errors of their difference. The table (Markdown) goes to stdout and, with the
@@ -27,12 +35,15 @@ import math
 import sys
 import time
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from wmaudit.examples.llm_cascade import PROTOCOL, draw_table
 from wmaudit.pipeline.audit_design import threshold_keys
+from wmaudit.pipeline.plan import Pool, simulator_planning
+from wmaudit.protocol import load_protocol
 from wmaudit.table.plan import planning_pool, pool_design, pseudo_audit_rows, size_summary, wilson
 from wmaudit.table.run import run_table
 from wmaudit.table_protocol import TableProtocol, load_any
@@ -52,52 +63,91 @@ def _agrees(p: dict[str, Any], r: dict[str, Any], draws: int) -> bool:
     return abs(p["rate"] - r["rate"]) <= 1.96 * se if se > 0 else p["rate"] == r["rate"]
 
 
+def realized_audits(realized: Pool, n: int, audits: int, seed: int) -> tuple[list[Pool], str]:
+    """``audits`` audits of ``n`` fresh states per bank from the realized half: disjoint slices
+    when the half holds them, else subsamples without replacement (audits overlap; said so)."""
+    half = min(size for _, size in realized.banks)
+    if audits * n <= half:
+        return [realized.subset(slice(k * n, (k + 1) * n)) for k in range(audits)], "disjoint audits"
+    rng = np.random.default_rng(np.random.SeedSequence([seed, n, 1]))
+    return ([realized.subset(np.sort(rng.choice(half, size=n, replace=False))) for _ in range(audits)],
+            f"subsamples of {half} states without replacement, overlapping")
+
+
+def calibrate(protocol: Any, pool: Pool, design_for: Callable[[Pool], Any], sizes: list[int], audits: int,
+              log: Callable[[str], None]) -> tuple[list[dict[str, Any]], int]:
+    """Predicted (the plan on the planning half) against realized pass rates (audits of the other
+    half) at each size; the per-bank half size."""
+    half = min(size for _, size in pool.banks) // 2
+    planning, realized = pool.subset(slice(0, half)), pool.subset(slice(half, 2 * half))
+    rows = []
+    for n in sizes:
+        draws = (pseudo_audit_rows(planning, n, np.random.default_rng(np.random.SeedSequence([protocol.bootstrap_seed, n, k])))
+                 for k in range(audits))
+        predicted = size_summary(protocol, design_for(planning), n, draws)
+        fresh, how = realized_audits(realized, n, audits, protocol.bootstrap_seed)
+        outcomes = [size_summary(protocol, design_for(audit), n, [np.arange(audit.columns["bank"].size)])
+                    for audit in fresh]
+        realized_rates = {key: sum(o_rows[key]["passes"] for o_rows in map(_table_rows, outcomes))
+                          for key in _table_rows(outcomes[0])}
+        for key, p in _table_rows(predicted).items():
+            passes = realized_rates[key]
+            low, high = wilson(passes, audits)
+            r = {"rate": passes / audits, "low": low, "high": high, "passes": passes}
+            rows.append({"states_per_bank": n, "quantity": key, "predicted": p, "realized": r, "realized_from": how,
+                         "agrees": _agrees(p, r, audits)})
+        log(f"N = {n}: done ({how})")
+    return rows, half
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    lines = ["| N per bank | Passes | Predicted (plan, planning half) | Realized (other half) | Agree |",
+             "|---:|---|---:|---:|---|"]
+    for row in rows:
+        p, r = row["predicted"], row["realized"]
+        lines.append(f"| {row['states_per_bank']} | {row['quantity']} | {p['rate']:.1%} [{p['low']:.1%}, {p['high']:.1%}] | "
+                     f"{r['rate']:.1%} [{r['low']:.1%}, {r['high']:.1%}] | {'yes' if row['agrees'] else 'no'} |")
+    return "\n".join(lines)
+
+
+def _table_example(out: Path, sizes: list[int], audits: int) -> tuple[Any, Pool, Callable[[Pool], Any]]:
+    """The table example developed with a planning pool of two halves of ``audits × max(N)``."""
+    half = max(sizes) * audits  # the realized half must hold --audits disjoint audits of the largest N
+    protocol_path = out / PROTOCOL.name
+    protocol_path.write_text(PROTOCOL.read_text().replace("planning_states = 200", f"planning_states = {2 * half}"))
+    draw_table("development", FIT + 2 * half + VALIDATION, 11).write_parquet(out / "development.parquet")
+    run_table(protocol_path, out / "run", until="develop", quiet=True)
+    protocol = load_any(protocol_path)
+    assert isinstance(protocol, TableProtocol)
+    thresholds = threshold_keys(json.loads((out / "run" / "develop" / "thresholds.json").read_text()))
+    return protocol, planning_pool(protocol, out / "run"), lambda pool: pool_design(protocol, pool, thresholds)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("out", type=Path, help="directory for the study's tables, run and calibration.json")
     parser.add_argument("--sizes", default="25,50,100", help="audit sizes N per bank (comma-separated)")
     parser.add_argument("--audits", type=int, default=200, help="pseudo-audits and realized audits per size (>= 200)")
+    parser.add_argument("--protocol", type=Path, help="a simulator protocol with [shards] planning_states (instead of "
+                                                      "the table example); needs --development-from")
+    parser.add_argument("--development-from", type=Path, help="its finished development (wmaudit develop)")
     args = parser.parse_args(argv)
+    if (args.protocol is None) != (args.development_from is None):
+        parser.error("--protocol and --development-from go together")
     sizes = [int(s) for s in args.sizes.split(",")]
-    half = max(sizes) * args.audits  # the realized half must hold --audits disjoint audits of the largest N
     args.out.mkdir(parents=True, exist_ok=True)
-    protocol_path = args.out / PROTOCOL.name
-    protocol_path.write_text(PROTOCOL.read_text().replace("planning_states = 200", f"planning_states = {2 * half}"))
-    draw_table("development", FIT + 2 * half + VALIDATION, 11).write_parquet(args.out / "development.parquet")
     started = time.perf_counter()
-    run_table(protocol_path, args.out / "run", until="develop", quiet=True)
-    protocol = load_any(protocol_path)
-    assert isinstance(protocol, TableProtocol)
-    pool = planning_pool(protocol, args.out / "run")
-    planning, realized = pool.subset(slice(0, half)), pool.subset(slice(half, 2 * half))
-    thresholds = threshold_keys(json.loads((args.out / "run" / "develop" / "thresholds.json").read_text()))
-    results = []
-    for n in sizes:
-        draws = (pseudo_audit_rows(planning, n, np.random.default_rng(np.random.SeedSequence([protocol.bootstrap_seed, n, k])))
-                 for k in range(args.audits))
-        predicted = size_summary(protocol, pool_design(protocol, planning, thresholds), n, draws)
-        disjoint = (realized.subset(slice(k * n, (k + 1) * n)) for k in range(args.audits))
-        outcomes = [size_summary(protocol, pool_design(protocol, audit, thresholds), n, [np.arange(audit.columns["bank"].size)])
-                    for audit in disjoint]
-        realized_rates = {key: sum(o_rows[key]["passes"] for o_rows in map(_table_rows, outcomes))
-                          for key in _table_rows(outcomes[0])}
-        for key, p in _table_rows(predicted).items():
-            passes = realized_rates[key]
-            low, high = wilson(passes, args.audits)
-            r = {"rate": passes / args.audits, "low": low, "high": high, "passes": passes}
-            results.append({"states_per_bank": n, "quantity": key, "predicted": p, "realized": r,
-                            "agrees": _agrees(p, r, args.audits)})
-        print(f"N = {n}: done ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
-    lines = ["| N per bank | Passes | Predicted (plan, planning half) | Realized (disjoint audits) | Agree |",
-             "|---:|---|---:|---:|---|"]
-    for row in results:
-        p, r = row["predicted"], row["realized"]
-        lines.append(f"| {row['states_per_bank']} | {row['quantity']} | {p['rate']:.1%} [{p['low']:.1%}, {p['high']:.1%}] | "
-                     f"{r['rate']:.1%} [{r['low']:.1%}, {r['high']:.1%}] | {'yes' if row['agrees'] else 'no'} |")
-    table = "\n".join(lines)
+    if args.protocol is None:
+        protocol, pool, design_for = _table_example(args.out, sizes, args.audits)
+    else:
+        protocol = load_protocol(args.protocol)
+        pool, design_for, _ = simulator_planning(protocol, args.development_from)
+    rows, half = calibrate(protocol, pool, design_for, sizes, args.audits,
+                           lambda line: print(f"{line} ({time.perf_counter() - started:.0f} s)", file=sys.stderr))
+    table = markdown(rows)
     print(table)
     (args.out / "calibration.json").write_text(json.dumps(
-        {"protocol": protocol.id, "audits": args.audits, "half_states_per_bank": half, "sizes": sizes, "rows": results,
+        {"protocol": protocol.id, "audits": args.audits, "half_states_per_bank": half, "sizes": sizes, "rows": rows,
          "seconds": round(time.perf_counter() - started, 1)}, indent=2) + "\n")
     return 0
 

@@ -21,6 +21,7 @@ from wmaudit.protocol import ProtocolError, load_protocol, parse_protocol
 
 PROTOCOLS = Path(__file__).parent / "protocols"
 PLANNED = PROTOCOLS / "pusht-tiny-plan.toml"
+ROOT = PROTOCOLS.parents[1]
 
 
 def wmaudit_cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
@@ -185,3 +186,19 @@ def test_a_table_audits_seal_records_a_recorded_plan(tmp_path: Path) -> None:
     assert seal["plan"]["sha256"] == hashlib.sha256((run_dir / "plan.json").read_bytes()).hexdigest()
     assert seal["plan"]["planned_sizes"] == [30] and seal["plan"]["states_per_bank"] == 600
     assert set(seal["plan"]["inputs"]) == {"protocol_sha256", "develop_sha256"}
+
+
+def test_the_calibration_study_runs_on_a_simulator_development(developed: Path, tmp_path: Path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("plan_calibration_study", ROOT / "studies" / "plan_calibration.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main([str(tmp_path), "--protocol", str(PLANNED), "--development-from", str(developed), "--sizes", "2,6",
+                        "--audits", "4"]) == 0
+    record = json.loads((tmp_path / "calibration.json").read_text())
+    assert record["protocol"] == "pusht-tiny-plan" and record["half_states_per_bank"] == 12
+    by_size = {r["states_per_bank"]: r["realized_from"] for r in record["rows"]}
+    assert by_size[2] == "disjoint audits" and "overlapping" in by_size[6]
+    assert all(r["realized"]["passes"] <= 4 for r in record["rows"])

@@ -74,8 +74,9 @@ class Pool:
     checkpoints: int
     tasks: int
 
-    def subset(self, states: slice) -> Pool:
-        """The pool of each bank's ``states`` (positions within its pool), same order."""
+    def subset(self, states: slice | np.ndarray) -> Pool:
+        """The pool of each bank's ``states`` (positions within its pool, a slice or an index
+        array), in that order."""
         rows, at, sizes = [], 0, []
         for _, size in self.banks:
             picked = np.arange(size)[states]
@@ -304,6 +305,30 @@ def _simulator_pool(protocol: Any, run_dir: Path) -> tuple[Pool, dict[str, Any],
     return Pool(columns, banks, len(protocol.checkpoint_seeds), protocol.task_count), record, inputs
 
 
+def simulator_planning(protocol: Any, run_dir: Path) -> tuple[Pool, Callable[[Pool], DesignOf], dict[str, str]]:
+    """The planning pool of the development under ``run_dir``, how a pseudo-audit's design is
+    built from any pool of its rows (the pool, or a part of it) as ``infer`` builds the audit's
+    (:func:`~wmaudit.pipeline.audit_design.audit_design` with the development's latency ledger
+    and frozen thresholds, the comparisons' policies), and the plan's inputs' digests."""
+    from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
+
+    pool, record, inputs = _simulator_pool(protocol, run_dir)
+    thresholds = threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text()))
+    components, policies = record["latency"], compared_policies(protocol)
+    wanted = ["checkpoint", "task", "profile", "regret_medium", "regret_full",
+              *(name for name in pool.columns if name.startswith("score."))]
+
+    def designs(of: Pool) -> DesignOf:
+        def design_of(rows: np.ndarray, n: int) -> Design:
+            frame = pl.DataFrame({k: of.columns[k][rows] for k in wanted})
+            return audit_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, _ in of.banks]},
+                                components, thresholds, policies)
+
+        return design_of
+
+    return pool, designs, inputs
+
+
 def simulator_states_per_bank(protocol: Any) -> int:
     """The declared audit size N of a simulator protocol: its audit shards' states, per bank."""
     return len(protocol.audit_shards) * protocol.states_per_shard
@@ -313,31 +338,17 @@ def plan_simulator(protocol: Any, run_dir: Path, *, sizes: Sequence[int] | None 
                    seed: int | None = None, progress: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
     """The plan (``wmaudit-plan/1``) of a simulator ``protocol`` from the development under
     ``run_dir`` (``develop/planning/rows.parquet``), each pseudo-audit's design built as
-    ``infer`` builds the audit's: :func:`~wmaudit.pipeline.audit_design.audit_design` with the
-    development's latency ledger and frozen thresholds, the comparisons' policies."""
-    from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
-
+    ``infer`` builds the audit's (:func:`simulator_planning`)."""
     declared = simulator_states_per_bank(protocol)
     grid = check_grid(declared, sizes, pseudo_audits)
     seed = protocol.bootstrap_seed if seed is None else seed
-    pool, record, inputs = _simulator_pool(protocol, run_dir)
-    thresholds = threshold_keys(json.loads((run_dir / "develop" / "thresholds.json").read_text()))
-    components, policies = record["latency"], compared_policies(protocol)
-
-    wanted = ["checkpoint", "task", "profile", "regret_medium", "regret_full",
-              *(name for name in pool.columns if name.startswith("score."))]
-
-    def design_of(rows: np.ndarray, n: int) -> Design:
-        frame = pl.DataFrame({k: pool.columns[k][rows] for k in wanted})
-        return audit_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, _ in pool.banks]}, components,
-                            thresholds, policies)
-
+    pool, designs, inputs = simulator_planning(protocol, run_dir)
     s = protocol.planning
     split = (f"per bank: development states {s.start}-{s.stop - 1} (shard order), after router training "
              f"(0-{protocol.training_states - 1}: whatever the protocol fits — predictors, calibrators, PCA, projection, "
              "routers) and router validation "
              f"({protocol.training_states}-{s.start - 1}: thresholds, epoch selection); nothing was fit or selected on them")
-    return plan_record(protocol, declared, pool, grid, pseudo_audits, seed, split, inputs, design_of, progress)
+    return plan_record(protocol, declared, pool, grid, pseudo_audits, seed, split, inputs, designs(pool), progress)
 
 
 # --- what the seal records -----------------------------------------------------------------------
@@ -388,5 +399,6 @@ def sealed_plan(run_dir: Path, seal_record: dict[str, Any]) -> dict[str, Any] | 
 
 
 __all__ = ["FORMAT", "PLAN_FILE", "PlanError", "Pool", "check_grid", "default_sizes", "draw_sizes", "outcome",
-           "plan_record", "plan_seal_entry", "plan_simulator", "plan_text", "pseudo_audit_rows", "sealed_plan", "simulator_states_per_bank",
+           "plan_record", "plan_seal_entry", "plan_simulator", "plan_text", "pseudo_audit_rows", "sealed_plan",
+           "simulator_planning", "simulator_states_per_bank",
            "size_summary", "smallest", "wilson"]
