@@ -1,6 +1,7 @@
 """Does the Romano–Wolf stepdown keep the family-wise error, and what does it gain over Bonferroni?
 
-    python studies/stepdown_null.py [--sims 1000] [--states 200,800] [--reps 2000] [--out DIR]
+    python studies/stepdown_null.py [--sims 1000] [--states 200,800] [--reps 2000] [--rho 0,0.5,0.9]
+                                    [--configurations null,partial,"all false"] [--out DIR]
 
 Simulated audits of one bank: ``m = 5`` comparisons (as V106's primary family), each a per-state
 effect ``D_j(i) = theta_j + sigma (rho Z_0(i) + sqrt(1 − rho²) Z_j(i))`` with a shared factor
@@ -38,6 +39,7 @@ from wmaudit.pipeline.plan import wilson
 
 MEMBERS, ALPHA, SIGMA = 5, 0.05, 1.0
 CONFIGURATIONS = ("null", "partial", "all false")
+RHOS = (0.0, 0.5, 0.9)
 
 
 def _thetas(configuration: str, delta: float) -> np.ndarray:
@@ -76,13 +78,14 @@ def _rates(rejections: list[np.ndarray], thetas: np.ndarray) -> dict[str, Any]:
     return out
 
 
-def study(sims: int, sizes: list[int], reps: int, seed: int, progress: Any = None) -> list[dict[str, Any]]:
+def study(sims: int, sizes: list[int], reps: int, seed: int, progress: Any = None, rhos: tuple[float, ...] = RHOS,
+          configurations: tuple[str, ...] = CONFIGURATIONS) -> list[dict[str, Any]]:
     rows = []
     z = NormalDist().inv_cdf(1 - ALPHA / MEMBERS)
     for states in sizes:
         delta = SIGMA / math.sqrt(states) * z
-        for rho in (0.0, 0.5, 0.9):
-            for configuration in CONFIGURATIONS:
+        for rho in rhos:
+            for configuration in configurations:
                 thetas = _thetas(configuration, delta)
                 rng = np.random.default_rng([seed, states, int(rho * 10), CONFIGURATIONS.index(configuration)])
                 found: dict[str, list[np.ndarray]] = {"bonferroni": [], "romano-wolf": []}
@@ -120,23 +123,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--states", default="200,800", help="states per audit (comma-separated)")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap replicates per comparison")
     parser.add_argument("--seed", type=int, default=2026)
+    parser.add_argument("--rho", default=",".join(f"{r:g}" for r in RHOS), help="shared-factor loadings (comma-separated)")
+    parser.add_argument("--configurations", default=",".join(CONFIGURATIONS),
+                        help=f"some of {', '.join(CONFIGURATIONS)} (comma-separated)")
     parser.add_argument("--out", type=Path, help="directory for stepdown_null.json")
     args = parser.parse_args(argv)
     if args.sims < 1 or args.reps < 1:
         parser.error("--sims and --reps must be at least 1")
     sizes = [int(s) for s in args.states.split(",")]
+    rhos = tuple(float(r) for r in args.rho.split(","))
+    configurations = tuple(c.strip() for c in args.configurations.split(","))
+    if not set(configurations) <= set(CONFIGURATIONS) or not all(0 <= r < 1 for r in rhos):
+        parser.error(f"--configurations takes {', '.join(CONFIGURATIONS)}; --rho values in [0, 1)")
     start = time.monotonic()
 
     def progress(row: dict[str, Any]) -> None:
         print(f"[{time.monotonic() - start:7.1f}s] {row['states']} states, rho {row['rho']:g}, {row['configuration']}",
               file=sys.stderr, flush=True)
 
-    rows = study(args.sims, sizes, args.reps, args.seed, progress)
+    rows = study(args.sims, sizes, args.reps, args.seed, progress, rhos, configurations)
     text = table(rows)
     print(text)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        record = {"sims": args.sims, "states": sizes, "reps": args.reps, "seed": args.seed, "members": MEMBERS,
+        record = {"sims": args.sims, "states": sizes, "reps": args.reps, "seed": args.seed, "members": MEMBERS, "rho": rhos,
                   "alpha": ALPHA, "rows": rows, "seconds": time.monotonic() - start}
         staged = args.out / ".stepdown_null.json.partial"
         staged.write_text(json.dumps(record, indent=2) + "\n")

@@ -77,6 +77,11 @@ def every_field(frozen_text: str) -> dict[str, Any]:
         c["correction"] = "romano-wolf"
         c["stepdown"] = {"hypothesis_bound": 0, "bonferroni_upper_quantile": 0.99, "level": 0.985, "step": 2,
                          "rejected": False, "crossed": {"level": 0.9875, "step": 1, "rejected": False}}
+    rate = {"rate": 0.25, "low": 0.1, "high": 0.5, "passes": 5}
+    r["plan"] = {"sha256": "cd" * 32, "states_per_bank": 48, "pseudo_audits": 20, "seed": 2026,
+                 "split": "per bank: development states 72-95", "decision": rate, "gates": {r["gates"][0]["name"]: rate},
+                 "comparisons": {r["comparisons"][0]["name"]: {"upper_below_zero": rate, "mde_80": 0.004}},
+                 "smallest_sizes": {"decision": {"at_80": 96, "at_95": None}}}
     r["price_grid"][0] = 0
     r["gates"][0]["bound"] = 0
     r["clairvoyant"]["gap"] = 0

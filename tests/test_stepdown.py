@@ -113,7 +113,9 @@ def _study(root: Path, correction: str) -> Path:
     protocol = write_study(root)
     text = protocol.read_text()
     assert 'correction = "bonferroni"' in text
-    protocol.write_text(text.replace('correction = "bonferroni"', f'correction = "{correction}"'))
+    assert "crossed_sensitivity = false" in text  # on, so the release holds a crossed family too
+    protocol.write_text(text.replace('correction = "bonferroni"', f'correction = "{correction}"')
+                        .replace("crossed_sensitivity = false", "crossed_sensitivity = true"))
     return protocol
 
 
@@ -151,6 +153,7 @@ def test_the_stepdown_audit_bounds_no_higher_than_bonferroni_and_verifies(audits
         assert s["upper"] <= b["upper"] and s["upper_quantile"] <= b["upper_quantile"]
         assert s["stepdown"]["bonferroni_upper_quantile"] == b["upper_quantile"]
         assert s["stepdown"]["rejected"] == (s["upper"] < s["stepdown"]["hypothesis_bound"])
+        assert s["crossed"]["upper"] <= b["crossed"]["upper"] and s["stepdown"]["crossed"]["level"] <= b["upper_quantile"]
     for name, c in stepdown.items():
         if not c["primary"]:
             assert c == bonferroni[name]  # a secondary comparison is unchanged

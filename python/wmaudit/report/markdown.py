@@ -556,8 +556,8 @@ def _plan(r: Results) -> list[str]:
     rows = [["decision", _rate(p.decision) if p.decision is not None else "–",
              r.decision.verdict if r.decision is not None else "–", _needed(p, "decision")]]
     for g in r.gates:
-        planned = p.gates.get(g.name)
-        rows.append([f"gate {g.name}", _rate(planned) if planned is not None else "not planned", g.verdict,
+        gate = p.gates.get(g.name)
+        rows.append([f"gate {g.name}", _rate(gate) if gate is not None else "not planned", g.verdict,
                      _needed(p, f"gate {g.name}")])
     lines += _table(["", "planned pass rate at the sealed N", "realized", "smallest planned N"], rows, "llll")
     rows = []
