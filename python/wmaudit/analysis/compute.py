@@ -74,6 +74,9 @@ class Analysis:
         self.executed: list[Job] = []
         self._results: dict[Job, Any] = {}
         self._prices: dict[Pricing, PricedRows] = {}
+        #: ``D`` per comparison at the primary price (every one kept: gates and rows read them in
+        #: turn), and the last one at another price.
+        self._primary_differences: dict[str, list[F64]] = {}
         self._difference: tuple[tuple[str, float | None, str], list[F64]] | None = None
 
     def _once(self, job: Job, compute: Callable[[], T]) -> T:
@@ -149,10 +152,17 @@ class Analysis:
     def differences(self, comparison: str, price: float | None = None, thresholds: str = FROZEN) -> list[F64]:
         """``D`` of ``comparison`` at ``price``, one ``(checkpoints, states, tasks)`` array per bank."""
         key = (comparison, price, thresholds)
+        primary = self.pricing_job("", price, thresholds).price is None
+        if primary and comparison in self._primary_differences:
+            return self._primary_differences[comparison]
         if self._difference is None or self._difference[0] != key:
             c = self.comparisons[comparison]
             candidate, reference = (self.cost(self.pricing_job(name, price, thresholds)) for name in (c.candidate, c.reference))
-            self._difference = (key, self.design.bank_arrays(candidate - reference))
+            difference = self.design.bank_arrays(candidate - reference)
+            if primary:
+                self._primary_differences[comparison] = difference
+                return difference
+            self._difference = (key, difference)
         return self._difference[1]
 
     def _part(self, diff: list[F64], part: Part) -> list[F64]:

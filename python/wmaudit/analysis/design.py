@@ -13,7 +13,7 @@ arrays (:func:`wmaudit.release.recompute.release_design`). Both then call the sa
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Protocol
 
@@ -85,6 +85,15 @@ class Design:
     def checkpoint_means(self, values: NDArray[np.float64] | NDArray[np.bool_]) -> list[float]:
         """The mean of ``values`` over each checkpoint pair's rows, in design order."""
         return [float(values[rows].mean()) for rows in self.checkpoint_rows]
+
+    def take(self, rows: NDArray[np.int64], banks: tuple[tuple[str, int], ...]) -> Design:
+        """The design of ``rows`` of this one (positions, in the canonical order of a design of
+        ``banks`` with the same checkpoint pairs and tasks): a pseudo-audit drawn from a pool."""
+        policies = {name: replace(p, default_ms=p.default_ms[rows], escalated_ms=p.escalated_ms[rows],
+                                  score=None if p.score is None else p.score[rows])
+                    for name, p in self.policies.items()}
+        return Design(banks, self.checkpoints, self.tasks, self.regret_medium[rows], self.regret_full[rows], policies,
+                      self.price, self.profiles)
 
     def bank_arrays(self, values: F64) -> list[F64]:
         """``values`` per row as one ``(checkpoints, states, tasks)`` array per bank (views)."""

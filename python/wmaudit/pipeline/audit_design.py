@@ -61,7 +61,7 @@ def audit_design(protocol: Protocol, rows: pl.DataFrame, audit_record: Mapping[s
         columns[name] = PolicyColumns(name, rule, per_row({s: path[s].default_ms for s in seeds}),
                                       per_row({s: path[s].escalated_ms for s in seeds}), score, texts,
                                       protocol.router_candidate if rule == "matched" else None)
-    profiles = tuple(rows["profile"].to_list()[:tasks])
+    profiles = tuple(rows["profile"].head(tasks).to_list())
     return Design(banks, seeds, tasks, rows["regret_medium"].to_numpy(), rows["regret_full"].to_numpy(), columns,
                   protocol.primary_price, profiles)
 

@@ -319,10 +319,14 @@ def simulator_planning(protocol: Any, run_dir: Path) -> tuple[Pool, Callable[[Po
               *(name for name in pool.columns if name.startswith("score."))]
 
     def designs(of: Pool) -> DesignOf:
+        # The pool's design once; a pseudo-audit's design is its rows of it (every per-row input
+        # of a row depends on that row alone).
+        frame = pl.DataFrame({k: of.columns[k] for k in wanted})
+        whole = audit_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, n in of.banks]},
+                             components, thresholds, policies)
+
         def design_of(rows: np.ndarray, n: int) -> Design:
-            frame = pl.DataFrame({k: of.columns[k][rows] for k in wanted})
-            return audit_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, _ in of.banks]},
-                                components, thresholds, policies)
+            return whole.take(rows, tuple((name, n) for name, _ in of.banks))
 
         return design_of
 

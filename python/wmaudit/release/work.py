@@ -266,12 +266,12 @@ def columns_read(m: Manifest) -> set[str]:
 def memory_bytes(m: Manifest) -> int:
     """Per-row memory verify needs at most: the columns it reads (8 bytes each, keys 40), the
     regret, latency and cost it keeps per policy at the primary price and the costs of one
-    sensitivity point, and a few working arrays; and a stepdown's replicates (sorted, and their
-    ranks) of its whole family."""
+    sensitivity point, each comparison's difference at the primary price, and a few working
+    arrays; and a stepdown's replicates (sorted, and their ranks) of its whole family."""
     families = {stepdown_job(m, c) for c in m.comparisons if c.correction == ROMANO_WOLF}
     stepdown = max((24 * len(f.members) * c.reps + 8 * c.reps for f in families for c in m.comparisons
                     if c.name in f.members), default=0)
-    return rows(m) * (40 + 8 * (len(columns_read(m)) + 4 * len(m.policies) + 6)) + stepdown
+    return rows(m) * (40 + 8 * (len(columns_read(m)) + 4 * len(m.policies) + len(m.comparisons) + 6)) + stepdown
 
 
 def check_budget(m: Manifest, jobs: Iterable[Job] | None = None) -> list[Job]:

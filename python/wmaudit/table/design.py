@@ -59,7 +59,7 @@ def table_design(protocol: TableProtocol, rows: pl.DataFrame, audit_record: Mapp
             texts = {price: tuple(thresholds[(name, seed, price)] for seed in seeds) for price in protocol.price_grid}
         columns[name] = PolicyColumns(name, rule, default, escalated, score, texts,
                                       protocol.router_candidate if rule == "matched" else None)
-    profiles = tuple(rows["profile"].to_list()[:protocol.task_count])
+    profiles = tuple(rows["profile"].head(protocol.task_count).to_list())
     return Design(banks, seeds, protocol.task_count, rows["regret_medium"].to_numpy(), rows["regret_full"].to_numpy(),
                   columns, protocol.primary_price, profiles)
 

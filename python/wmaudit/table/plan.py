@@ -69,9 +69,11 @@ def pool_design(protocol: TableProtocol, pool: Pool,
                 thresholds: dict[tuple[str, int, float], str]) -> Callable[[np.ndarray, int], Design]:
     """The design of a pseudo-audit: rows of ``pool`` (``n`` states per bank) with the sealed
     ``thresholds``, as the audit stage's rows would give it."""
+    whole = table_design(protocol, scored_frame(dict(pool.columns)),
+                         {"banks": [{"name": name, "states": n} for name, n in pool.banks]}, thresholds)
+
     def design_of(rows: np.ndarray, n: int) -> Design:
-        frame = scored_frame({k: v[rows] for k, v in pool.columns.items()})
-        return table_design(protocol, frame, {"banks": [{"name": name, "states": n} for name, _ in pool.banks]}, thresholds)
+        return whole.take(rows, tuple((name, n) for name, _ in pool.banks))  # every per-row input is the row's own
 
     return design_of
 
