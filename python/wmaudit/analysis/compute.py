@@ -197,8 +197,8 @@ class Analysis:
         """The Romano–Wolf family ``c`` belongs to: the members declared with ``c``'s scheme, in order."""
         members = tuple(name for name, m in self.comparisons.items() if m.correction == ROMANO_WOLF and m.scheme == c.scheme)
         if len(members) != c.family_size:
-            raise AnalysisError(f"comparison {c.name}: its Romano–Wolf family under {c.scheme} has {len(members)} members, "
-                                f"its family_size says {c.family_size}")
+            raise AnalysisError(f"the Romano–Wolf family of {c.name} under {c.scheme} has {len(members)} member(s), its "
+                                f"family_size says {c.family_size}")
         return members
 
     def stepdown_job(self, c: Compared, scheme: str) -> StepdownJob:
