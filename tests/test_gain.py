@@ -302,12 +302,16 @@ def test_verify_recomputes_the_gain_with_its_work_counted(frozen_run: Path, veri
     results = json.loads((frozen_run / "infer" / "results.json").read_text())["gain"]
     assert m.gain.gap_recovered["point"] == results["gap_recovered"]["point"]
     assert [r["point"] for r in m.gain.improvement] == [r["point"] for r in results["improvement"]]
-    jobs = [j for j in work.schedule(m) if type(j).__name__ in ("GainShares", "Improvement")]
-    assert len(jobs) == 1 + len(m.gain.improvement)
+    released = [{"comparison": c.comparison, **{k: list(c[k]) for k in ("levels", "x", "cdf", "low", "high")}}
+                for c in m.gain.profiles]
+    assert released == results["profiles"]  # the release's state profiles are the results'
+    jobs = [j for j in work.schedule(m) if type(j).__name__ in ("GainShares", "Improvement", "StateProfile")]
+    assert len(jobs) == 1 + len(m.gain.improvement) + len(m.gain.profiles)
+    points = sum(len(c.levels) for c in m.gain.profiles)
     for engine in ("core", "reference"):
         report = verify_counting(manifest, engine)
         gain_checks = [c for c in report.checks if c.name.startswith("gain ")]
-        assert report.ok and len(gain_checks) == 12 + 4 * len(m.gain.improvement)
+        assert report.ok and len(gain_checks) == 12 + 4 * len(m.gain.improvement) + 4 * points
 
 
 @pytest.mark.parametrize("edit,check", [
@@ -315,6 +319,7 @@ def test_verify_recomputes_the_gain_with_its_work_counted(frozen_run: Path, veri
      "gain gap_recovered point"),
     (lambda d: d["gain"]["improvement"][0].__setitem__("low", 0.0), "low"),
     (lambda d: d["gain"]["full_gap_recovered"].__setitem__("replicates_defined", 1), "gain full_gap_recovered replicates_defined"),
+    (lambda d: d["gain"]["profiles"][0]["high"].__setitem__(3, 0.0), "gain profile prediction-vs-fixed-medium high at 0.3"),
 ])
 def test_verify_catches_an_edited_gain_value(frozen_run: Path, tmp_path: Path, edit: Any, check: str) -> None:
     import wmaudit

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from wmaudit import gates as gate_rules
 from wmaudit.analysis.design import ROMANO_WOLF, Compared, Design, PolicyColumns, profile_names
 from wmaudit.analysis.engines import Engine, Stepped, Summary
-from wmaudit.analysis.gain import Gain, Resampling
+from wmaudit.analysis.gain import PROFILE_LEVELS, Gain, Resampling
 from wmaudit.analysis.jobs import Stepdown as StepdownJob
 from wmaudit.analysis.jobs import (
     ALL,
@@ -37,6 +37,7 @@ from wmaudit.analysis.jobs import (
     MatchedCount,
     Part,
     Pricing,
+    StateProfile,
     pricing,
     row_job,
     sensitivity_job,
@@ -304,6 +305,15 @@ class Analysis:
             return g.improvement(self.bank_state_effects(c))
 
         return self._once(Improvement(c.name), run)
+
+    def state_profile(self, c: Compared, levels: Sequence[float] = PROFILE_LEVELS) -> dict[str, Any]:
+        """``c``'s per-state effect CDF at the quantile ``levels`` of its per-state effects, with
+        its pointwise band, under its scheme (:meth:`wmaudit.analysis.gain.Gain.state_profile`)."""
+        def run() -> dict[str, Any]:
+            g = Gain(self.design, self.engine, Resampling(c.scheme, c.reps, c.seed, tuple(c.interval)))  # type: ignore[arg-type]
+            return g.state_profile(self.bank_state_effects(c), levels)
+
+        return self._once(StateProfile(c.name, tuple(levels)), run)
 
     def bank_state_effects(self, c: Compared) -> list[F64]:
         """Per bank, each state's task- and checkpoint-averaged difference (:meth:`state_effects`)."""

@@ -39,6 +39,8 @@ from wmaudit.stats.thresholds import serialize_threshold
 F64 = NDArray[np.float64]
 #: Quantile levels of the per-state effects at which the profile's CDF is drawn with its band.
 PROFILE_LEVELS = tuple(k / 10 for k in range(11))
+#: What a state profile records per level, beside the levels.
+PROFILE_FIELDS = ("levels", "x", "cdf", "low", "high")
 #: AIQ's interval is computed only when its hull work (RouterBench's triple loop: C(n, 3) chords per
 #: replicate, in Python) times the replicates is at most this many chords (about 10 s here).
 AIQ_WORK = 20_000_000
@@ -327,5 +329,5 @@ class Gain:
         return out | metric
 
 
-__all__ = ["AUDIT_GRID", "CPT_LEVELS", "VALIDATION_CANDIDATES", "Gain", "GainError", "PROFILE_LEVELS", "Resampling", "VALIDATION_GRID", "aiq",
+__all__ = ["AUDIT_GRID", "CPT_LEVELS", "VALIDATION_CANDIDATES", "Gain", "GainError", "PROFILE_FIELDS", "PROFILE_LEVELS", "Resampling", "VALIDATION_GRID", "aiq",
            "ratio", "routellm_defined", "routellm_metrics"]

@@ -81,7 +81,16 @@ class Improvement:
     comparison: str
 
 
-Job = Pricing | Bootstrap | Stepdown | BreakEven | MatchedCount | GainShares | Improvement
+@dataclass(frozen=True)
+class StateProfile:
+    """A comparison's per-state effect profile: the empirical CDF at fixed quantiles of its
+    per-state effects (at quantile ``levels``), each point one bootstrap of one value per state."""
+
+    comparison: str
+    levels: tuple[float, ...]
+
+
+Job = Pricing | Bootstrap | Stepdown | BreakEven | MatchedCount | GainShares | Improvement | StateProfile
 
 
 def pricing(policy: str, price: float | None, thresholds: str, primary: float | None) -> Pricing:
@@ -120,5 +129,5 @@ def sensitivity_job(comparison: str, scheme: str, family_size: int, at: Pricing)
 
 
 __all__ = ["ALL", "FROZEN", "RESELECTED", "ROW_KINDS", "BreakEven", "Bootstrap", "GainShares", "Improvement", "Job",
-           "MatchedCount", "Part", "Pricing", "Stepdown",
+           "MatchedCount", "Part", "Pricing", "StateProfile", "Stepdown",
            "pricing", "row_job", "row_part", "row_scheme", "sensitivity_job"]

@@ -401,5 +401,5 @@ def gain_record(protocol: Declared, analysis: Analysis,
         "sweep": None if sweeps is None else sweeps["validation"],
         "optimism": None if sweeps is None else sweeps["audit"],
         "improvement": [{"comparison": c.name, **analysis.improvement(specs[c.name])} for c in primary],
-        "profiles": [{"comparison": c.name, **g.state_profile(analysis.bank_state_effects(specs[c.name]))} for c in primary],
+        "profiles": [{"comparison": c.name, **analysis.state_profile(specs[c.name])} for c in primary],
     }

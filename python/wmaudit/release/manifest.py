@@ -399,6 +399,26 @@ class ImprovementRow(_UntrustedObject):
 
 
 @dataclass(frozen=True, kw_only=True)
+class ProfileCurve(_UntrustedObject):
+    """A primary comparison's per-state effect profile: the empirical CDF of its per-state effects at their own
+    quantiles, with a pointwise percentile band."""
+
+    comparison: Annotated[Name, "a listed comparison (its scheme, seed, reps and interval resample)"]
+    levels: Annotated[tuple[Annotated[float, Range(0.0, 1.0)], ...], Size(101),
+                      "quantile levels: `x = np.quantile(e, levels)`, `e` every state's task- and checkpoint-averaged "
+                      "difference (banks pooled)"]
+    x: Annotated[tuple[float, ...], Size(101), "those quantiles"]
+    cdf: Annotated[tuple[float, ...], Size(101), "per `x`, the scheme's point of `e <= x`"]
+    low: Annotated[tuple[float, ...], Size(101), "`np.quantile(replicates, interval[0])` of `e <= x`"]
+    high: Annotated[tuple[float, ...], Size(101), "the same at `interval[1]`"]
+
+    def check(self, node: Node) -> None:
+        sizes = {len(self.levels), len(self.x), len(self.cdf), len(self.low), len(self.high)}
+        if len(sizes) != 1:
+            raise node.fail("levels, x, cdf, low and high must have one entry per level")
+
+
+@dataclass(frozen=True, kw_only=True)
 class Gain(_Untrusted):
     """What the candidate recovers (descriptive): its gap shares and each primary comparison's probability of
     improvement; the policies and comparisons it names are listed."""
@@ -416,6 +436,8 @@ class Gain(_Untrusted):
     full_gap_recovered: Annotated[GainShare, "`(cost_M − cost_cand) / (cost_M − cost_F)`"]
     improvement: Annotated[tuple[ImprovementRow, ...], Size(MAX_COMPARISONS),
                            "per primary comparison, its paired probability of improvement (below)"] = ()
+    profiles: Annotated[tuple[ProfileCurve, ...], Size(MAX_COMPARISONS),
+                        "per primary comparison, its per-state effect profile (below)"] = ()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -539,7 +561,8 @@ class Manifest(_Untrusted):
 #: Every record of the format by name, as the ``<!-- fields: NAME -->`` markers of the doc name them.
 RECORDS: dict[str, type[Record]] = {cls.__name__: cls for cls in (
     Manifest, CreatedBy, FileEntry, Design, Bank, Regrets, Policy, Comparison, Recorded, RecordedRows, CheckpointRow,
-    BankRow, ProfileRow, BreakEven, Gate, Sensitivity, Difference, MatchedCount, Gain, GainShare, ImprovementRow)}
+    BankRow, ProfileRow, BreakEven, Gate, Sensitivity, Difference, MatchedCount, Gain, GainShare, ImprovementRow,
+    ProfileCurve)}
 
 
 def read_manifest(directory: ReleaseDirectory, name: str = "manifest.json") -> tuple[Manifest, ReleaseFile]:
@@ -592,7 +615,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 __all__ = ["FORMAT", "KEY_COLUMNS", "MAX_COMPARISONS", "MAX_FILES", "MAX_FILE_BYTES", "MAX_GATES", "MAX_MANIFEST_BYTES",
            "MAX_POLICIES", "MAX_ROWS", "MAX_SENSITIVITY", "RECORDS", "BankRow", "BreakEven", "CheckpointRow", "Comparison",
            "CreatedBy", "Design", "Difference", "FileEntry", "Gain", "GainShare", "Gate",
-           "ImprovementRow", "Manifest", "ManifestError", "MatchedCount", "Policy",
+           "ImprovementRow", "Manifest", "ManifestError", "MatchedCount", "Policy", "ProfileCurve",
            "ProfileRow", "Recorded", "RecordedRows", "Regrets", "Sensitivity", "load_manifest", "read_manifest",
            "render_docs", "schema", "schema_text", "validate_manifest"]
 

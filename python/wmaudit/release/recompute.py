@@ -75,7 +75,7 @@ def sensitivity_point(m: Manifest, analysis: Analysis, k: int) -> dict[str, Any]
 
 
 def gain(m: Manifest, analysis: Analysis) -> dict[str, Any] | None:
-    """The gap shares and probabilities of improvement the manifest records, recomputed."""
+    """The gap shares, probabilities of improvement and state profiles the manifest records, recomputed."""
     g = m.gain
     if g is None:
         return None
@@ -83,7 +83,9 @@ def gain(m: Manifest, analysis: Analysis) -> dict[str, Any] | None:
     by_name = {c.name: c for c in m.comparisons}
     return {"gap_recovered": shares["clairvoyant"], "full_gap_recovered": shares["full"],
             "improvement": [{"comparison": row.comparison, **analysis.improvement(by_name[row.comparison])}
-                            for row in g.improvement if row.comparison in by_name]}
+                            for row in g.improvement if row.comparison in by_name],
+            "profiles": [{"comparison": row.comparison, **analysis.state_profile(by_name[row.comparison], row.levels)}
+                         for row in g.profiles if row.comparison in by_name]}
 
 
 def record(m: Manifest, analysis: Analysis) -> dict[str, Any]:

@@ -305,7 +305,7 @@ def _check_matched_count(m: Manifest, analysis: Analysis, report: VerifyReport) 
 
 
 def _check_gain(m: Manifest, analysis: Analysis, usable: set[str], report: VerifyReport) -> None:
-    """The gap shares and probabilities of improvement, recomputed under their resampling."""
+    """The gap shares, probabilities of improvement and state profiles, recomputed under their resampling."""
     g = m.gain
     assert g is not None
     missing = sorted({g.candidate, g.medium, g.clairvoyant} - usable)
@@ -325,3 +325,11 @@ def _check_gain(m: Manifest, analysis: Analysis, usable: set[str], report: Verif
             continue
         for key in ("point", "low", "high", "tie_rate"):
             report.same(f"gain improvement {row.comparison} {key}", row[key], again[row.comparison][key])
+    curves = {row["comparison"]: row for row in got["profiles"]}
+    for curve in g.profiles:
+        if curve.comparison not in curves:
+            report.add(f"gain profile {curve.comparison}", "a listed comparison", "missing", ok=False)
+            continue
+        for key in ("x", "cdf", "low", "high"):
+            for level, recorded, again in zip(curve.levels, curve[key], curves[curve.comparison][key]):
+                report.same(f"gain profile {curve.comparison} {key} at {level:g}", recorded, again)

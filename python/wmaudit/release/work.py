@@ -11,7 +11,9 @@ its draft, so the budget below is the work that runs.
 The gap shares are three bootstraps of per-row differences (``3 × (rows + reps × states +
 rows)``, one pass to form each difference), a probability of improvement one bootstrap of one
 value per state (``2 × rows`` to form the difference and its state means, ``reps × states +
-states`` in the engine).
+states`` in the engine), a state profile the same per quantile level (and one pass over the
+states to form each level's indicator); a stepdown ranks its family's replicates and steps
+(:func:`stepdown_units`; the members' bootstraps are their own jobs).
 
 Work is counted in units of one value a bootstrap replicate averages (a replicate of ``n``
 states costs ``n``; of ``n`` states and ``R`` seeds in the crossed scheme ``R·n + R``), one row of a column pass
@@ -36,6 +38,7 @@ from wmaudit.analysis.jobs import (
     MatchedCount,
     Part,
     Pricing,
+    StateProfile,
     Stepdown,
     pricing,
     row_job,
@@ -153,6 +156,9 @@ def schedule(m: Manifest) -> list[Job]:
         for row in gain.improvement:
             if row.comparison in names:
                 add(Improvement(row.comparison))
+        for curve in gain.profiles:
+            if curve.comparison in names:
+                add(StateProfile(curve.comparison, tuple(curve.levels)))
     return jobs
 
 
@@ -221,6 +227,8 @@ def cost(m: Manifest, job: Job) -> int:
     if isinstance(job, BreakEven):
         c = by_name[job.comparison]
         return 2 * (rows(m) + bootstrap_units(m, c.scheme, ALL, c.reps))
+    if isinstance(job, StateProfile):
+        return 2 * rows(m) + len(job.levels) * sum(n for _, n in m.banks) + engine_units(m, job)
     if isinstance(job, (GainShares, Improvement)):
         return rows(m) * (3 if isinstance(job, GainShares) else 2) + engine_units(m, job)
     assert m.matched_count is not None
@@ -247,6 +255,10 @@ def engine_units(m: Manifest, job: Job) -> int:
         return c.reps * states + states
     if isinstance(job, Stepdown):
         return stepdown_units(m, job)
+    if isinstance(job, StateProfile):
+        c = by_name[job.comparison]
+        states = sum(n for _, n in m.banks)
+        return len(job.levels) * (c.reps * states + states)
     return 0
 
 

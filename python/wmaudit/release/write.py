@@ -27,6 +27,7 @@ from wmaudit._records import Record
 from wmaudit.analysis.design import BONFERRONI
 from wmaudit.analysis.design import ComparisonSpec as Compared
 from wmaudit.analysis.engines import CORE
+from wmaudit.analysis.gain import PROFILE_FIELDS, PROFILE_LEVELS
 from wmaudit.errors import AlreadyWritten, ArgumentError
 from wmaudit.release import work
 from wmaudit.release.manifest import (
@@ -45,6 +46,7 @@ from wmaudit.release.manifest import (
     GainShare,
     Gate,
     ImprovementRow,
+    ProfileCurve,
     Manifest,
     ManifestError,
     MatchedCount,
@@ -182,11 +184,14 @@ def write_release(
                                                     candidate_cost=0.0, random_mean=0.0, p_bench=1.0)
     if gain is not None:
         share = GainShare.of(point=None, low=None, high=None, numerator=0.0, denominator=0.0, replicates_defined=0)
+        zeros = (0.0,) * len(PROFILE_LEVELS)
         optional["gain"] = Gain.of(
             candidate=gain.candidate, medium=gain.medium, clairvoyant=gain.clairvoyant, scheme=gain.scheme,
             seed=gain.seed, reps=gain.reps, interval=tuple(gain.interval), gap_recovered=share, full_gap_recovered=share,
             improvement=tuple(ImprovementRow.of(comparison=name, point=0.0, low=0.0, high=0.0, tie_rate=0.0)
-                              for name in gain.comparisons))
+                              for name in gain.comparisons),
+            profiles=tuple(ProfileCurve.of(comparison=name, levels=PROFILE_LEVELS, x=zeros, cdf=zeros, low=zeros, high=zeros)
+                           for name in gain.comparisons))
     draft = Manifest.of(
         format=FORMAT, created_by=CreatedBy.of(package="wmaudit", version=__version__), study=dict(study or {}),
         files=(), rows=ROWS_FILE, design=_design(banks, checkpoints, tasks, profiles),
@@ -362,7 +367,9 @@ def _fill(draft: Manifest, recorded: Mapping[str, Any]) -> Manifest:
         values = recorded["gain"]
         changes["gain"] = draft.gain.replace(
             gap_recovered=GainShare.of(**values["gap_recovered"]), full_gap_recovered=GainShare.of(**values["full_gap_recovered"]),
-            improvement=tuple(ImprovementRow.of(**row) for row in values["improvement"]))
+            improvement=tuple(ImprovementRow.of(**row) for row in values["improvement"]),
+            profiles=tuple(ProfileCurve.of(comparison=row["comparison"], **{k: tuple(row[k]) for k in PROFILE_FIELDS})
+                           for row in values["profiles"]))
     return draft.replace(**changes)
 
 
