@@ -130,6 +130,14 @@ class InferentialFamily:
     def upper_level(self) -> float:
         return 1 - self.alpha / self.family_size
 
+    @property
+    def correction_summary(self) -> str:
+        """The family's upper-bound level, in words (for ``protocol check``)."""
+        if self.correction == ROMANO_WOLF:
+            return (f"Romano–Wolf stepdown (upper quantiles between {self.upper_level:.6g} and "
+                    f"{1 - self.alpha:.6g})")
+        return f"upper quantile {self.upper_level:.6g}"
+
 
 @dataclass(frozen=True)
 class Protocol(InferentialFamily):
@@ -267,7 +275,7 @@ class Protocol(InferentialFamily):
         return (f"{self.id}: {self.environment}/{self.backend}, {len(self.audit_shards)} audit shard(s) of "
                 f"{self.states_per_shard} states, {len(self.checkpoint_seeds)} checkpoint pairs{frozen}, {self.scheme} "
                 f"bootstrap ({self.reps} reps, seed {self.bootstrap_seed}), {len(primary)} primary comparison(s), "
-                f"upper quantile {self.upper_level:.6g}, {len(self.gates)} gate(s)")
+                f"{self.correction_summary}, {len(self.gates)} gate(s)")
 
 
 def read_protocol_file(path: str | Path) -> bytes:

@@ -159,7 +159,7 @@ class TableProtocol(InferentialFamily):
         return (f"{self.id}: logged outcomes ({self.development.name} before the seal, {self.audit.name} after), "
                 f"{len(self.banks)} bank(s) of {self.audit_states} audit states, {len(self.checkpoint_seeds)} checkpoint "
                 f"pair(s), {len(self.routers)} router(s), {self.scheme} bootstrap ({self.reps} reps, seed "
-                f"{self.bootstrap_seed}), {len(primary)} primary comparison(s), upper quantile {self.upper_level:.6g}, "
+                f"{self.bootstrap_seed}), {len(primary)} primary comparison(s), {self.correction_summary}, "
                 f"{len(self.gates)} gate(s)")
 
 
