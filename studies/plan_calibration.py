@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from wmaudit._files import write_text_atomically
 from wmaudit.examples.llm_cascade import PROTOCOL, draw_table
 from wmaudit.pipeline.audit_design import threshold_keys
 from wmaudit.pipeline.plan import Pool, simulator_planning
@@ -146,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                            lambda line: print(f"{line} ({time.perf_counter() - started:.0f} s)", file=sys.stderr))
     table = markdown(rows)
     print(table)
-    (args.out / "calibration.json").write_text(json.dumps(
+    write_text_atomically(args.out / "calibration.json", json.dumps(
         {"protocol": protocol.id, "audits": args.audits, "half_states_per_bank": half, "sizes": sizes, "rows": rows,
          "seconds": round(time.perf_counter() - started, 1)}, indent=2) + "\n")
     return 0

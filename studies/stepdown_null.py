@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 import wmaudit
+from wmaudit._files import write_text_atomically
 from wmaudit.pipeline.plan import wilson
 
 MEMBERS, ALPHA, SIGMA = 5, 0.05, 1.0
@@ -148,9 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         record = {"sims": args.sims, "states": sizes, "reps": args.reps, "seed": args.seed, "members": MEMBERS, "rho": rhos,
                   "alpha": ALPHA, "rows": rows, "seconds": time.monotonic() - start}
-        staged = args.out / ".stepdown_null.json.partial"
-        staged.write_text(json.dumps(record, indent=2) + "\n")
-        staged.replace(args.out / "stepdown_null.json")
+        write_text_atomically(args.out / "stepdown_null.json", json.dumps(record, indent=2) + "\n")
     return 0
 
 

@@ -82,3 +82,21 @@ def test_the_plan_calibration_study_compares_predicted_and_realized_pass_rates(t
     for r in rows:
         assert 0 <= r["predicted"]["low"] <= r["predicted"]["rate"] <= r["predicted"]["high"] <= 1
         assert r["realized"]["passes"] <= 20
+
+
+def test_the_stepdown_null_study_reports_both_corrections(tmp_path: Path) -> None:
+    import json
+
+    spec = importlib.util.spec_from_file_location("stepdown_null_study", ROOT / "studies" / "stepdown_null.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(["--sims", "8", "--states", "60", "--reps", "200", "--rho", "0.5", "--out", str(tmp_path)]) == 0
+    record = json.loads((tmp_path / "stepdown_null.json").read_text())
+    rows = {r["configuration"]: r for r in record["rows"]}
+    assert set(rows) == {"null", "partial", "all false"}
+    assert "fwer" in rows["null"]["romano-wolf"] and "power_each" not in rows["null"]["romano-wolf"]
+    for r in rows.values():
+        for name in ("bonferroni", "romano-wolf"):
+            assert all(0 <= v["low"] <= v["rate"] <= v["high"] <= 1 for v in r[name].values())
+    # the same replicates: the stepdown never rejects fewer false hypotheses than Bonferroni
+    assert rows["all false"]["romano-wolf"]["power_each"]["count"] >= rows["all false"]["bonferroni"]["power_each"]["count"]
