@@ -177,3 +177,17 @@ def test_a_release_that_claims_bonferroni_for_a_stepdown_protocol_fails_verify(a
     (release / "manifest.json").write_text(json.dumps(manifest, indent=2))
     failed = [c.name for c in verify(release / "manifest.json").checks if not c.ok]
     assert any("is the declared one" in name and "correction" in name for name in failed), failed
+
+
+def test_a_release_whose_stepdown_family_mixes_seeds_fails_verify(audits: dict[str, Path], tmp_path: Path) -> None:
+    import shutil
+
+    release = tmp_path / "release"
+    shutil.copytree(audits["romano-wolf"] / "release", release)
+    manifest = json.loads((release / "manifest.json").read_text())
+    member = next(c for c in manifest["comparisons"] if c.get("correction") == "romano-wolf")
+    member["seed"] += 1
+    (release / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    failed = [c for c in verify(release / "manifest.json").checks if not c.ok]
+    assert any("mixes seeds" in c.recomputed for c in failed), [c.name for c in failed]
+

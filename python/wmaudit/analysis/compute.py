@@ -200,6 +200,11 @@ class Analysis:
         if len(members) != c.family_size:
             raise AnalysisError(f"the Romano–Wolf family of {c.name} under {c.scheme} has {len(members)} member(s), its "
                                 f"family_size says {c.family_size}")
+        for field in ("seed", "reps", "interval", "alpha", "family_size"):
+            values = {name: getattr(self.comparisons[name], field) for name in members}
+            if len({repr(v) for v in values.values()}) > 1:  # one resample per replicate needs one seed and count
+                raise AnalysisError(f"the Romano–Wolf family of {c.name} under {c.scheme} mixes {field}s: "
+                                    + ", ".join(f"{name} {v!r}" for name, v in values.items()))
         return members
 
     def stepdown_job(self, c: Compared, scheme: str) -> StepdownJob:
