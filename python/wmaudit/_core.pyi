@@ -35,6 +35,16 @@ def bootstrap_clustered(
     keep_replicates: bool,
     pool: tuple[int, int, int, int] | None = None,
 ) -> dict[str, Any]: ...
+def bootstrap_clustered_many(
+    effects: list[NDArray[np.float64]],
+    reps: int,
+    seed: int,
+    interval: tuple[float, float],
+    alpha: float,
+    family_sizes: list[int],
+    keep_replicates: bool,
+    pool: tuple[int, int, int, int] | None = None,
+) -> list[dict[str, Any]]: ...
 def bootstrap_banks(
     scheme: str,
     banks: list[NDArray[np.float64]],

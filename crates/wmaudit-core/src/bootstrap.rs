@@ -183,6 +183,60 @@ pub fn clustered(
     Ok(summarize(Scheme::Clustered, mean(&state), buffers, levels))
 }
 
+/// State-clustered bootstraps of several effect arrays over the same states, on one draw of
+/// resamples: the indices depend only on the seed and the state count, so each summary equals
+/// [`clustered`] of that array alone with the same seed, bit for bit, at one draw's cost.
+pub fn clustered_many(
+    effects: &[ArrayView],
+    reps: usize,
+    seed: &SeedSequence,
+    levels: &[Levels],
+) -> Result<Vec<BootstrapSummary>, Error> {
+    check_reps(reps)?;
+    require_nonempty("effects", effects.len())?;
+    if levels.len() != effects.len() {
+        return Err(InvalidInput::new(
+            "levels",
+            format!("{} level sets for {} effect arrays", levels.len(), effects.len()),
+        )
+        .into());
+    }
+    let states: Vec<Vec<f64>> =
+        effects.iter().enumerate().map(|(j, v)| state_effects(&format!("effects[{j}]"), *v)).collect::<Result<_>>()?;
+    let n = states[0].len();
+    if let Some((j, s)) = states.iter().enumerate().find(|(_, s)| s.len() != n) {
+        return Err(InvalidInput::new(
+            format!("effects[{j}]"),
+            format!("has {} states, effects[0] has {n}: one resample needs one state count", s.len()),
+        )
+        .into());
+    }
+    let mut buffers: Vec<Buffers> = (0..states.len()).map(|_| Buffers::reserve(reps)).collect::<Result<_, _>>()?;
+    let mut rows: Vec<Vec<f64>> = reserve("reps", reps, "the replicates of every array")?;
+    let mut gen = Generator::from_seed_sequence(seed);
+    let program = [Segment { n: n as u64, count: n }];
+    run_units(
+        &mut gen,
+        &program,
+        reps,
+        &mut rows,
+        || (),
+        |_, idx| states.iter().map(|s| mean_gather(s, idx)).collect(),
+    );
+    for row in &rows {
+        for (b, &value) in buffers.iter_mut().zip(row) {
+            b.replicates.push(value);
+        }
+    }
+    drop(rows);
+    Ok(buffers
+        .into_iter()
+        .zip(&states)
+        .zip(levels)
+        .map(|((b, s), &l)| summarize(Scheme::Clustered, mean(s), b, l))
+        .collect())
+}
+
 fn check_banks(banks: &[ArrayView]) -> Result<()> {
     require_nonempty("banks", banks.len())
 }

@@ -34,12 +34,18 @@ fn check(replicates: &[f64], members: usize, bounds: &[f64], alpha: f64) -> Resu
     if replicates.is_empty() || replicates.len() % members != 0 {
         return Err(InvalidInput::new(
             "replicates",
-            format!("must hold the same positive number of replicates per comparison, got {} values for {members}", replicates.len()),
+            format!(
+                "must hold the same positive number of replicates per comparison, got {} values for {members}",
+                replicates.len()
+            ),
         ));
     }
     crate::error::require_finite("replicates", replicates)?;
     if bounds.len() != members {
-        return Err(InvalidInput::new("bounds", format!("needs one bound per comparison ({members}), got {}", bounds.len())));
+        return Err(InvalidInput::new(
+            "bounds",
+            format!("needs one bound per comparison ({members}), got {}", bounds.len()),
+        ));
     }
     if let Some(i) = bounds.iter().position(|b| b.is_nan()) {
         return Err(InvalidInput::new("bounds", format!("is NaN at index {i}")));
@@ -94,7 +100,8 @@ pub fn stepdown(replicates: &[f64], members: usize, bounds: &[f64], alpha: f64) 
         } else {
             1.0 - alpha / active.len() as f64
         };
-        let uppers: Vec<f64> = active.iter().map(|&j| quantile_sorted(&sorted[j * reps..(j + 1) * reps], level)).collect();
+        let uppers: Vec<f64> =
+            active.iter().map(|&j| quantile_sorted(&sorted[j * reps..(j + 1) * reps], level)).collect();
         let any = active.iter().zip(&uppers).any(|(&j, &u)| u < bounds[j]);
         let mut still = Vec::with_capacity(active.len());
         for (&j, &u) in active.iter().zip(&uppers) {
@@ -177,7 +184,8 @@ mod tests {
 
     #[test]
     fn ties_never_lift_a_lone_comparison_above_its_unadjusted_level() {
-        let row = [0.9, 0.1, -0.7, 1.5, 1.5, 1.5, 2.0, 0.3, -0.2, 0.8, 1.3, -1.0, 0.2, 0.4, -0.5, 1.5, 0.0, 0.6, -0.3, 1.1];
+        let row =
+            [0.9, 0.1, -0.7, 1.5, 1.5, 1.5, 2.0, 0.3, -0.2, 0.8, 1.3, -1.0, 0.2, 0.4, -0.5, 1.5, 0.0, 0.6, -0.3, 1.1];
         let s = stepdown(&row, 1, &[f64::INFINITY], 0.05).unwrap();
         assert_eq!(s.level, vec![1.0 - 0.05]);
         assert_eq!(s.upper[0].to_bits(), bonferroni_upper(&row, 0.05, 1).to_bits());

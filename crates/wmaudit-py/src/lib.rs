@@ -108,6 +108,32 @@ fn bootstrap_clustered<'py>(
     summary_dict(py, summary, seed, keep_replicates)
 }
 
+/// State-clustered bootstraps of several arrays over the same states on one draw of resamples;
+/// each summary equals `bootstrap_clustered` of that array with the same seed.
+#[pyfunction]
+#[pyo3(signature = (effects, reps, seed, interval, alpha, family_sizes, keep_replicates, pool = None))]
+#[allow(clippy::too_many_arguments)]
+fn bootstrap_clustered_many<'py>(
+    py: Python<'py>,
+    effects: Vec<PyReadonlyArrayDyn<'py, f64>>,
+    reps: usize,
+    seed: u128,
+    interval: (f64, f64),
+    alpha: f64,
+    family_sizes: Vec<u64>,
+    keep_replicates: bool,
+    pool: Option<[u32; 4]>,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let levels: Vec<Levels> = family_sizes.iter().map(|&m| levels(interval, alpha, m)).collect::<PyResult<_>>()?;
+    let shapes: Vec<Vec<usize>> = effects.iter().map(|e| e.shape().to_vec()).collect();
+    let data: Vec<&[f64]> =
+        effects.iter().enumerate().map(|(j, e)| contiguous(&format!("effects[{j}]"), e)).collect::<PyResult<_>>()?;
+    let views: Vec<ArrayView> = data.iter().zip(&shapes).map(|(d, s)| ArrayView::new(d, s)).collect();
+    let start = seed_sequence(seed, pool);
+    let summaries = detached(py, || bootstrap::clustered_many(&views, reps, &start, &levels))?;
+    summaries.into_iter().map(|s| summary_dict(py, s, seed, keep_replicates)).collect()
+}
+
 /// The bank schemes: `"stratified"` (states within banks) or `"crossed"` (seeds × states).
 #[pyfunction]
 #[pyo3(signature = (scheme, banks, reps, seed, interval, alpha, family_size, keep_replicates, pool = None))]
@@ -534,6 +560,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<PyGenerator>()?;
     m.add_function(wrap_pyfunction!(bootstrap_clustered, m)?)?;
+    m.add_function(wrap_pyfunction!(bootstrap_clustered_many, m)?)?;
     m.add_function(wrap_pyfunction!(bootstrap_banks, m)?)?;
     m.add_function(wrap_pyfunction!(matched_count_benchmark, m)?)?;
     m.add_function(wrap_pyfunction!(replay_thresholds, m)?)?;

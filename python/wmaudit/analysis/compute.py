@@ -189,6 +189,38 @@ class Analysis:
 
         return self._once(job, run)
 
+    def bootstrap_together(self, jobs: Sequence[Bootstrap]) -> None:
+        """Run those of ``jobs`` at the primary price not run yet, each group sharing a resample
+        (scheme, seed, replicates, interval, level) in one engine call: every result is what
+        :meth:`bootstrap` gives it alone, at one draw of resamples per group."""
+        groups: dict[tuple[Any, ...], list[Bootstrap]] = {}
+        for job in dict.fromkeys(jobs):
+            c = self.comparisons[job.comparison]
+            if job in self._results or job.price is not None or self._stepped_down(c, job):
+                continue
+            if self._allowed is not None and job not in self._allowed:
+                raise AssertionError(f"unscheduled work: {job}")
+            groups.setdefault((job.scheme, c.seed, c.reps, tuple(c.interval), c.alpha), []).append(job)
+        for (scheme, seed, reps, interval, alpha), members in groups.items():
+            arrays = [self._part(self.differences(j.comparison, j.price, j.thresholds), j.part) for j in members]
+            out = self.engine.bootstrap_shared(scheme, arrays, [j.family_size for j in members], reps=reps, seed=seed,
+                                               interval=interval, alpha=alpha)
+            for job, summary in zip(members, out):
+                self.executed.append(job)
+                self._results[job] = summary
+
+    def primary_job(self, c: Compared) -> Bootstrap:
+        return Bootstrap(c.name, c.scheme, ALL, None, FROZEN, c.family_size)
+
+    def gate_jobs(self, c: Compared, kind: str) -> list[Bootstrap]:
+        """The bootstraps :meth:`gate_statistics` of ``kind`` runs for ``c``."""
+        needs = {"bank": "per_bank", "profile": "per_profile"}.get(gate_rules.NEEDS.get(kind, ""))
+        if needs is None or (needs == "per_profile" and self.design.profiles is None):
+            return [self.primary_job(c)]
+        d = self.design
+        return [self.primary_job(c)] + [row_job(c.name, c.scheme, needs, label, [name for name, _ in d.banks],
+                                                d.checkpoints) for label in self.row_labels(needs)]
+
     @staticmethod
     def _stepped_down(c: Compared, job: Bootstrap) -> bool:
         """Whether ``job`` is a Romano–Wolf member's family bootstrap (all rows, primary price)."""
@@ -224,7 +256,7 @@ class Analysis:
         return self._once(job, run)[c.name]
 
     def primary(self, c: Compared) -> Summary:
-        return self.bootstrap(Bootstrap(c.name, c.scheme, ALL, None, FROZEN, c.family_size))
+        return self.bootstrap(self.primary_job(c))
 
     def under(self, c: Compared, scheme: str) -> Summary:
         """``c`` bootstrapped under another ``scheme`` (the crossed sensitivity)."""

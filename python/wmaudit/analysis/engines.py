@@ -58,6 +58,9 @@ class Engine(Protocol):
     def bootstrap(self, scheme: str, banks: Sequence[F64], *, reps: int, seed: int, interval: tuple[float, float],
                   alpha: float = 0.05, family_size: int = 1) -> Summary: ...
 
+    def bootstrap_shared(self, scheme: str, members: Sequence[Sequence[F64]], family_sizes: Sequence[int], *, reps: int,
+                         seed: int, interval: tuple[float, float], alpha: float = 0.05) -> list[Summary]: ...
+
     def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]: ...
 
     def digest(self, mask: NDArray[np.bool_]) -> str: ...
@@ -81,8 +84,23 @@ class CoreEngine:
                   alpha: float = 0.05, family_size: int = 1) -> Summary:
         from wmaudit.stats.bootstrap import bootstrap
 
-        r = bootstrap(scheme, banks, reps=reps, seed=seed, interval=interval, alpha=alpha, family_size=family_size)
+        r = bootstrap(scheme, banks, reps=reps, seed=seed, interval=interval, alpha=alpha, family_size=family_size,
+                      keep_replicates=False)
         return Summary(r.point, r.low, r.high, r.upper, r.scheme)
+
+    def bootstrap_shared(self, scheme: str, members: Sequence[Sequence[F64]], family_sizes: Sequence[int], *, reps: int,
+                         seed: int, interval: tuple[float, float], alpha: float = 0.05) -> list[Summary]:
+        """:meth:`bootstrap` of each member (the same seed, so the same resamples): the
+        state-clustered members of one state count on one draw of resamples, the rest one by one."""
+        from wmaudit.stats.bootstrap import CLUSTERED, bootstrap_clustered_shared, scheme_name
+
+        sizes = {b.shape[-2] if b.ndim == 3 else b.shape[-1] for banks in members for b in banks}
+        if scheme_name(scheme) != CLUSTERED or len(sizes) != 1 or any(len(banks) != 1 for banks in members):
+            return [self.bootstrap(scheme, banks, reps=reps, seed=seed, interval=interval, alpha=alpha, family_size=m)
+                    for banks, m in zip(members, family_sizes)]
+        runs = bootstrap_clustered_shared([banks[0] for banks in members], reps=reps, seed=seed, interval=interval,
+                                          alpha=alpha, family_sizes=family_sizes)
+        return [Summary(r.point, r.low, r.high, r.upper, r.scheme) for r in runs]
 
     def replay(self, scores: NDArray[np.float32], threshold: str) -> NDArray[np.bool_]:
         from wmaudit.stats.thresholds import replay_thresholds
@@ -147,6 +165,12 @@ class ReferenceEngine:
             replicates = ref.scheme_replicates(scheme, banks, reps, seed)
         s = ref.summarize(point, replicates, interval, alpha, family_size)
         return Summary(s["point"], s["low"], s["high"], s["upper"], scheme)
+
+    def bootstrap_shared(self, scheme: str, members: Sequence[Sequence[F64]], family_sizes: Sequence[int], *, reps: int,
+                         seed: int, interval: tuple[float, float], alpha: float = 0.05) -> list[Summary]:
+        """:meth:`bootstrap` of each member, one by one (the same seed, so the same resamples)."""
+        return [self.bootstrap(scheme, banks, reps=reps, seed=seed, interval=interval, alpha=alpha, family_size=m)
+                for banks, m in zip(members, family_sizes)]
 
     @staticmethod
     def _point(scheme: str, banks: Sequence[F64]) -> float:

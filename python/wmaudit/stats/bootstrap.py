@@ -186,6 +186,31 @@ def bootstrap_clustered(
     return _result(raw, spec, *levels)
 
 
+def bootstrap_clustered_shared(
+    effects: Sequence[ArrayLike],
+    *,
+    reps: int = 20_000,
+    seed: Seed,
+    interval: tuple[float, float] = DEFAULT_INTERVAL,
+    alpha: float = 0.05,
+    family_sizes: Sequence[int],
+    keep_replicates: bool = False,
+) -> list[BootstrapResult]:
+    """:func:`bootstrap_clustered` of each of ``effects`` (arrays over the same states) with one
+    seed, each at its own family size: the resample indices depend only on the seed and the
+    state count, so the core draws them once for all. Each result equals that array's own
+    :func:`bootstrap_clustered` bit for bit."""
+    if len(family_sizes) != len(effects):
+        raise ArgumentError(f"family_sizes: {len(family_sizes)} for {len(effects)} effect arrays")
+    levels = [_levels(interval, alpha, m) for m in family_sizes]
+    spec = as_seed_spec("seed", seed)
+    count = as_count("reps", reps)
+    arrays = [as_float64(f"effects[{j}]", e) for j, e in enumerate(effects)]
+    raws = _core.bootstrap_clustered_many(arrays, count, _core_seed(spec), levels[0][0], levels[0][1],
+                                          [m for _, _, m in levels], bool(keep_replicates), spec.pool)
+    return [_result(raw, spec, *level) for raw, level in zip(raws, levels)]
+
+
 def bootstrap_stratified(
     banks: BankArrays,
     *,
