@@ -17,6 +17,7 @@ import numpy as np
 import polars as pl
 import pytest
 
+from wmaudit.errors import ArgumentError
 from wmaudit.protocol import ProtocolError, load_protocol, parse_protocol
 
 PROTOCOLS = Path(__file__).parent / "protocols"
@@ -77,11 +78,46 @@ def test_a_plan_is_deterministic_in_its_seed_and_its_grid_holds_the_declared_siz
     lines: list[str] = []
     default = plan_simulator(protocol, developed, pseudo_audits=2, seed=5, progress=lines.append)
     grid = [s["states_per_bank"] for s in default["sizes"]]
-    assert 48 in grid and grid == sorted(grid) and len(lines) == len(grid)
+    assert 48 in grid and grid == sorted(grid) and sum("drawn" in line for line in lines) == len(grid)
+    assert any("1/2 pseudo-audits" in line for line in lines)  # progress within a size
     for s in default["sizes"]:
         assert set(s["comparisons"]) == {c.name for c in protocol.comparisons}
         assert set(s["gates"]) == {g.name for g in protocol.gates}
     assert "72-95" in default["split"]
+    # beyond the grid: extrapolated from the declared size, one entry per comparison and upper_below gate
+    needed = default["needed_80"]
+    assert needed["from_states_per_bank"] == 48
+    assert set(needed["sizes"]) == ({f"comparison {c.name}" for c in protocol.comparisons}
+                                    | {f"gate {g.name}" for g in protocol.gates if g.kind == "upper_below"})
+    fewer = plan_simulator(protocol, developed, sizes=[12], pseudo_audits=2, seed=5, reps=100)
+    assert fewer["reps"] == 100 and default["reps"] == protocol.reps
+    with pytest.raises(ArgumentError, match="reps"):
+        plan_simulator(protocol, developed, sizes=[12], pseudo_audits=2, reps=5)
+
+
+def test_the_size_beyond_the_grid_scales_the_mde_as_one_over_root_n() -> None:
+    from types import SimpleNamespace
+
+    from wmaudit.pipeline.plan import extrapolated_size, needed_sizes, needed_text
+
+    # an MDE of 0.02 at N = 100 against a mean effect of -0.01: (0.02 / 0.01)² × 100 = 400
+    assert extrapolated_size(100, -0.01, 0.02) == 400
+    assert extrapolated_size(100, -0.04, 0.02) == 25  # a large effect needs fewer than planned
+    assert extrapolated_size(100, 0.001, 0.02) is None and extrapolated_size(100, 0.0, 0.02) is None
+    assert extrapolated_size(100, -0.01, None) is None
+    assert extrapolated_size(100, -0.01, 0.02, bound=0.01) == 100  # the bound moves the margin
+    gate = SimpleNamespace(name="both", kind="upper_below", bound=0.0, comparisons=["a", "b"])
+    other = SimpleNamespace(name="points", kind="every_checkpoint_point_below", bound=0.0, comparisons=["a"])
+    at = {"states_per_bank": 100, "comparisons": {"a": {"point_mean": -0.01, "mde_80": 0.02, "n_80": 400},
+                                                  "b": {"point_mean": -0.02, "mde_80": 0.02, "n_80": 100}}}
+    needed = needed_sizes(SimpleNamespace(gates=[gate, other]), at)
+    assert needed["gate both"] == {"n_80": 400, "point_mean": -0.01, "limited_by": "a"}
+    assert "gate points" not in needed
+    at["comparisons"]["b"] |= {"point_mean": 0.003, "n_80": None}
+    needed = needed_sizes(SimpleNamespace(gates=[gate]), at)
+    assert needed["gate both"] == {"n_80": None, "point_mean": 0.003, "limited_by": "b"}
+    assert needed_text("gate both", needed["gate both"]).startswith("no N: the mean effect of b")
+    assert needed_text("comparison a", needed["comparison a"]) == "about N = 400 states per bank"
 
 
 def test_plan_refuses_in_one_line_what_it_cannot_plan(developed: Path, tmp_path: Path) -> None:
@@ -202,3 +238,54 @@ def test_the_calibration_study_runs_on_a_simulator_development(developed: Path, 
     by_size = {r["states_per_bank"]: r["realized_from"] for r in record["rows"]}
     assert by_size[2] == "disjoint audits" and "overlapping" in by_size[6]
     assert all(r["realized"]["passes"] <= 4 for r in record["rows"])
+
+
+def test_bootstraps_run_together_equal_each_run_alone(developed: Path) -> None:
+    from wmaudit.analysis.compute import Analysis
+    from wmaudit.analysis.engines import CORE
+    from wmaudit.analysis.jobs import Bootstrap
+    from wmaudit.pipeline.infer import comparison_specs
+    from wmaudit.pipeline.plan import pseudo_audit_rows, simulator_planning
+
+    protocol = load_protocol(PLANNED)
+    pool, designs, _ = simulator_planning(protocol, developed)
+    design = designs(pool)(pseudo_audit_rows(pool, 30, np.random.default_rng(2)), 30)
+    together, alone = (Analysis(design, CORE, comparison_specs(protocol)) for _ in range(2))
+    jobs = [job for name in together.comparisons for g in protocol.gates
+            for job in together.gate_jobs(together.comparisons[name], g.kind)]
+    together.bootstrap_together(jobs)
+
+    def bootstraps() -> list[Bootstrap]:
+        return [job for job in together.executed if isinstance(job, Bootstrap)]
+
+    assert len(bootstraps()) == len(set(jobs)) > len(protocol.comparisons)
+    for job in set(jobs):
+        assert together.bootstrap(job) == alone.bootstrap(job), job
+    assert len(bootstraps()) == len(set(jobs))  # nothing ran twice
+
+
+def test_predictive_draws_carry_the_uncertainty_of_the_pools_own_effect() -> None:
+    from wmaudit.pipeline.plan import Pool, pseudo_audit_rows
+
+    values = np.random.default_rng(0).standard_normal(50)
+    pool = Pool({"value": values}, (("bank", 50),), 1, 1)
+    means = {how: np.array([values[pseudo_audit_rows(pool, 50, np.random.default_rng(k), how)].mean()
+                            for k in range(2000)]) for how in ("conditional", "predictive")}
+    # conditional: var ≈ σ²/N; predictive: ≈ σ²/N + σ²/K = twice that here
+    ratio = means["predictive"].var() / means["conditional"].var()
+    assert 1.6 < ratio < 2.4, ratio
+    rows = pseudo_audit_rows(pool, 80, np.random.default_rng(1), "predictive")
+    assert rows.size == 80 and rows.min() >= 0 and rows.max() < 50
+    with pytest.raises(ArgumentError, match="draws"):
+        pseudo_audit_rows(pool, 5, np.random.default_rng(1), "bayesian")
+
+
+def test_a_predictive_plan_says_so(developed: Path) -> None:
+    from wmaudit.pipeline.plan import plan_simulator, plan_text
+
+    protocol = load_protocol(PLANNED)
+    conditional = plan_simulator(protocol, developed, sizes=[12], pseudo_audits=3, seed=5)
+    predictive = plan_simulator(protocol, developed, sizes=[12], pseudo_audits=3, seed=5, draws="predictive")
+    assert "draws" not in conditional and predictive["draws"] == "predictive"
+    assert predictive["sizes"] != conditional["sizes"]
+    assert "3 predictive pseudo-audits" in plan_text(predictive)

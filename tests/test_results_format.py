@@ -81,7 +81,9 @@ def every_field(frozen_text: str) -> dict[str, Any]:
     r["plan"] = {"sha256": "cd" * 32, "states_per_bank": 48, "pseudo_audits": 20, "seed": 2026,
                  "split": "per bank: development states 72-95", "decision": rate, "gates": {r["gates"][0]["name"]: rate},
                  "comparisons": {r["comparisons"][0]["name"]: {"upper_below_zero": rate, "mde_80": 0.004}},
-                 "smallest_sizes": {"decision": {"at_80": 96, "at_95": None}}}
+                 "smallest_sizes": {"decision": {"at_80": 96, "at_95": None}}, "reps": 2000, "needed_from": 48, "draws": "predictive",
+                 "needed_80": {f"gate {r['gates'][0]['name']}": {"n_80": 5000, "point_mean": -0.001,
+                                                                  "limited_by": r["comparisons"][0]["name"]}}}
     r["price_grid"][0] = 0
     r["gates"][0]["bound"] = 0
     r["clairvoyant"]["gap"] = 0

@@ -373,8 +373,11 @@ def test_a_recorded_plan_is_printed_beside_the_realized_result(tmp_path: Path) -
     at = next(s for s in plan["sizes"] if s["states_per_bank"] == 600)
     assert results["plan"]["states_per_bank"] == 600 and results["plan"]["decision"] == at["decision"]
     assert results["plan"]["gates"] == at["gates"]
+    assert results["plan"]["needed_80"] == plan["needed_80"]["sizes"] and results["plan"]["needed_from"] == 600
+    assert results["plan"]["reps"] == plan["reps"]
     report = (run_dir / "report" / "report.md").read_text()
     assert "## Planned before the seal, realized after it" in report
+    assert "extrapolated from N = 600" in report
     assert f"of 5 pseudo-audits at the sealed N = 600 states per bank" in report
     assert f"realized: **{results['decision']['verdict']}**" in report
     assert all(c.ok for c in verify(run_dir / "release" / "manifest.json").checks)

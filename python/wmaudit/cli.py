@@ -316,7 +316,7 @@ def run_plan(args: argparse.Namespace) -> int:
                            "recorded before the seal")
     draw = plan_table if isinstance(protocol, TableProtocol) else plan_simulator
     plan = draw(protocol, args.development_from, sizes=sizes, pseudo_audits=args.pseudo_audits,  # type: ignore[arg-type]
-                seed=args.seed, progress=lambda line: print(line, file=sys.stderr))
+                seed=args.seed, reps=args.reps, draws=args.draws, progress=lambda line: print(line, file=sys.stderr))
     if args.out:
         write_json_atomically(args.out, plan)
     if args.record:
@@ -402,6 +402,12 @@ def _add_plan_command(commands: Any) -> None:
                                       "× 1/4, 1/2, 1, 2, 4)")
     plan.add_argument("--pseudo-audits", type=int, default=200, help="pseudo-audits drawn per size (default 200)")
     plan.add_argument("--seed", type=int, help="seed of the draws (default: the protocol's bootstrap seed)")
+    plan.add_argument("--draws", choices=["conditional", "predictive"], default="conditional",
+                      help="conditional: pseudo-audits drawn from the planning states as they are (power at their "
+                           "mean effect); predictive: from a bootstrap copy of them drawn first (power averaged over "
+                           "the uncertainty of that effect; wider, honest for a small pool)")
+    plan.add_argument("--reps", type=int, help="bootstrap replicates of each pseudo-audit (default: the protocol's); "
+                                               "fewer are faster and make each pseudo-audit's bound noisier; recorded")
     plan.add_argument("--out", type=Path, help="also write the plan (wmaudit-plan/1 JSON) to this file")
     plan.add_argument("--record", action="store_true", help="also write the plan to DIR/plan.json (before the seal), "
                                                             "which the seal then records (its SHA-256 and the audit size)")

@@ -729,6 +729,19 @@ class SmallestSize(Record):
 
 
 @dataclass(frozen=True, kw_only=True)
+class NeededSize(Record):
+    """Beyond the plan's grid: the N per bank at which a comparison's upper bound, or a gate, would
+    reach 80% power if the planning states' mean effects held."""
+
+    n_80: Annotated[Positive | None, "states per bank, from the basis size's 80% MDE with the spread shrinking as "
+                                     "1/sqrt(N) (normal approximation); null: the mean effect is not below the bound, "
+                                     "so no N is"]
+    point_mean: Annotated[float, "the pseudo-audits' mean point of `limited_by` at the basis size"]
+    limited_by: Annotated[str, "the comparison that sets it: the comparison itself, or the gate's member needing the "
+                               "largest N (or one whose mean effect is not below the gate's bound)"]
+
+
+@dataclass(frozen=True, kw_only=True)
 class Plan(Record):
     """The plan the seal recorded (`wmaudit plan --record`), read back at the sealed size, so
     the realized result can be read beside what was predicted before the audit."""
@@ -744,6 +757,17 @@ class Plan(Record):
     comparisons: Annotated[dict[str, PlannedComparison], "comparison name → what was predicted of it at the sealed N"]
     smallest_sizes: Annotated[dict[str, SmallestSize], "`decision`, `gate NAME` or `comparison NAME` → the smallest "
                                                       "planned N for 80% and 95% power"]
+    reps: Annotated[Positive | None, NO_NULL, "the bootstrap replicates of each pseudo-audit (absent in plans "
+                                              "before they were recorded here)"] = None
+    needed_from: Annotated[Positive | None, NO_NULL, "the grid size `needed_80` is extrapolated from (the sealed N "
+                                                     "when planned)"] = None
+    draws: Annotated[str | None, NO_NULL, OneOf(("predictive",)),
+                     "`\"predictive\"` when each pseudo-audit drew its states from a bootstrap copy of the planning "
+                     "states (power averaged over the uncertainty of their effect); absent for draws from the "
+                     "planning states as they are"] = None
+    needed_80: Annotated[dict[str, NeededSize] | None, NO_NULL,
+                         "`comparison NAME` or `gate NAME` (gates of kind `upper_below`) → the N for 80% power "
+                         "beyond the grid (below)"] = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -828,7 +852,7 @@ RECORDS: dict[str, type[Record]] = {cls.__name__: cls for cls in (
     Decision, PricePoint, Difference, P90Sensitivity, MatchedCount, Capacity, CapacityCheckpoint, StateCapacity,
     ModelQuality, CheckpointQuality, ModelFit, Clairvoyant, Gain, GapShare, Sweep, SweepPoint, SweepInterval, Improvement,
     StateProfile, ThresholdAudit, Model, Training, FrozenFit, WeightsFile, Plan, PlannedRate, PlannedComparison,
-    SmallestSize)}
+    SmallestSize, NeededSize)}
 
 
 def check_results(results: Any) -> Results:

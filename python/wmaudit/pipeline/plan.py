@@ -31,6 +31,7 @@ only); the seal then records its SHA-256, its inputs' digests and the audit size
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -90,13 +91,27 @@ class Pool:
                     self.checkpoints, self.tasks)
 
 
-def pseudo_audit_rows(pool: Pool, n: int, rng: np.random.Generator) -> np.ndarray:
+#: How a pseudo-audit draws its states: from the pool as it is (power at the pool's own effect),
+#: or from a bootstrap copy of the pool drawn first (power averaged over the uncertainty of that
+#: effect: "predictive power", or assurance).
+DRAWS = ("conditional", "predictive")
+
+
+def pseudo_audit_rows(pool: Pool, n: int, rng: np.random.Generator, draws: str = "conditional") -> np.ndarray:
     """Row positions (into the pool's columns) of a pseudo-audit of ``n`` states per bank, drawn
-    with replacement within each bank, in canonical order (banks, checkpoint pairs, states, tasks)."""
+    with replacement within each bank, in canonical order (banks, checkpoint pairs, states, tasks).
+    ``draws="predictive"`` first resamples each bank's pool (its size, with replacement) and
+    draws the ``n`` states from that copy, so the pseudo-audits' spread also carries the
+    uncertainty of the pool's mean effect."""
+    if draws not in DRAWS:
+        raise ArgumentError(f"draws: {draws!r} is not one of {', '.join(DRAWS)}")
     out, at = [], 0
     tasks = np.arange(pool.tasks)
     for _, size in pool.banks:
-        states = rng.integers(0, size, size=n)
+        if draws == "predictive":
+            states = rng.integers(0, size, size=size)[rng.integers(0, size, size=n)]
+        else:
+            states = rng.integers(0, size, size=n)
         for r in range(pool.checkpoints):
             start = at + r * size * pool.tasks
             out.append((start + states[:, None] * pool.tasks + tasks[None, :]).ravel())
@@ -108,6 +123,10 @@ def outcome(protocol: Any, design: Design) -> tuple[dict[str, tuple[float, float
     """One pseudo-audit's design analysed as the audit would be: each comparison's (point,
     upper), each gate's verdict and the decision (None when no gate is required)."""
     analysis = Analysis(design, CORE, comparison_specs(protocol))
+    specs = analysis.comparisons
+    analysis.bootstrap_together([analysis.primary_job(specs[c.name]) for c in protocol.comparisons]
+                                + [job for g in protocol.gates for name in g.comparisons
+                                   for job in analysis.gate_jobs(specs[name], g.kind)])
     comparisons = {}
     for c in protocol.comparisons:
         s = analysis.primary(analysis.comparisons[c.name])
@@ -160,15 +179,50 @@ def size_summary(protocol: Any, design_of: DesignOf, n: int, row_sets: Iterable[
     def spread(name: str) -> float | None:
         return float(np.std(points[name], ddof=1)) if draws > 1 else None
 
+    def mde(name: str) -> float | None:
+        sd = spread(name)
+        return None if sd is None else (upper_z[name] + NormalDist().inv_cdf(0.8)) * sd
+
     return {
         "states_per_bank": n,
         "decision": _rate(decisions, draws) if any(g.required for g in protocol.gates) else None,
         "gates": {name: _rate(count, draws) for name, count in gate_passes.items()},
         "comparisons": {name: {"upper_below_zero": _rate(below[name], draws), "point_mean": float(np.mean(points[name])),
-                               "point_sd": spread(name),
-                               "mde_80": None if (sd := spread(name)) is None
-                               else (upper_z[name] + NormalDist().inv_cdf(0.8)) * sd}
+                               "point_sd": spread(name), "mde_80": mde(name),
+                               "n_80": extrapolated_size(n, float(np.mean(points[name])), mde(name))}
                         for name in points}}
+
+
+def extrapolated_size(n: int, point_mean: float, mde_80: float | None, bound: float = 0.0) -> int | None:
+    """The N per bank at which an effect of ``point_mean`` would have an 80% chance of an upper
+    bound below ``bound``, from its 80% MDE at size ``n`` with the spread shrinking as 1/sqrt(N)
+    (the normal approximation of ``mde_80``): ``n (mde_80 / (bound - point_mean))²``. None when
+    the effect is not below the bound (no N does) or there is no spread to scale."""
+    margin = bound - point_mean
+    if mde_80 is None or not margin > 0:
+        return None
+    return max(2, math.ceil(n * (mde_80 / margin) ** 2))
+
+
+def needed_sizes(protocol: Any, at: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Beyond the grid: from one size's summary ``at``, the extrapolated N for 80% power of each
+    comparison's upper bound below zero and of each ``upper_below`` gate (at least its members'
+    largest; None when a member's mean effect is not below the gate's bound, named in
+    ``limited_by``). Gates of other kinds are not extrapolated."""
+    out: dict[str, dict[str, Any]] = {}
+    for name, c in at["comparisons"].items():
+        out[f"comparison {name}"] = {"n_80": c["n_80"], "point_mean": c["point_mean"], "limited_by": name}
+    n = at["states_per_bank"]
+    for g in protocol.gates:
+        if g.kind != "upper_below":
+            continue
+        members = [(name, extrapolated_size(n, at["comparisons"][name]["point_mean"], at["comparisons"][name]["mde_80"],
+                                            g.bound)) for name in g.comparisons]
+        unreachable = [name for name, size in members if size is None]
+        limited_by, size = ((unreachable[0], None) if unreachable else max(members, key=lambda m: m[1]))  # type: ignore[arg-type,return-value]
+        out[f"gate {g.name}"] = {"n_80": size, "point_mean": at["comparisons"][limited_by]["point_mean"],
+                                 "limited_by": limited_by}
+    return out
 
 
 def default_sizes(declared: int) -> list[int]:
@@ -187,13 +241,19 @@ def check_grid(declared: int, sizes: Sequence[int] | None, pseudo_audits: int) -
 
 
 def draw_sizes(protocol: Any, pool: Pool, design_of: DesignOf, grid: Sequence[int], pseudo_audits: int, seed: int,
-               progress: Callable[[str], None]) -> list[dict[str, Any]]:
+               progress: Callable[[str], None], draws: str = "conditional") -> list[dict[str, Any]]:
     """Each size of ``grid`` summarized over ``pseudo_audits`` pseudo-audits, one progress line per size."""
     at_sizes = []
+    step = max(1, pseudo_audits // 4)
+
+    def row_sets(n: int) -> Iterable[np.ndarray]:
+        for k in range(pseudo_audits):
+            if k and k % step == 0:
+                progress(f"plan: N = {n} states per bank: {k}/{pseudo_audits} pseudo-audits")
+            yield pseudo_audit_rows(pool, n, np.random.default_rng(np.random.SeedSequence([seed, n, k])), draws)
+
     for n in grid:
-        draws = (pseudo_audit_rows(pool, n, np.random.default_rng(np.random.SeedSequence([seed, n, k])))
-                 for k in range(pseudo_audits))
-        at_sizes.append(size_summary(protocol, design_of, n, draws))
+        at_sizes.append(size_summary(protocol, design_of, n, row_sets(n)))
         decision = at_sizes[-1]["decision"]
         progress(f"plan: N = {n} states per bank: {pseudo_audits} pseudo-audits drawn"
                  + (f", decision passes {decision['rate']:.0%}" if decision is not None else ""))
@@ -220,8 +280,8 @@ def smallest(at_sizes: Sequence[dict[str, Any]], protocol: Any) -> dict[str, dic
 
 def plan_text(plan: dict[str, Any]) -> str:
     """The plan as a short table for the terminal."""
-    lines = [f"plan of {plan['protocol']}: {plan['pseudo_audits']} pseudo-audits per size, {plan['scheme']} "
-             f"({plan['reps']} reps), seed {plan['seed']}; pool {plan['pool_states']} states per bank",
+    lines = [f"plan of {plan['protocol']}: {plan['pseudo_audits']} {plan.get('draws', 'conditional')} pseudo-audits per "
+             f"size, {plan['scheme']} ({plan['reps']} reps), seed {plan['seed']}; pool {plan['pool_states']} states per bank",
              f"split: {plan['split']}", ""]
     header = ["N per bank", "decision"] + list(plan["sizes"][0]["gates"])
     lines.append(" | ".join(header))
@@ -240,7 +300,21 @@ def plan_text(plan: dict[str, Any]) -> str:
             if c["mde_80"] is not None:
                 lines.append(f"{name}: at the declared N an effect of {-c['mde_80']:+.6g} or below has 80% power (normal "
                              f"approximation); the pseudo-audits' mean point is {c['point_mean']:+.6g}")
+    needed = plan.get("needed_80")
+    if needed is not None:
+        lines += ["", f"N for 80% power if the planning states' mean effects hold (1/sqrt(N) spread from N = "
+                      f"{needed['from_states_per_bank']}, normal approximation):"]
+        lines += [f"{what}: {needed_text(what, n)}" for what, n in needed["sizes"].items()]
     return "\n".join(lines)
+
+
+def needed_text(what: str, needed: dict[str, Any]) -> str:
+    """The extrapolated size of ``what`` (:func:`needed_sizes`) in words."""
+    if needed["n_80"] is not None:
+        return f"about N = {needed['n_80']:,} states per bank" + (
+            "" if what == f"comparison {needed['limited_by']}" else f" (set by {needed['limited_by']})")
+    return (f"no N: the mean effect of {needed['limited_by']} on the planning states is {needed['point_mean']:+.6g}, "
+            "not below the bound")
 
 
 def _cell(rate: dict[str, Any]) -> str:
@@ -249,16 +323,28 @@ def _cell(rate: dict[str, Any]) -> str:
 
 def plan_record(protocol: Any, declared: int, pool: Pool, grid: Sequence[int], pseudo_audits: int, seed: int,
                 split: str, inputs: dict[str, str], design_of: DesignOf,
-                progress: Callable[[str], None]) -> dict[str, Any]:
+                progress: Callable[[str], None], draws: str = "conditional") -> dict[str, Any]:
     """The plan (``wmaudit-plan/1``): every size of ``grid`` drawn from ``pool``; ``inputs`` are
     the digests of what it was drawn from (the seal compares them with what it seals)."""
-    at_sizes = draw_sizes(protocol, pool, design_of, grid, pseudo_audits, seed, progress)
+    at_sizes = draw_sizes(protocol, pool, design_of, grid, pseudo_audits, seed, progress, draws)
+    basis = min(at_sizes, key=lambda s: (abs(s["states_per_bank"] - declared), -s["states_per_bank"]))
     return {
         "format": FORMAT, "protocol": protocol.id, "declared_states_per_bank": declared,
         "pool_states": dict(pool.banks), "pseudo_audits": pseudo_audits, "seed": seed, "reps": protocol.reps,
         "scheme": protocol.scheme, "family_size": protocol.family_size, "split": split, "inputs": inputs,
         "sizes": at_sizes, "smallest_sizes": smallest(at_sizes, protocol),
-    }
+        "needed_80": {"from_states_per_bank": basis["states_per_bank"], "sizes": needed_sizes(protocol, basis)},
+    } | ({} if draws == "conditional" else {"draws": draws})  # conditional plans stay as they were
+
+
+def with_reps(protocol: Any, reps: int | None) -> Any:
+    """``protocol`` with its bootstrap replicates replaced by ``reps`` (None: as declared). A plan
+    at fewer replicates is cheaper and noisier in each pseudo-audit's bound; the plan records them."""
+    if reps is None:
+        return protocol
+    if not 100 <= reps <= 1_000_000:
+        raise ArgumentError(f"reps: the plan's bootstrap replicates must be in 100 .. 1000000, got {reps}")
+    return dataclasses.replace(protocol, reps=reps)
 
 
 # --- the simulator's pool and design -------------------------------------------------------------
@@ -339,10 +425,13 @@ def simulator_states_per_bank(protocol: Any) -> int:
 
 
 def plan_simulator(protocol: Any, run_dir: Path, *, sizes: Sequence[int] | None = None, pseudo_audits: int = 200,
-                   seed: int | None = None, progress: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
+                   seed: int | None = None, reps: int | None = None, draws: str = "conditional",
+                   progress: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
     """The plan (``wmaudit-plan/1``) of a simulator ``protocol`` from the development under
     ``run_dir`` (``develop/planning/rows.parquet``), each pseudo-audit's design built as
-    ``infer`` builds the audit's (:func:`simulator_planning`)."""
+    ``infer`` builds the audit's (:func:`simulator_planning`); ``reps`` replaces the declared
+    bootstrap replicates (:func:`with_reps`)."""
+    protocol = with_reps(protocol, reps)
     declared = simulator_states_per_bank(protocol)
     grid = check_grid(declared, sizes, pseudo_audits)
     seed = protocol.bootstrap_seed if seed is None else seed
@@ -352,7 +441,7 @@ def plan_simulator(protocol: Any, run_dir: Path, *, sizes: Sequence[int] | None 
              f"(0-{protocol.training_states - 1}: whatever the protocol fits — predictors, calibrators, PCA, projection, "
              "routers) and router validation "
              f"({protocol.training_states}-{s.start - 1}: thresholds, epoch selection); nothing was fit or selected on them")
-    return plan_record(protocol, declared, pool, grid, pseudo_audits, seed, split, inputs, designs(pool), progress)
+    return plan_record(protocol, declared, pool, grid, pseudo_audits, seed, split, inputs, designs(pool), progress, draws)
 
 
 # --- what the seal records -----------------------------------------------------------------------
@@ -399,10 +488,12 @@ def sealed_plan(run_dir: Path, seal_record: dict[str, Any]) -> dict[str, Any] | 
         "comparisons": {} if at is None else {name: {"upper_below_zero": c["upper_below_zero"], "mde_80": c["mde_80"]}
                                               for name, c in at["comparisons"].items()},
         "smallest_sizes": {what: {"at_80": t["80%"], "at_95": t["95%"]} for what, t in plan["smallest_sizes"].items()},
-    }
+    } | ({} if "needed_80" not in plan else {"reps": plan["reps"], "needed_from": plan["needed_80"]["from_states_per_bank"],
+                                              "needed_80": plan["needed_80"]["sizes"]}) | (
+        {"draws": plan["draws"]} if "draws" in plan else {})
 
 
-__all__ = ["FORMAT", "PLAN_FILE", "PlanError", "Pool", "check_grid", "default_sizes", "draw_sizes", "outcome",
-           "plan_record", "plan_seal_entry", "plan_simulator", "plan_text", "pseudo_audit_rows", "sealed_plan",
-           "simulator_planning", "simulator_states_per_bank",
-           "size_summary", "smallest", "wilson"]
+__all__ = ["DRAWS", "FORMAT", "PLAN_FILE", "PlanError", "Pool", "check_grid", "default_sizes", "draw_sizes", "outcome",
+           "extrapolated_size", "needed_sizes", "needed_text", "plan_record", "plan_seal_entry", "plan_simulator", "plan_text",
+           "pseudo_audit_rows", "sealed_plan", "simulator_planning", "simulator_states_per_bank", "size_summary", "smallest",
+           "wilson", "with_reps"]

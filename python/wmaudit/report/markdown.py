@@ -527,8 +527,21 @@ def _needed(p: Any, what: str) -> str:
     s = p.smallest_sizes.get(what)
     if s is None:
         return "not planned"
-    return (f"80% power at N = {s.at_80 if s.at_80 is not None else 'beyond the planned grid'}, 95% at N = "
+    text = (f"80% power at N = {s.at_80 if s.at_80 is not None else 'beyond the planned grid'}, 95% at N = "
             f"{s.at_95 if s.at_95 is not None else 'beyond the planned grid'}")
+    needed = (p.needed_80 or {}).get(what)
+    if s.at_80 is None and needed is not None:
+        text += f"; {_beyond(what, needed)}"
+    return text
+
+
+def _beyond(what: str, needed: Any) -> str:
+    """An extrapolated size (results ``plan.needed_80``) in words."""
+    if needed.n_80 is None:
+        return (f"no N would do: {needed.limited_by}'s mean effect on the planning states is "
+                f"{w.signed(needed.point_mean)}, not below the bound")
+    by = "" if what == f"comparison {needed.limited_by}" else f", set by {needed.limited_by}"
+    return f"80% at about N = {needed.n_80:,} if the planning states' mean effect holds (extrapolated{by})"
 
 
 def _planned_power(r: Results, p: Any) -> str:
@@ -552,7 +565,15 @@ def _plan(r: Results) -> list[str]:
              f"states per bank and recorded the plan (SHA-256 `{p.sha256[:12]}…`). "
              "Each planned rate is the share of pseudo-audits at the sealed N that pass, with its 95% Wilson interval; "
              "one realized audit passes or fails, so a single outcome can fall on either side of any rate but 0% or "
-             "100%.", ""]
+             "100%."
+             + (f" Each pseudo-audit's bootstrap used {p.reps:,} replicates." if p.reps is not None else "")
+             + (" Each pseudo-audit drew its states from a bootstrap copy of the planning states (predictive power: "
+                "the rates also carry the uncertainty of the planning states' own effect)." if p.draws == "predictive"
+                else "")
+             + ("" if p.needed_from is None else
+                f" Where no planned size reaches 80%, the N that would is extrapolated from N = {p.needed_from}: its "
+                "80% minimum detectable effect against the planning states' mean effect, the spread shrinking as "
+                "1/√N (a normal approximation; a joint gate needs at least its members' largest N)."), ""]
     rows = [["decision", _rate(p.decision) if p.decision is not None else "–",
              r.decision.verdict if r.decision is not None else "–", _needed(p, "decision")]]
     for g in r.gates:

@@ -32,6 +32,7 @@ from wmaudit.pipeline.plan import (
     pseudo_audit_rows,
     size_summary,
     wilson,
+    with_reps,
 )
 from wmaudit.pipeline.plan import default_sizes as _default_sizes
 from wmaudit.table.data import Table, read_table
@@ -79,8 +80,11 @@ def pool_design(protocol: TableProtocol, pool: Pool,
 
 
 def plan_table(protocol: TableProtocol, run_dir: Path, *, sizes: Sequence[int] | None = None, pseudo_audits: int = 200,
-               seed: int | None = None, progress: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
-    """The plan (``wmaudit-plan/1``) of ``protocol`` from the development under ``run_dir``."""
+               seed: int | None = None, reps: int | None = None, draws: str = "conditional",
+               progress: Callable[[str], None] = lambda line: None) -> dict[str, Any]:
+    """The plan (``wmaudit-plan/1``) of ``protocol`` from the development under ``run_dir``;
+    ``reps`` replaces the declared bootstrap replicates."""
+    protocol = with_reps(protocol, reps)
     grid = check_grid(protocol.audit_states, sizes, pseudo_audits)
     seed = protocol.bootstrap_seed if seed is None else seed
     pool = planning_pool(protocol, run_dir)
@@ -88,7 +92,7 @@ def plan_table(protocol: TableProtocol, run_dir: Path, *, sizes: Sequence[int] |
     split = (f"per bank: the {protocol.planning_states} development states before the last {protocol.validation_states} "
              "(which choose thresholds); the states before those fit the routers")
     return plan_record(protocol, protocol.audit_states, pool, grid, pseudo_audits, seed, split,
-                       plan_inputs(protocol, run_dir), design_of, progress)
+                       plan_inputs(protocol, run_dir), design_of, progress, draws)
 
 
 __all__ = ["FORMAT", "PlanError", "Pool", "default_sizes", "plan_inputs", "plan_table", "plan_text", "planning_pool",
