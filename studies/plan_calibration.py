@@ -1,7 +1,8 @@
 """Is ``wmaudit plan`` calibrated? Predicted against realized pass rates, on development data alone.
 
     python studies/plan_calibration.py OUT_DIR [--sizes 25,50,100] [--audits 200]
-    python studies/plan_calibration.py OUT_DIR --protocol P.toml --development-from RUN_DIR [--sizes ...]
+    python studies/plan_calibration.py OUT_DIR --protocol P.toml --development-from RUN_DIR [--sizes ...] [--reps R]
+        [--split contiguous|interleaved] [--draws conditional|predictive]
 
 On the table example (:mod:`wmaudit.examples.llm_cascade`, its protocol with a larger planning
 pool) it develops once — routers fitted and thresholds chosen on the example's usual fitting and
@@ -20,6 +21,10 @@ scored as the audit stage scores). A simulator development rarely holds ``--audi
 audits of the larger sizes; the realized audits are then subsamples of the realized half without
 replacement, which overlap, and the table says so (``realized_from``): their rate is that of an
 audit drawn from that finite half, and its Wilson interval is narrower than it should be.
+``--split interleaved`` gives the planner each bank's even pool positions and realizes the odd
+ones (default: the first half plans, the second is realized), so a disagreement that one split
+shows and the other does not is the two halves' own difference. ``--draws predictive`` plans
+with ``wmaudit plan --draws predictive``.
 
 Both rates carry 95% Wilson intervals; a row *agrees* when the two rates differ by less than
 1.96 standard errors of their difference. The table (Markdown) goes to stdout and, with the
@@ -43,7 +48,7 @@ import numpy as np
 from wmaudit._files import write_text_atomically
 from wmaudit.examples.llm_cascade import PROTOCOL, draw_table
 from wmaudit.pipeline.audit_design import threshold_keys
-from wmaudit.pipeline.plan import Pool, simulator_planning
+from wmaudit.pipeline.plan import Pool, simulator_planning, with_reps
 from wmaudit.protocol import load_protocol
 from wmaudit.table.plan import planning_pool, pool_design, pseudo_audit_rows, size_summary, wilson
 from wmaudit.table.run import run_table
@@ -76,15 +81,19 @@ def realized_audits(realized: Pool, n: int, audits: int, seed: int) -> tuple[lis
 
 
 def calibrate(protocol: Any, pool: Pool, design_for: Callable[[Pool], Any], sizes: list[int], audits: int,
-              log: Callable[[str], None]) -> tuple[list[dict[str, Any]], int]:
+              log: Callable[[str], None], how_drawn: str = "conditional",
+              split: str = "contiguous") -> tuple[list[dict[str, Any]], int]:
     """Predicted (the plan on the planning half) against realized pass rates (audits of the other
     half) at each size; the per-bank half size."""
     half = min(size for _, size in pool.banks) // 2
-    planning, realized = pool.subset(slice(0, half)), pool.subset(slice(half, 2 * half))
+    if split == "interleaved":  # even pool positions plan, odd ones are realized
+        planning, realized = pool.subset(slice(0, 2 * half, 2)), pool.subset(slice(1, 2 * half, 2))
+    else:
+        planning, realized = pool.subset(slice(0, half)), pool.subset(slice(half, 2 * half))
     rows = []
     for n in sizes:
-        draws = (pseudo_audit_rows(planning, n, np.random.default_rng(np.random.SeedSequence([protocol.bootstrap_seed, n, k])))
-                 for k in range(audits))
+        draws = (pseudo_audit_rows(planning, n, np.random.default_rng(np.random.SeedSequence([protocol.bootstrap_seed, n, k])),
+                                   how_drawn) for k in range(audits))
         predicted = size_summary(protocol, design_for(planning), n, draws)
         fresh, how = realized_audits(realized, n, audits, protocol.bootstrap_seed)
         outcomes = [size_summary(protocol, design_for(audit), n, [np.arange(audit.columns["bank"].size)])
@@ -132,6 +141,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--protocol", type=Path, help="a simulator protocol with [shards] planning_states (instead of "
                                                       "the table example); needs --development-from")
     parser.add_argument("--development-from", type=Path, help="its finished development (wmaudit develop)")
+    parser.add_argument("--draws", choices=["conditional", "predictive"], default="conditional",
+                        help="how the plan draws its pseudo-audits (as `wmaudit plan --draws`)")
+    parser.add_argument("--split", choices=["contiguous", "interleaved"], default="contiguous",
+                        help="planning half: the first half of each bank's pool (contiguous) or its even positions "
+                             "(interleaved), the realized half the rest")
+    parser.add_argument("--reps", type=int, help="bootstrap replicates of every pseudo-audit and realized audit "
+                                                 "(default: the protocol's), as `wmaudit plan --reps`")
     args = parser.parse_args(argv)
     if (args.protocol is None) != (args.development_from is None):
         parser.error("--protocol and --development-from go together")
@@ -143,12 +159,14 @@ def main(argv: list[str] | None = None) -> int:
     else:
         protocol = load_protocol(args.protocol)
         pool, design_for, _ = simulator_planning(protocol, args.development_from)
+    protocol = with_reps(protocol, args.reps)
     rows, half = calibrate(protocol, pool, design_for, sizes, args.audits,
-                           lambda line: print(f"{line} ({time.perf_counter() - started:.0f} s)", file=sys.stderr))
+                           lambda line: print(f"{line} ({time.perf_counter() - started:.0f} s)", file=sys.stderr), args.draws,
+                           args.split)
     table = markdown(rows)
     print(table)
     write_text_atomically(args.out / "calibration.json", json.dumps(
-        {"protocol": protocol.id, "audits": args.audits, "half_states_per_bank": half, "sizes": sizes, "rows": rows,
+        {"protocol": protocol.id, "reps": protocol.reps, "draws": args.draws, "split": args.split, "audits": args.audits, "half_states_per_bank": half, "sizes": sizes, "rows": rows,
          "seconds": round(time.perf_counter() - started, 1)}, indent=2) + "\n")
     return 0
 
