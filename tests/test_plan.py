@@ -87,8 +87,10 @@ def test_a_plan_is_deterministic_in_its_seed_and_its_grid_holds_the_declared_siz
     # beyond the grid: extrapolated from the declared size, one entry per comparison and upper_below gate
     needed = default["needed_80"]
     assert needed["from_states_per_bank"] == 48
-    assert set(needed["sizes"]) == ({f"comparison {c.name}" for c in protocol.comparisons}
-                                    | {f"gate {g.name}" for g in protocol.gates if g.kind == "upper_below"})
+    assert set(needed["sizes"]) - {"decision"} == ({f"comparison {c.name}" for c in protocol.comparisons}
+                                                   | {f"gate {g.name}" for g in protocol.gates if g.kind == "upper_below"})
+    if "decision" in needed["sizes"]:
+        assert needed["sizes"]["decision"] in [needed["sizes"].get(f"gate {g.name}") for g in protocol.gates if g.required]
     fewer = plan_simulator(protocol, developed, sizes=[12], pseudo_audits=2, seed=5, reps=100)
     assert fewer["reps"] == 100 and default["reps"] == protocol.reps
     with pytest.raises(ArgumentError, match="reps"):
@@ -106,8 +108,9 @@ def test_the_size_beyond_the_grid_scales_the_mde_as_one_over_root_n() -> None:
     assert extrapolated_size(100, 0.001, 0.02) is None and extrapolated_size(100, 0.0, 0.02) is None
     assert extrapolated_size(100, -0.01, None) is None
     assert extrapolated_size(100, -0.01, 0.02, bound=0.01) == 100  # the bound moves the margin
-    gate = SimpleNamespace(name="both", kind="upper_below", bound=0.0, comparisons=["a", "b"])
-    other = SimpleNamespace(name="points", kind="every_checkpoint_point_below", bound=0.0, comparisons=["a"])
+    gate = SimpleNamespace(name="both", kind="upper_below", bound=0.0, comparisons=["a", "b"], required=False)
+    other = SimpleNamespace(name="points", kind="every_checkpoint_point_below", bound=0.0, comparisons=["a"],
+                            required=False)
     at = {"states_per_bank": 100, "comparisons": {"a": {"point_mean": -0.01, "mde_80": 0.02, "n_80": 400},
                                                   "b": {"point_mean": -0.02, "mde_80": 0.02, "n_80": 100}}}
     needed = needed_sizes(SimpleNamespace(gates=[gate, other]), at)
@@ -118,6 +121,33 @@ def test_the_size_beyond_the_grid_scales_the_mde_as_one_over_root_n() -> None:
     assert needed["gate both"] == {"n_80": None, "point_mean": 0.003, "limited_by": "b"}
     assert needed_text("gate both", needed["gate both"]).startswith("no N: the mean effect of b")
     assert needed_text("comparison a", needed["comparison a"]) == "about N = 400 states per bank"
+
+
+def test_the_decisions_size_beyond_the_grid_is_its_required_gates_largest_or_none() -> None:
+    from types import SimpleNamespace
+
+    from wmaudit.pipeline.plan import needed_decision, needed_sizes, needed_text
+
+    def gate(name: str, members: list[str], required: bool = True, kind: str = "upper_below") -> SimpleNamespace:
+        return SimpleNamespace(name=name, kind=kind, bound=0.0, comparisons=members, required=required)
+
+    at = {"states_per_bank": 100, "comparisons": {"a": {"point_mean": -0.01, "mde_80": 0.02, "n_80": 400},
+                                                  "b": {"point_mean": -0.02, "mde_80": 0.02, "n_80": 100},
+                                                  "c": {"point_mean": 0.001, "mde_80": 0.02, "n_80": None}}}
+    both = needed_sizes(SimpleNamespace(gates=[gate("ga", ["a"]), gate("gb", ["b"])]), at)
+    assert both["decision"] == {"n_80": 400, "point_mean": -0.01, "limited_by": "a"}
+    assert needed_text("decision", both["decision"]) == "at least about N = 400 states per bank (set by a)"
+    # a gate that is not required does not move the decision
+    assert needed_sizes(SimpleNamespace(gates=[gate("ga", ["a"], required=False), gate("gb", ["b"])]),
+                        at)["decision"]["n_80"] == 100
+    # one required gate no N reaches: no N, whatever the other gates' kinds
+    none = needed_sizes(SimpleNamespace(gates=[gate("ga", ["a"]), gate("gc", ["c"]),
+                                               gate("seeds", ["a"], kind="seed_replication")]), at)
+    assert none["decision"] == {"n_80": None, "point_mean": 0.001, "limited_by": "c"}
+    # a required gate of another kind is not extrapolated, so neither is the decision
+    assert "decision" not in needed_sizes(SimpleNamespace(gates=[gate("ga", ["a"]),
+                                                                 gate("seeds", ["a"], kind="seed_replication")]), at)
+    assert needed_decision([]) is None
 
 
 def test_plan_refuses_in_one_line_what_it_cannot_plan(developed: Path, tmp_path: Path) -> None:

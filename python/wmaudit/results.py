@@ -766,8 +766,9 @@ class Plan(Record):
                      "states (power averaged over the uncertainty of their effect); absent for draws from the "
                      "planning states as they are"] = None
     needed_80: Annotated[dict[str, NeededSize] | None, NO_NULL,
-                         "`comparison NAME` or `gate NAME` (gates of kind `upper_below`) → the N for 80% power "
-                         "beyond the grid (below)"] = None
+                         "`comparison NAME`, `gate NAME` (gates of kind `upper_below`) or `decision` (when every "
+                         "required gate is such a gate, or one of them has no N; the largest of theirs, a lower "
+                         "bound) → the N for 80% power beyond the grid (below)"] = None
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -208,7 +208,8 @@ def needed_sizes(protocol: Any, at: dict[str, Any]) -> dict[str, dict[str, Any]]
     """Beyond the grid: from one size's summary ``at``, the extrapolated N for 80% power of each
     comparison's upper bound below zero and of each ``upper_below`` gate (at least its members'
     largest; None when a member's mean effect is not below the gate's bound, named in
-    ``limited_by``). Gates of other kinds are not extrapolated."""
+    ``limited_by``). Gates of other kinds are not extrapolated; the decision is where its
+    required gates allow (:func:`needed_decision`)."""
     out: dict[str, dict[str, Any]] = {}
     for name, c in at["comparisons"].items():
         out[f"comparison {name}"] = {"n_80": c["n_80"], "point_mean": c["point_mean"], "limited_by": name}
@@ -222,7 +223,19 @@ def needed_sizes(protocol: Any, at: dict[str, Any]) -> dict[str, dict[str, Any]]
         limited_by, size = ((unreachable[0], None) if unreachable else max(members, key=lambda m: m[1]))  # type: ignore[arg-type,return-value]
         out[f"gate {g.name}"] = {"n_80": size, "point_mean": at["comparisons"][limited_by]["point_mean"],
                                  "limited_by": limited_by}
-    return out
+    decision = needed_decision([out.get(f"gate {g.name}") for g in protocol.gates if g.required])
+    return out if decision is None else out | {"decision": decision}
+
+
+def needed_decision(required: Sequence[dict[str, Any] | None]) -> dict[str, Any] | None:
+    """The decision's extrapolated size from its required gates' (None where a gate was not
+    extrapolated): no N when one of them has none, else the largest of theirs when every one was
+    extrapolated (a lower bound: all of them must pass together), else not extrapolated (None)."""
+    if any(e is not None and e["n_80"] is None for e in required):
+        return dict(next(e for e in required if e is not None and e["n_80"] is None))
+    if not required or any(e is None for e in required):
+        return None
+    return dict(max(required, key=lambda e: e["n_80"]))  # type: ignore[index]
 
 
 def default_sizes(declared: int) -> list[int]:
@@ -311,7 +324,7 @@ def plan_text(plan: dict[str, Any]) -> str:
 def needed_text(what: str, needed: dict[str, Any]) -> str:
     """The extrapolated size of ``what`` (:func:`needed_sizes`) in words."""
     if needed["n_80"] is not None:
-        return f"about N = {needed['n_80']:,} states per bank" + (
+        return ("at least " if what == "decision" else "") + f"about N = {needed['n_80']:,} states per bank" + (
             "" if what == f"comparison {needed['limited_by']}" else f" (set by {needed['limited_by']})")
     return (f"no N: the mean effect of {needed['limited_by']} on the planning states is {needed['point_mean']:+.6g}, "
             "not below the bound")
@@ -494,6 +507,6 @@ def sealed_plan(run_dir: Path, seal_record: dict[str, Any]) -> dict[str, Any] | 
 
 
 __all__ = ["DRAWS", "FORMAT", "PLAN_FILE", "PlanError", "Pool", "check_grid", "default_sizes", "draw_sizes", "outcome",
-           "extrapolated_size", "needed_sizes", "needed_text", "plan_record", "plan_seal_entry", "plan_simulator", "plan_text",
+           "extrapolated_size", "needed_decision", "needed_sizes", "needed_text", "plan_record", "plan_seal_entry", "plan_simulator", "plan_text",
            "pseudo_audit_rows", "sealed_plan", "simulator_planning", "simulator_states_per_bank", "size_summary", "smallest",
            "wilson", "with_reps"]

@@ -541,6 +541,9 @@ def _beyond(what: str, needed: Any) -> str:
         return (f"no N would do: {needed.limited_by}'s mean effect on the planning states is "
                 f"{w.signed(needed.point_mean)}, not below the bound")
     by = "" if what == f"comparison {needed.limited_by}" else f", set by {needed.limited_by}"
+    if what == "decision":
+        return (f"80% needs at least about N = {needed.n_80:,} if the planning states' mean effects hold (the largest "
+                f"of its required gates', extrapolated{by}; all must pass together)")
     return f"80% at about N = {needed.n_80:,} if the planning states' mean effect holds (extrapolated{by})"
 
 
