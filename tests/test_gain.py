@@ -310,8 +310,97 @@ def test_verify_recomputes_the_gain_with_its_work_counted(frozen_run: Path, veri
     points = sum(len(c.levels) for c in m.gain.profiles)
     for engine in ("core", "reference"):
         report = verify_counting(manifest, engine)
-        gain_checks = [c for c in report.checks if c.name.startswith("gain ")]
+        gain_checks = [c for c in report.checks if c.name.startswith("gain ") and not c.name.startswith("gain sweep ")]
         assert report.ok and len(gain_checks) == 12 + 4 * len(m.gain.improvement) + 4 * points
+
+
+def test_the_release_carries_the_sweeps_of_the_results_and_verify_recomputes_them(frozen_run: Path) -> None:
+    import wmaudit
+    from wmaudit.release import load_manifest
+
+    m = load_manifest(frozen_run / "release" / "manifest.json")
+    results = json.loads((frozen_run / "infer" / "results.json").read_text())["gain"]
+    assert m.gain is not None and [s.grid for s in m.gain.sweeps] == [results["sweep"]["grid"], results["optimism"]["grid"]]
+    for sweep, recorded in zip(m.gain.sweeps, (results["sweep"], results["optimism"])):
+        assert len(sweep.settings) == recorded["grid_points"] and sweep.intervals == bool(recorded["points"])
+        assert [s.label for s in sweep.settings][:2] == ["never", "always"]
+        for key in ("apgr", "cpt50", "cpt80", "aiq"):
+            assert dict(sweep[key]) == recorded[key]  # the release's sweep is the results', bit for bit
+        assert [dict(p) for p in sweep.points] == recorded["points"]
+        assert (sweep.weak_cost, sweep.strong_cost, sweep.random_apgr) == (recorded["weak_cost"], recorded["strong_cost"],
+                                                                           recorded["random_apgr"])
+    assert m.gain.sweeps[1].quantiles == 101 and m.gain.sweeps[0].quantiles is None
+    report = wmaudit.verify(frozen_run / "release" / "manifest.json")
+    checks = {c.name: c for c in report.checks if c.name.startswith("gain sweep ")}
+    assert report.ok and "gain sweep audit-score-quantiles settings" in checks
+    assert "gain sweep validation-selected settings" in checks  # its thresholds are the policy's, price by price
+    assert "gain sweep validation-selected always cost" in checks
+
+
+def _first_threshold_setting(d: dict[str, Any]) -> dict[str, Any]:
+    return d["gain"]["sweeps"][1]["settings"][2]
+
+
+@pytest.mark.parametrize("edit,check", [
+    (lambda d: d["gain"]["sweeps"][0]["apgr"].__setitem__("point", 0.25), "gain sweep validation-selected apgr point"),
+    (lambda d: d["gain"]["sweeps"][0]["points"][1].__setitem__("cost", 1.0), "gain sweep validation-selected always cost"),
+    (lambda d: d["gain"]["sweeps"][1]["aiq"].__setitem__("point", 0.0), "gain sweep audit-score-quantiles aiq point"),
+    (lambda d: _first_threshold_setting(d).__setitem__("thresholds", ["1e9"] * len(_first_threshold_setting(d)["thresholds"])),
+     "gain sweep audit-score-quantiles settings"),
+])
+def test_verify_catches_an_edited_sweep(frozen_run: Path, tmp_path: Path, edit: Any, check: str) -> None:
+    import wmaudit
+
+    report = wmaudit.verify(_edited_release(frozen_run, tmp_path, edit))
+    failed = [c.name for c in report.checks if not c.ok]
+    assert failed and all(name.startswith("gain sweep ") for name in failed) and check in failed
+
+
+@pytest.mark.parametrize("edit,message", [
+    (lambda d: d["gain"]["sweeps"][0]["settings"][0].__setitem__("thresholds", ["inf"] * 9),
+     r"gain.sweeps\[0\].settings\[0\].thresholds: lists 9 thresholds"),
+    (lambda d: d["gain"]["sweeps"][0]["settings"][1].__setitem__("thresholds", d["gain"]["sweeps"][0]["settings"][0]["thresholds"]),
+     r"gain.sweeps\[0\].settings\[1\]: repeats"),
+    (lambda d: d["gain"]["sweeps"][0]["settings"][0].__setitem__("thresholds", ["0x1p3"] * 3), "is not a threshold"),
+    (lambda d: d["gain"]["sweeps"][0]["points"].pop(), r"gain.sweeps\[0\].points: must list one point per setting"),
+    (lambda d: d["gain"]["sweeps"][1].pop("quantiles"), "quantiles"),
+    (lambda d: d["gain"].__setitem__("candidate", "fixed-full"), "not a threshold policy"),
+    (lambda d: d["gain"]["sweeps"][0].__setitem__("grid", "audit-scores"), "grid"),
+])
+def test_a_malformed_sweep_is_refused_in_one_line(frozen_run: Path, tmp_path: Path, edit: Any, message: str) -> None:
+    import wmaudit
+    from wmaudit.release import ManifestError
+
+    with pytest.raises(ManifestError, match=message) as err:
+        wmaudit.verify(_edited_release(frozen_run, tmp_path, edit))
+    assert "\n" not in str(err.value)
+
+
+def test_a_sweep_too_big_for_the_budget_is_refused_and_never_written(frozen_run: Path, tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    import wmaudit
+    from wmaudit.release import ManifestError, load_manifest, work
+    from wmaudit.release import write as writer
+
+    def many(d: dict[str, Any]) -> None:  # 1,000 distinct settings: RouterBench's hull alone is C(1000, 3) chords
+        sweep = d["gain"]["sweeps"][1]
+        pairs = len(sweep["settings"][0]["thresholds"])
+        sweep["settings"] = sweep["settings"][:2] + [{"label": f"quantile {k}", "thresholds": [repr(k / 1000)] * pairs}
+                                                     for k in range(998)]
+    with pytest.raises(ManifestError, match="units of work"):
+        wmaudit.verify(_edited_release(frozen_run, tmp_path, many))
+    # the writer leaves out what verify would refuse: first the intervals, then the sweeps
+    m = load_manifest(frozen_run / "release" / "manifest.json")
+    assert m.gain is not None and m.gain.sweeps[0].intervals
+    points_only = m.replace(gain=m.gain.replace(sweeps=tuple(s.replace(intervals=False) for s in m.gain.sweeps)))
+    without = m.replace(gain=m.gain.replace(sweeps=()))
+    assert work.work_units(without) < work.work_units(points_only) < work.work_units(m)
+    monkeypatch.setattr(work, "MAX_WORK_UNITS", work.work_units(points_only))
+    kept = writer._sweeps_within_budget(m)
+    assert kept.gain is not None and [s.intervals for s in kept.gain.sweeps] == [False, False]
+    monkeypatch.setattr(work, "MAX_WORK_UNITS", work.work_units(points_only) - 1)
+    dropped = writer._sweeps_within_budget(m)
+    assert dropped.gain is not None and dropped.gain.sweeps == ()
 
 
 @pytest.mark.parametrize("edit,check", [

@@ -38,6 +38,7 @@ from wmaudit.analysis.jobs import (
     Part,
     Pricing,
     StateProfile,
+    Sweep,
     pricing,
     row_job,
     sensitivity_job,
@@ -351,6 +352,15 @@ class Analysis:
             return g.state_profile(self.bank_state_effects(c), levels)
 
         return self._once(StateProfile(c.name, tuple(levels)), run)
+
+    def sweep(self, job: Sweep, resampling: Resampling) -> dict[str, Any]:
+        """The candidate's curve on ``job``'s settings and its sweep metrics
+        (:meth:`wmaudit.analysis.gain.Gain.sweep`)."""
+        def run() -> dict[str, Any]:
+            g = Gain(self.design, self.engine, resampling, job.medium)
+            return g.sweep(job.candidate, self.mask, job.grid, intervals=job.intervals, settings=job.settings)
+
+        return self._once(job, run)
 
     def bank_state_effects(self, c: Compared) -> list[F64]:
         """Per bank, each state's task- and checkpoint-averaged difference (:meth:`state_effects`)."""

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 
 from wmaudit.analysis.design import Design
 from wmaudit.analysis.engines import Engine, ReferenceEngine
+from wmaudit.analysis.jobs import Sweep
 from wmaudit.errors import WmauditError
 from wmaudit.routing.policies import price_rows
 from wmaudit.stats.thresholds import serialize_threshold
@@ -42,13 +43,18 @@ PROFILE_LEVELS = tuple(k / 10 for k in range(11))
 #: What a state profile records per level, beside the levels.
 PROFILE_FIELDS = ("levels", "x", "cdf", "low", "high")
 #: AIQ's interval is computed only when its hull work (RouterBench's triple loop: C(n, 3) chords per
-#: replicate, in Python) times the replicates is at most this many chords (about 10 s here).
-AIQ_WORK = 20_000_000
+#: replicate, in Python, about 5 µs each here) times the replicates is at most this many chords
+#: (about 10 s), so that verify's budget always admits what a release records.
+AIQ_WORK = 2_000_000
 #: The CPT levels recorded (RouteLLM reports 20%, 50% and 80%; the issue asks for 50% and 80%).
 CPT_LEVELS = (0.5, 0.8)
 VALIDATION_GRID = "validation-selected"
 VALIDATION_CANDIDATES = "validation-candidates"
 AUDIT_GRID = "audit-score-quantiles"
+#: The sweep metrics with an interval (a point, low and high each).
+SWEEP_METRICS = ("apgr", "cpt50", "cpt80", "aiq")
+#: The sweep grids a candidate's curve is drawn on.
+SWEEP_GRIDS = (VALIDATION_CANDIDATES, VALIDATION_GRID, AUDIT_GRID)
 
 
 class GainError(WmauditError, ValueError):
@@ -141,6 +147,16 @@ def aiq(cost: F64, quality: F64) -> float:
     top = float(np.max(hull[:, 0]))
     hull = np.vstack((hull, np.array([top, hull[-1, 1]])))
     return float(np.trapezoid(hull[:, 1], hull[:, 0]) / top)
+
+
+def aiq_chords(points: int) -> int:
+    """The chords RouterBench's hull visits on a curve of ``points`` points: ``C(points, 3)``."""
+    return points * (points - 1) * (points - 2) // 6
+
+
+def with_aiq_interval(points: int, reps: int) -> bool:
+    """Whether a sweep of ``points`` settings at ``reps`` replicates gives AIQ an interval."""
+    return aiq_chords(points) * reps <= AIQ_WORK
 
 
 # --- intervals of means and ratios of means -----------------------------------------------------------
@@ -266,14 +282,26 @@ class Gain:
                 out.append((label, texts))
         return out
 
+    def sweep_jobs(self, policy: str, candidates: Sequence[tuple[str, ...]] | None = None,
+                   quantiles: int = 101) -> tuple[Sweep, Sweep]:
+        """The two sweeps of ``policy`` an audit records: on the validation grid development
+        recorded (``candidates``; the thresholds selected at each declared price when it recorded
+        none), with intervals, and on ``quantiles`` audit-score quantiles (the optimism gap), points only."""
+        sealed = VALIDATION_CANDIDATES if candidates else VALIDATION_GRID
+        return (Sweep(policy, self._paths, sealed, tuple(self.grid_points(policy, sealed, candidates=candidates)), True),
+                Sweep(policy, self._paths, AUDIT_GRID, tuple(self.grid_points(policy, AUDIT_GRID, quantiles)), False))
+
     def sweep(self, policy: str, mask_of: Any, grid: str, quantiles: int = 101, intervals: bool = True,
-              candidates: Sequence[tuple[str, ...]] | None = None) -> dict[str, Any]:
-        """The candidate's curve on ``grid`` and its RouteLLM and RouterBench summaries (with
-        percentile intervals of APGR and CPT when ``intervals``; AIQ is a point)."""
+              candidates: Sequence[tuple[str, ...]] | None = None,
+              settings: Sequence[tuple[str, tuple[str, ...]]] | None = None) -> dict[str, Any]:
+        """The candidate's curve on ``grid`` (or on the given ``settings``, as :meth:`grid_points`
+        lists them: a release's) and its RouteLLM and RouterBench summaries (with percentile
+        intervals of APGR and CPT when ``intervals``, and of AIQ when :func:`with_aiq_interval`)."""
         d, p = self.design, self.design.policies[policy]
-        settings = self.grid_points(policy, grid, quantiles, candidates)
+        if settings is None:
+            settings = self.grid_points(policy, grid, quantiles, candidates)
         n = len(settings)
-        with_aiq = intervals and n * (n - 1) * (n - 2) // 6 * self.r.reps <= AIQ_WORK
+        with_aiq = intervals and with_aiq_interval(n, self.r.reps)
         rows = []
         boot: dict[str, list[F64]] = {"cost": [], "escalation_rate": [], "regret": [], "latency_ms": []}
         for label, texts in settings:
@@ -329,5 +357,6 @@ class Gain:
         return out | metric
 
 
-__all__ = ["AUDIT_GRID", "CPT_LEVELS", "VALIDATION_CANDIDATES", "Gain", "GainError", "PROFILE_FIELDS", "PROFILE_LEVELS", "Resampling", "VALIDATION_GRID", "aiq",
-           "ratio", "routellm_defined", "routellm_metrics"]
+__all__ = ["AIQ_WORK", "AUDIT_GRID", "CPT_LEVELS", "SWEEP_GRIDS", "VALIDATION_CANDIDATES", "Gain", "GainError",
+           "PROFILE_FIELDS", "PROFILE_LEVELS", "Resampling", "SWEEP_METRICS", "VALIDATION_GRID", "aiq", "aiq_chords", "ratio",
+           "routellm_defined", "routellm_metrics", "with_aiq_interval"]

@@ -2,8 +2,9 @@
 
 A :data:`Job` is a policy priced over every row at one price (:class:`Pricing`), one bootstrap
 of a comparison's differences (:class:`Bootstrap`: all rows, or one checkpoint pair, bank or
-task profile), the stepdown of a Romano–Wolf family (:class:`Stepdown`), a break-even price (:class:`BreakEven`) or the matched-count benchmark
-(:class:`MatchedCount`). ``verify`` schedules the jobs a release implies before reading it
+task profile), the stepdown of a Romano–Wolf family (:class:`Stepdown`), a break-even price (:class:`BreakEven`), the matched-count benchmark
+(:class:`MatchedCount`) or one of the gain statistics (:class:`GainShares`, :class:`Improvement`,
+:class:`StateProfile`, :class:`Sweep`). ``verify`` schedules the jobs a release implies before reading it
 (:mod:`wmaudit.release.work`) and runs no others.
 """
 
@@ -90,7 +91,21 @@ class StateProfile:
     levels: tuple[float, ...]
 
 
-Job = Pricing | Bootstrap | Stepdown | BreakEven | MatchedCount | GainShares | Improvement | StateProfile
+@dataclass(frozen=True)
+class Sweep:
+    """The candidate's thresholds swept on the audit rows: each of ``settings`` (a label and one
+    threshold per checkpoint pair) replayed and priced, the curve summarized as RouteLLM and
+    RouterBench do, with intervals when ``intervals`` (each setting's cost and escalation rate,
+    and Fixed Medium's and Fixed Full's cost, bootstrapped under the gain's resampling)."""
+
+    candidate: str
+    medium: str
+    grid: str
+    settings: tuple[tuple[str, tuple[str, ...]], ...]
+    intervals: bool
+
+
+Job = Pricing | Bootstrap | Stepdown | BreakEven | MatchedCount | GainShares | Improvement | StateProfile | Sweep
 
 
 def pricing(policy: str, price: float | None, thresholds: str, primary: float | None) -> Pricing:
@@ -130,4 +145,4 @@ def sensitivity_job(comparison: str, scheme: str, family_size: int, at: Pricing)
 
 __all__ = ["ALL", "FROZEN", "RESELECTED", "ROW_KINDS", "BreakEven", "Bootstrap", "GainShares", "Improvement", "Job",
            "MatchedCount", "Part", "Pricing", "StateProfile", "Stepdown",
-           "pricing", "row_job", "row_part", "row_scheme", "sensitivity_job"]
+           "Sweep", "pricing", "row_job", "row_part", "row_scheme", "sensitivity_job"]

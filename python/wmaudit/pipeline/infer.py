@@ -23,9 +23,9 @@ from wmaudit import gates
 from wmaudit._core import RNG_IDENTITY, __version__
 from wmaudit.analysis.compute import Analysis
 from wmaudit.analysis.design import ROMANO_WOLF, Compared, ComparisonSpec, Design
-from wmaudit.analysis.engines import CORE
-from wmaudit.analysis.gain import AUDIT_GRID, VALIDATION_CANDIDATES, VALIDATION_GRID, Gain, Resampling
-from wmaudit.analysis.jobs import FROZEN, RESELECTED, GainShares
+from wmaudit.analysis.engines import CORE, Engine
+from wmaudit.analysis.gain import Gain, Resampling
+from wmaudit.analysis.jobs import FROZEN, RESELECTED, GainShares, Sweep
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
 from wmaudit.protocol import Comparison, Gate, Protocol
 from wmaudit.results import FORMAT
@@ -369,6 +369,28 @@ def validation_grid(develop_record: Mapping[str, Any], seeds: Sequence[int]) -> 
     return out
 
 
+def gain_resampling(protocol: Declared) -> Resampling:
+    """How every gain interval resamples: as the comparisons do."""
+    return Resampling(protocol.scheme, protocol.reps, protocol.bootstrap_seed, tuple(protocol.interval))  # type: ignore[arg-type]
+
+
+def sweep_jobs(protocol: Declared, design: Design, engine: Engine,
+               grid: Mapping[str, tuple[tuple[str, ...], ...]] | None) -> tuple[Sweep, Sweep] | None:
+    """The router candidate's two sweeps (:meth:`wmaudit.analysis.gain.Gain.sweep_jobs`): None
+    when it is not a score router with thresholds."""
+    candidate = protocol.router_candidate
+    column = design.policies.get(candidate)
+    if column is None or column.rule != "threshold" or column.score is None:
+        return None
+    g = Gain(design, engine, gain_resampling(protocol))
+    return g.sweep_jobs(candidate, (grid or {}).get(candidate), sweep_quantiles(protocol))
+
+
+def sweep_quantiles(protocol: Declared) -> int:
+    """The audit-score quantiles of the optimism sweep: the protocol's threshold quantiles."""
+    return int(getattr(protocol, "threshold_quantiles", 101))
+
+
 def gain_record(protocol: Declared, analysis: Analysis,
                 grid: Mapping[str, tuple[tuple[str, ...], ...]] | None = None) -> dict[str, Any] | None:
     """What the candidate recovers (descriptive, never a gate; :mod:`wmaudit.analysis.gain`): the
@@ -381,18 +403,10 @@ def gain_record(protocol: Declared, analysis: Analysis,
     candidate = protocol.router_candidate
     if "fixed-medium" not in d.policies or "clairvoyant" not in d.policies or candidate not in d.policies:
         return None
-    r = Resampling(protocol.scheme, protocol.reps, protocol.bootstrap_seed, tuple(protocol.interval))  # type: ignore[arg-type]
-    g = Gain(d, analysis.engine, r)
+    r = gain_resampling(protocol)
     gaps = analysis.gain_shares(GainShares(candidate, "fixed-medium", "clairvoyant"), r)
-    column = d.policies[candidate]
-    sweeps = None
-    if column.rule == "threshold" and column.score is not None:
-        quantiles = int(getattr(protocol, "threshold_quantiles", 101))
-        recorded = (grid or {}).get(candidate)
-        sealed = g.sweep(candidate, analysis.mask, VALIDATION_CANDIDATES, candidates=recorded) if recorded \
-            else g.sweep(candidate, analysis.mask, VALIDATION_GRID)
-        sweeps = {"validation": sealed,
-                  "audit": g.sweep(candidate, analysis.mask, AUDIT_GRID, quantiles, intervals=False)}
+    jobs = sweep_jobs(protocol, d, analysis.engine, grid)
+    sweeps = None if jobs is None else {"validation": analysis.sweep(jobs[0], r), "audit": analysis.sweep(jobs[1], r)}
     primary = [c for c in protocol.comparisons if c.primary]
     specs = {c.name: analysis.comparisons[c.name] for c in primary}
     return {

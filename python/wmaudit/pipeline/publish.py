@@ -4,14 +4,15 @@ Every compared policy is released priced from its own columns (both capacities' 
 latency of its two paths, its float32 scores and per-checkpoint threshold strings for every
 declared price), so ``wmaudit verify`` re-prices it at the primary price and at every
 sensitivity point, recomputes the comparisons with their per-checkpoint, per-bank and
-per-profile rows and break-even prices, the matched-count benchmark and the gates, and checks
-all of it against the study's seal and protocol, which the release carries.
+per-profile rows and break-even prices, the matched-count benchmark, the gates and the gain
+statistics (the router candidate's sweeps on the settings inference swept), and checks all of
+it against the study's seal and protocol, which the release carries.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,8 +20,10 @@ import polars as pl
 
 from wmaudit._files import sha256_file
 from wmaudit.analysis.design import Design
+from wmaudit.analysis.engines import CORE
+from wmaudit.analysis.gain import AUDIT_GRID
 from wmaudit.pipeline.audit_design import audit_design, compared_policies, threshold_keys
-from wmaudit.pipeline.infer import Declared
+from wmaudit.pipeline.infer import Declared, sweep_jobs, sweep_quantiles, validation_grid
 from wmaudit.protocol import Protocol
 from wmaudit.release.write import (
     ComparisonSpec,
@@ -29,6 +32,7 @@ from wmaudit.release.write import (
     MatchedCountSpec,
     PricedPolicy,
     SensitivitySpec,
+    SweepSpec,
     write_release,
 )
 from wmaudit.stats.bootstrap import CROSSED
@@ -42,13 +46,16 @@ def write_run_release(protocol: Protocol, run_dir: Path, out: Path, seal_sha256:
     policies = compared_policies(protocol)
     design = audit_design(protocol, rows, json.loads((run_dir / "audit" / "audit.json").read_text()), develop["latency"],
                           thresholds, policies)
-    return write_design_release(protocol, design, policies, run_dir, out, seal_sha256)
+    return write_design_release(protocol, design, policies, run_dir, out, seal_sha256,
+                                validation_grid(develop, protocol.checkpoint_seeds))
 
 
 def write_design_release(protocol: Declared, design: Design, policies: Sequence[str], run_dir: Path, out: Path,
-                         seal_sha256: str) -> Path:
+                         seal_sha256: str, threshold_grid: Mapping[str, tuple[tuple[str, ...], ...]] | None = None) -> Path:
     """The release of an audit's ``design``: the ``policies`` priced from their own columns, the
-    protocol's comparisons and gates, and the run directory's seal, protocol and results."""
+    protocol's comparisons and gates, the run directory's seal, protocol and results, and the
+    router candidate's sweeps on the settings inference swept (``threshold_grid``: the
+    validation grid development recorded)."""
     price = protocol.primary_price
     columns: dict[str, Any] = {"regret_medium": design.regret_medium, "regret_full": design.regret_full}
     released = []
@@ -77,9 +84,19 @@ def write_design_release(protocol: Declared, design: Design, policies: Sequence[
                        else None),
         seal=run_dir / "seal.json", protocol=run_dir / "protocol.toml",
         gain=(GainSpec(protocol.router_candidate, "fixed-medium", "clairvoyant", protocol.scheme, protocol.bootstrap_seed,
-                       protocol.reps, tuple(protocol.interval), tuple(c.name for c in protocol.comparisons if c.primary))  # type: ignore[arg-type]
+                       protocol.reps, tuple(protocol.interval), tuple(c.name for c in protocol.comparisons if c.primary),  # type: ignore[arg-type]
+                       _sweeps(protocol, design, threshold_grid))
               if {"fixed-medium", "clairvoyant", protocol.router_candidate} <= set(policies) else None),
     )
+
+
+def _sweeps(protocol: Declared, design: Design,
+            grid: Mapping[str, tuple[tuple[str, ...], ...]] | None) -> tuple[SweepSpec, ...]:
+    """The router candidate's sweeps as inference records them (:func:`wmaudit.pipeline.infer.sweep_jobs`)."""
+    jobs = sweep_jobs(protocol, design, CORE, grid)
+    return () if jobs is None else tuple(
+        SweepSpec(job.grid, job.settings, job.intervals, sweep_quantiles(protocol) if job.grid == AUDIT_GRID else None)
+        for job in jobs)
 
 
 def _comparisons(protocol: Declared) -> list[ComparisonSpec]:

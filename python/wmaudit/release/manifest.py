@@ -42,6 +42,7 @@ from wmaudit._records import (
 )
 from wmaudit._schema import Node
 from wmaudit.analysis.design import CORRECTIONS
+from wmaudit.analysis.gain import SWEEP_GRIDS
 from wmaudit.gates import GATE_KINDS
 from wmaudit.release.files import ReleaseDirectory, ReleaseFile, check_relative
 from wmaudit.release.untrusted import MAX_ENTRIES, NAME, SHA256, ManifestError, fail, parse_json
@@ -57,6 +58,8 @@ MAX_POLICIES = 64
 MAX_COMPARISONS = 256
 MAX_GATES = 1024
 MAX_SENSITIVITY = 256
+#: Settings one sweep may list (verify replays and prices each over every row).
+MAX_SWEEP_SETTINGS = 1024
 #: Characters of any string in a manifest, unless its field says fewer.
 MAX_CHARS = 4096
 #: Rows of the rows table (checkpoints × states × tasks): the largest shipped protocol's release,
@@ -419,6 +422,64 @@ class ProfileCurve(_UntrustedObject):
 
 
 @dataclass(frozen=True, kw_only=True)
+class SweepSetting(_UntrustedObject):
+    """One threshold setting of a sweep."""
+
+    label: Annotated[str, Size(64), "`never`, `always`, `candidate k`, `price λ` or `quantile k` (what chose it)"]
+    thresholds: Annotated[Thresholds, "one threshold string per checkpoint pair: the candidate's float32 score above "
+                                      "it escalates (`inf`: never, `-inf`: always)"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepCurvePoint(_UntrustedObject):
+    """One setting replayed on the rows (the scheme's points)."""
+
+    label: Annotated[str, Size(64), "the setting's label"]
+    escalation_rate: Annotated[float, "the scheme's point of the escalation mask"]
+    cost: Annotated[float, "the scheme's point of the decision cost at the primary price"]
+    regret: Annotated[float, "the scheme's point of the regret"]
+    latency_ms: Annotated[float, "the scheme's point of the latency"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepMetric(_UntrustedObject):
+    """A sweep metric and its percentile interval."""
+
+    point: Annotated[float | None, "the metric of the curve; null when undefined (APGR's denominator not positive, "
+                                   "or no latency for AIQ)"]
+    low: Annotated[float | None, "`np.quantile` of the per-replicate metric at `interval[0]`; null without an interval"]
+    high: Annotated[float | None, "the same at `interval[1]`"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class GainSweep(_UntrustedObject):
+    """The candidate's thresholds swept on the rows: every setting replayed and priced, the curve summarized as
+    RouteLLM (APGR, CPT) and RouterBench (AIQ) do, beside the random line at the same shares."""
+
+    grid: Annotated[str, OneOf(SWEEP_GRIDS), "what chose the settings: `validation-candidates` (every candidate of "
+                                             "the validation grid, as development recorded it: not checkable from "
+                                             "the release), `validation-selected` (the policy's thresholds at each "
+                                             "price it lists) or `audit-score-quantiles` (`quantiles` float32 "
+                                             "quantiles of the rows' scores per checkpoint pair)"]
+    quantiles: Annotated[int | None, NO_NULL, Range(2, MAX_SWEEP_SETTINGS - 2), When("grid", ("audit-score-quantiles",)),
+                         "the quantile count of `audit-score-quantiles`"] = None
+    intervals: Annotated[bool, "whether APGR and CPT (and AIQ, when its hull work is small enough) have intervals "
+                               "and the curve's points are recorded"]
+    settings: Annotated[tuple[SweepSetting, ...], NONEMPTY, Size(MAX_SWEEP_SETTINGS),
+                        "the settings, `never` and `always` first, no two with the same thresholds"]
+    points: Annotated[tuple[SweepCurvePoint, ...], Size(MAX_SWEEP_SETTINGS),
+                      "one per setting when `intervals`, else none"] = ()
+    weak_cost: Annotated[float, "Fixed Medium's decision cost (the `gain.medium` policy's default path)"]
+    strong_cost: Annotated[float, "Fixed Full's (its escalated path)"]
+    apgr: Annotated[SweepMetric, "RouteLLM's average performance gap recovered, quality = −cost"]
+    random_apgr: Annotated[float | None, "APGR of the random line `(1 − s) cost_M + s cost_F` at the same shares"]
+    cpt50: Annotated[SweepMetric, "RouteLLM's CPT(50%), a strong-call share"]
+    cpt80: Annotated[SweepMetric, "CPT(80%)"]
+    aiq: Annotated[SweepMetric, "RouterBench's AIQ in the (latency, −regret) plane"]
+    replicates_defined: Annotated[Replicates | None, "replicates in which APGR is defined (null without intervals)"]
+
+
+@dataclass(frozen=True, kw_only=True)
 class Gain(_Untrusted):
     """What the candidate recovers (descriptive): its gap shares and each primary comparison's probability of
     improvement; the policies and comparisons it names are listed."""
@@ -438,6 +499,8 @@ class Gain(_Untrusted):
                            "per primary comparison, its paired probability of improvement (below)"] = ()
     profiles: Annotated[tuple[ProfileCurve, ...], Size(MAX_COMPARISONS),
                         "per primary comparison, its per-state effect profile (below)"] = ()
+    sweeps: Annotated[tuple[GainSweep, ...], Size(2), "the candidate's sweeps (below): on its validation grid and on "
+                                                      "audit-score quantiles (the optimism gap)"] = ()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -467,8 +530,8 @@ class Manifest(_Untrusted):
     regrets: Annotated[Regrets, "the columns of Medium's and Full's decision regret per row"]
     sensitivity: Annotated[tuple[Sensitivity, ...], Size(MAX_SENSITIVITY), "price sensitivity points (below)"] = ()
     matched_count: Annotated[MatchedCount | None, "the matched-count benchmark (below); null when not run"] = None
-    gain: Annotated[Gain | None, NO_NULL, "gap recovered and probability of improvement (below); absent when not "
-                                          "released"] = None
+    gain: Annotated[Gain | None, NO_NULL, "gap recovered, probability of improvement, state profiles and sweeps "
+                                          "(below); absent when not released"] = None
     seal: Annotated[RelativePath | None, NO_NULL,
                     "the listed file that is the study's `wmaudit-seal/1` record"] = None
     protocol: Annotated[RelativePath | None, NO_NULL,
@@ -544,6 +607,23 @@ class Manifest(_Untrusted):
             for k, name in enumerate(rows):
                 if name not in compared or name in rows[:k]:
                     raise fail(f"gain.improvement[{k}].comparison", f"{name[:80]!r} is not a listed comparison, once")
+            self._check_sweeps(gain)
+
+    def _check_sweeps(self, gain: Gain) -> None:
+        candidate = next(p for p in self.policies if p.name == gain.candidate)
+        if gain.sweeps and candidate.rule != "threshold":
+            raise fail("gain.sweeps", f"the candidate {gain.candidate[:80]!r} is not a threshold policy: nothing to sweep")
+        for k, sweep in enumerate(gain.sweeps):
+            seen: set[tuple[str, ...]] = set()
+            for j, setting in enumerate(sweep.settings):
+                if len(setting.thresholds) != self.checkpoints:
+                    raise fail(f"gain.sweeps[{k}].settings[{j}].thresholds",
+                               f"lists {len(setting.thresholds)} thresholds for {self.checkpoints} checkpoints")
+                if setting.thresholds in seen:
+                    raise fail(f"gain.sweeps[{k}].settings[{j}]", "repeats an earlier setting's thresholds")
+                seen.add(setting.thresholds)
+            if sweep.points and [p.label for p in sweep.points] != [s.label for s in sweep.settings]:
+                raise fail(f"gain.sweeps[{k}].points", "must list one point per setting, with its label, in order")
 
     def _check_policy_links(self) -> None:
         by_name = {p.name: p for p in self.policies}
@@ -562,7 +642,7 @@ class Manifest(_Untrusted):
 RECORDS: dict[str, type[Record]] = {cls.__name__: cls for cls in (
     Manifest, CreatedBy, FileEntry, Design, Bank, Regrets, Policy, Comparison, Recorded, RecordedRows, CheckpointRow,
     BankRow, ProfileRow, BreakEven, Gate, Sensitivity, Difference, MatchedCount, Gain, GainShare, ImprovementRow,
-    ProfileCurve)}
+    ProfileCurve, GainSweep, SweepSetting, SweepCurvePoint, SweepMetric)}
 
 
 def read_manifest(directory: ReleaseDirectory, name: str = "manifest.json") -> tuple[Manifest, ReleaseFile]:
@@ -615,8 +695,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 __all__ = ["FORMAT", "KEY_COLUMNS", "MAX_COMPARISONS", "MAX_FILES", "MAX_FILE_BYTES", "MAX_GATES", "MAX_MANIFEST_BYTES",
            "MAX_POLICIES", "MAX_ROWS", "MAX_SENSITIVITY", "RECORDS", "BankRow", "BreakEven", "CheckpointRow", "Comparison",
            "CreatedBy", "Design", "Difference", "FileEntry", "Gain", "GainShare", "Gate",
-           "ImprovementRow", "Manifest", "ManifestError", "MatchedCount", "Policy", "ProfileCurve",
-           "ProfileRow", "Recorded", "RecordedRows", "Regrets", "Sensitivity", "load_manifest", "read_manifest",
+           "GainSweep", "ImprovementRow", "Manifest", "ManifestError", "MatchedCount", "Policy", "ProfileCurve",
+           "ProfileRow", "Recorded", "RecordedRows", "Regrets", "Sensitivity", "SweepCurvePoint", "SweepMetric",
+           "SweepSetting", "load_manifest", "read_manifest",
            "render_docs", "schema", "schema_text", "validate_manifest"]
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ from wmaudit import gates as gate_rules
 from wmaudit.analysis.compute import Analysis
 from wmaudit.analysis.design import Design, PolicyColumns
 from wmaudit.analysis.engines import Engine
-from wmaudit.analysis.gain import Resampling
+from wmaudit.analysis.gain import VALIDATION_CANDIDATES, Gain, Resampling
 from wmaudit.analysis.jobs import Job
 from wmaudit.release import work
 from wmaudit.release.manifest import Comparison, Manifest
@@ -79,13 +79,34 @@ def gain(m: Manifest, analysis: Analysis) -> dict[str, Any] | None:
     g = m.gain
     if g is None:
         return None
-    shares = analysis.gain_shares(work.gain_job(m), Resampling(g.scheme, g.reps, g.seed, tuple(g.interval)))  # type: ignore[arg-type]
+    resampling = gain_resampling(m)
+    shares = analysis.gain_shares(work.gain_job(m), resampling)
     by_name = {c.name: c for c in m.comparisons}
     return {"gap_recovered": shares["clairvoyant"], "full_gap_recovered": shares["full"],
             "improvement": [{"comparison": row.comparison, **analysis.improvement(by_name[row.comparison])}
                             for row in g.improvement if row.comparison in by_name],
             "profiles": [{"comparison": row.comparison, **analysis.state_profile(by_name[row.comparison], row.levels)}
-                         for row in g.profiles if row.comparison in by_name]}
+                         for row in g.profiles if row.comparison in by_name],
+            "sweeps": [analysis.sweep(job, resampling) for job in work.sweep_jobs(m)]}
+
+
+def gain_resampling(m: Manifest) -> Resampling:
+    g = m.gain
+    assert g is not None
+    return Resampling(g.scheme, g.reps, g.seed, tuple(g.interval))  # type: ignore[arg-type]
+
+
+def sweep_settings(m: Manifest, analysis: Analysis, k: int) -> list[tuple[str, tuple[str, ...]]] | None:
+    """The settings sweep ``k``'s grid gives on the release's own arrays (audit-score quantiles,
+    or the thresholds the candidate lists per price); None for a validation grid of candidates,
+    which development chose and the release does not hold."""
+    g = m.gain
+    assert g is not None
+    sweep = g.sweeps[k]
+    if sweep.grid == VALIDATION_CANDIDATES:
+        return None
+    return Gain(analysis.design, analysis.engine, gain_resampling(m), g.medium).grid_points(
+        g.candidate, sweep.grid, sweep.quantiles or 0)
 
 
 def record(m: Manifest, analysis: Analysis) -> dict[str, Any]:
@@ -114,5 +135,5 @@ def record(m: Manifest, analysis: Analysis) -> dict[str, Any]:
     }
 
 
-__all__ = ["gain", "priced_columns", "record", "release_analysis", "release_design", "robustness_rows", "sensitivity_point",
+__all__ = ["gain", "gain_resampling", "priced_columns", "sweep_settings", "record", "release_analysis", "release_design", "robustness_rows", "sensitivity_point",
            "value_column"]

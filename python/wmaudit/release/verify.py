@@ -27,12 +27,20 @@ from wmaudit._core import RNG_IDENTITY
 from wmaudit.analysis.compute import Analysis
 from wmaudit.analysis.engines import Engine
 from wmaudit.analysis.engines import engine as engine_named
+from wmaudit.analysis.gain import SWEEP_METRICS
 from wmaudit.analysis.jobs import Job
 from wmaudit.release import work
 from wmaudit.release.files import ReleaseDirectory, ReleaseFile
 from wmaudit.release.manifest import Manifest, read_manifest
 from wmaudit.release.preregistration import MAX_PROTOCOL_BYTES, MAX_SEAL_BYTES, check_preregistration
-from wmaudit.release.recompute import gain, release_analysis, robustness_rows, sensitivity_point, value_column
+from wmaudit.release.recompute import (
+    gain,
+    release_analysis,
+    robustness_rows,
+    sensitivity_point,
+    sweep_settings,
+    value_column,
+)
 from wmaudit.release.rows import read_rows
 from wmaudit.release.untrusted import ManifestError
 
@@ -333,3 +341,27 @@ def _check_gain(m: Manifest, analysis: Analysis, usable: set[str], report: Verif
         for key in ("x", "cdf", "low", "high"):
             for level, recorded, again in zip(curve.levels, curve[key], curves[curve.comparison][key]):
                 report.same(f"gain profile {curve.comparison} {key} at {level:g}", recorded, again)
+    for k, (sweep, again) in enumerate(zip(g.sweeps, got["sweeps"])):
+        _check_sweep(m, analysis, k, sweep, again, report)
+
+
+def _check_sweep(m: Manifest, analysis: Analysis, k: int, sweep: Any, again: dict[str, Any], report: VerifyReport) -> None:
+    """A sweep's settings (where the release's own arrays give them) and every number it records."""
+    where = f"gain sweep {sweep.grid}"
+    expected = sweep_settings(m, analysis, k)
+    recorded = [(s.label, tuple(s.thresholds)) for s in sweep.settings]
+    if expected is None:
+        report.notes.append(f"{where}: its {len(recorded)} settings were chosen in development (not in the release); "
+                            "they are replayed as recorded")
+    else:
+        report.add(f"{where} settings", f"{len(recorded)} recorded", f"{len(expected)} from the release's arrays",
+                   ok=recorded == expected)
+    report.add(f"{where} points", len(sweep.points), len(again["points"]))
+    for key in ("weak_cost", "strong_cost", "random_apgr", "replicates_defined"):
+        report.same(f"{where} {key}", sweep[key], again[key])
+    for key in SWEEP_METRICS:
+        for part in ("point", "low", "high"):
+            report.same(f"{where} {key} {part}", sweep[key][part], again[key][part])
+    for point, point_again in zip(sweep.points, again["points"]):
+        for key in ("escalation_rate", "cost", "regret", "latency_ms"):
+            report.same(f"{where} {point.label} {key}", point[key], point_again[key])

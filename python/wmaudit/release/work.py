@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from wmaudit.analysis.design import ROMANO_WOLF, profile_names
+from wmaudit.analysis.gain import aiq_chords, with_aiq_interval
 from wmaudit.analysis.jobs import (
     ALL,
     FROZEN,
@@ -40,6 +41,7 @@ from wmaudit.analysis.jobs import (
     Pricing,
     StateProfile,
     Stepdown,
+    Sweep,
     pricing,
     row_job,
     sensitivity_job,
@@ -54,6 +56,9 @@ from wmaudit.stats.bootstrap import CROSSED
 MAX_WORK_UNITS = 5 * 10**10
 #: Memory verify may need for one release's per-row arrays.
 MAX_MEMORY_BYTES = 8 * 2**30
+#: Work units of one chord of RouterBench's hull (a Python loop step with an ``np.interp``:
+#: about 5 µs here, where the core's bootstraps run at about 0.45 ns a unit).
+AIQ_CHORD_UNITS = 10_000
 
 
 def row_labels(m: Manifest, kind: str) -> list[int] | list[str]:
@@ -159,7 +164,17 @@ def schedule(m: Manifest) -> list[Job]:
         for curve in gain.profiles:
             if curve.comparison in names:
                 add(StateProfile(curve.comparison, tuple(curve.levels)))
+        for job in sweep_jobs(m):
+            add(job)
     return jobs
+
+
+def sweep_jobs(m: Manifest) -> list[Sweep]:
+    """The recorded sweeps of the candidate, each on its recorded settings."""
+    assert m.gain is not None
+    g = m.gain
+    return [Sweep(g.candidate, g.medium, s.grid, tuple((x.label, tuple(x.thresholds)) for x in s.settings), s.intervals)
+            for s in g.sweeps]
 
 
 def stepdown_job(m: Manifest, c: Comparison) -> Stepdown:
@@ -231,6 +246,8 @@ def cost(m: Manifest, job: Job) -> int:
         return 2 * rows(m) + len(job.levels) * sum(n for _, n in m.banks) + engine_units(m, job)
     if isinstance(job, (GainShares, Improvement)):
         return rows(m) * (3 if isinstance(job, GainShares) else 2) + engine_units(m, job)
+    if isinstance(job, Sweep):
+        return sweep_units(m, job)
     assert m.matched_count is not None
     return m.matched_count.draws * rows(m) + rows(m)
 
@@ -259,7 +276,40 @@ def engine_units(m: Manifest, job: Job) -> int:
         c = by_name[job.comparison]
         states = sum(n for _, n in m.banks)
         return len(job.levels) * (c.reps * states + states)
+    if isinstance(job, Sweep):
+        assert m.gain is not None
+        return sweep_bootstraps(m, job) * bootstrap_units(m, m.gain.scheme, ALL, m.gain.reps)
     return 0
+
+
+def sweep_bootstraps(m: Manifest, job: Sweep) -> int:
+    """The bootstraps a sweep runs: with intervals, each setting's cost and escalation rate (and
+    its regret and latency when AIQ gets an interval) and Fixed Medium's and Fixed Full's cost."""
+    assert m.gain is not None
+    if not job.intervals:
+        return 0
+    n = len(job.settings)
+    return 2 + n * (4 if with_aiq_interval(n, m.gain.reps) else 2)
+
+
+def sweep_units(m: Manifest, job: Sweep) -> int:
+    """A sweep: per setting a replay and three priced columns over every row and its points;
+    Fixed Medium's and Fixed Full's costs and, for a grid of audit-score quantiles, the quantiles
+    (a few passes over the rows); the curve's metrics (per replicate with intervals); RouterBench's hull, ``C(n, 3)`` chords
+    of :data:`AIQ_CHORD_UNITS` each, once and per replicate when AIQ gets an interval; and the
+    engine's bootstraps (:func:`sweep_bootstraps`)."""
+    assert m.gain is not None
+    n, reps = len(job.settings), m.gain.reps
+    curves = 1 + (reps if job.intervals else 0)
+    hulls = 1 + (reps if job.intervals and with_aiq_interval(n, reps) else 0)
+    return (8 * n * rows(m) + 4 * rows(m) + 8 * n * curves + AIQ_CHORD_UNITS * aiq_chords(n) * hulls
+            + engine_units(m, job))
+
+
+def sweep_memory(m: Manifest) -> int:
+    """Bytes a sweep's replicates need: per setting up to four bootstraps' replicates, stacked again."""
+    assert m.gain is not None
+    return max((8 * m.gain.reps * len(s.settings) * 6 for s in m.gain.sweeps if s.intervals), default=0)
 
 
 def work_units(m: Manifest, jobs: Iterable[Job] | None = None) -> int:
@@ -283,7 +333,8 @@ def memory_bytes(m: Manifest) -> int:
     families = {stepdown_job(m, c) for c in m.comparisons if c.correction == ROMANO_WOLF}
     stepdown = max((24 * len(f.members) * c.reps + 8 * c.reps for f in families for c in m.comparisons
                     if c.name in f.members), default=0)
-    return rows(m) * (40 + 8 * (len(columns_read(m)) + 4 * len(m.policies) + len(m.comparisons) + 6)) + stepdown
+    sweeps = 0 if m.gain is None else sweep_memory(m)
+    return rows(m) * (40 + 8 * (len(columns_read(m)) + 4 * len(m.policies) + len(m.comparisons) + 6)) + stepdown + sweeps
 
 
 def check_budget(m: Manifest, jobs: Iterable[Job] | None = None) -> list[Job]:

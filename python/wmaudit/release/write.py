@@ -27,7 +27,7 @@ from wmaudit._records import Record
 from wmaudit.analysis.design import BONFERRONI
 from wmaudit.analysis.design import ComparisonSpec as Compared
 from wmaudit.analysis.engines import CORE
-from wmaudit.analysis.gain import PROFILE_FIELDS, PROFILE_LEVELS
+from wmaudit.analysis.gain import PROFILE_FIELDS, PROFILE_LEVELS, SWEEP_METRICS
 from wmaudit.errors import AlreadyWritten, ArgumentError
 from wmaudit.release import work
 from wmaudit.release.manifest import (
@@ -56,6 +56,10 @@ from wmaudit.release.manifest import (
     RecordedRows,
     Regrets,
     Sensitivity,
+    SweepMetric,
+    SweepSetting,
+    GainSweep,
+    SweepCurvePoint,
     load_manifest,
     validate_manifest,
 )
@@ -127,6 +131,17 @@ class MatchedCountSpec:
 
 
 @dataclass(frozen=True)
+class SweepSpec:
+    """A sweep of the candidate to release: its settings (label, one threshold per checkpoint
+    pair), what chose them, and whether it has intervals."""
+
+    grid: str
+    settings: tuple[tuple[str, tuple[str, ...]], ...]
+    intervals: bool
+    quantiles: int | None = None
+
+
+@dataclass(frozen=True)
 class GainSpec:
     """What the candidate recovers, to release: its gap shares (Fixed Medium's and Fixed Full's paths
     from ``medium``, the bound ``clairvoyant``) under one resampling, and the probability of
@@ -140,6 +155,7 @@ class GainSpec:
     reps: int
     interval: tuple[float, float] = (0.025, 0.975)
     comparisons: tuple[str, ...] = ()
+    sweeps: tuple[SweepSpec, ...] = ()
 
 
 def write_release(
@@ -191,7 +207,8 @@ def write_release(
             improvement=tuple(ImprovementRow.of(comparison=name, point=0.0, low=0.0, high=0.0, tie_rate=0.0)
                               for name in gain.comparisons),
             profiles=tuple(ProfileCurve.of(comparison=name, levels=PROFILE_LEVELS, x=zeros, cdf=zeros, low=zeros, high=zeros)
-                           for name in gain.comparisons))
+                           for name in gain.comparisons),
+            sweeps=tuple(_sweep_draft(spec) for spec in gain.sweeps))
     draft = Manifest.of(
         format=FORMAT, created_by=CreatedBy.of(package="wmaudit", version=__version__), study=dict(study or {}),
         files=(), rows=ROWS_FILE, design=_design(banks, checkpoints, tasks, profiles),
@@ -201,6 +218,30 @@ def write_release(
                     for g in gates),
         price=price, regrets=Regrets.of(medium=regrets[0], full=regrets[1]), **optional)
     return _write_directory(out, rows, draft, {c.name: (c.rows, c.break_even) for c in comparisons}, seal, protocol)
+
+
+def _sweep_draft(spec: SweepSpec) -> GainSweep:
+    none = SweepMetric.of(point=None, low=None, high=None)
+    return GainSweep.of(grid=spec.grid, intervals=spec.intervals,
+                        settings=tuple(SweepSetting.of(label=label, thresholds=tuple(texts)) for label, texts in spec.settings),
+                        weak_cost=0.0, strong_cost=0.0, apgr=none, random_apgr=None, cpt50=none, cpt80=none, aiq=none,
+                        replicates_defined=None, **({} if spec.quantiles is None else {"quantiles": spec.quantiles}))
+
+
+def _sweeps_within_budget(draft: Manifest) -> Manifest:
+    """The draft with its sweeps' intervals left out, then its sweeps, while verify's budget would
+    refuse it: a release records what its verifier can recompute."""
+    manifest = _checked(draft)
+    if manifest.gain is None or not manifest.gain.sweeps or _within_budget(manifest):
+        return draft
+    gain = draft.gain
+    assert gain is not None
+    points_only = draft.replace(gain=gain.replace(sweeps=tuple(s.replace(intervals=False) for s in gain.sweeps)))
+    return points_only if _within_budget(_checked(points_only)) else draft.replace(gain=gain.replace(sweeps=()))
+
+
+def _within_budget(m: Manifest) -> bool:
+    return work.work_units(m) <= work.MAX_WORK_UNITS and work.memory_bytes(m) <= work.MAX_MEMORY_BYTES
 
 
 def expected_keys(banks: Sequence[tuple[str, int]], checkpoints: int, tasks: int) -> pl.DataFrame:
@@ -324,7 +365,7 @@ def _write_directory(out: Path, rows: pl.DataFrame, draft: Manifest, extras: dic
                 draft = draft.replace(**{key: name})
                 listed.append(name)
         draft = draft.replace(files=tuple(FileEntry.of(path=p, bytes=0, sha256="0" * 64) for p in listed))
-        draft = _placeholders(draft, extras)
+        draft = _sweeps_within_budget(_placeholders(draft, extras))
         manifest = _checked(draft)
         plan = work.check_budget(manifest)
         added = priced_columns(manifest, release_analysis(manifest, rows, CORE, plan))
@@ -369,9 +410,17 @@ def _fill(draft: Manifest, recorded: Mapping[str, Any]) -> Manifest:
             gap_recovered=GainShare.of(**values["gap_recovered"]), full_gap_recovered=GainShare.of(**values["full_gap_recovered"]),
             improvement=tuple(ImprovementRow.of(**row) for row in values["improvement"]),
             profiles=tuple(ProfileCurve.of(comparison=row["comparison"], **{k: tuple(row[k]) for k in PROFILE_FIELDS})
-                           for row in values["profiles"]))
+                           for row in values["profiles"]),
+            sweeps=tuple(_sweep_filled(sweep, got) for sweep, got in zip(draft.gain.sweeps, values["sweeps"])))
     return draft.replace(**changes)
 
 
-__all__ = ["ComparisonSpec", "GainSpec", "GateSpec", "ManifestError", "MatchedCountSpec", "PricedPolicy", "SensitivitySpec",
+def _sweep_filled(draft: GainSweep, got: Mapping[str, Any]) -> GainSweep:
+    return draft.replace(
+        points=tuple(SweepCurvePoint.of(**p) for p in got["points"]), weak_cost=got["weak_cost"],
+        strong_cost=got["strong_cost"], random_apgr=got["random_apgr"], replicates_defined=got["replicates_defined"],
+        **{key: SweepMetric.of(**got[key]) for key in SWEEP_METRICS})
+
+
+__all__ = ["ComparisonSpec", "GainSpec", "SweepSpec", "GateSpec", "ManifestError", "MatchedCountSpec", "PricedPolicy", "SensitivitySpec",
            "expected_keys", "write_release"]
