@@ -231,11 +231,13 @@ def needed_decision(required: Sequence[dict[str, Any] | None]) -> dict[str, Any]
     """The decision's extrapolated size from its required gates' (None where a gate was not
     extrapolated): no N when one of them has none, else the largest of theirs when every one was
     extrapolated (a lower bound: all of them must pass together), else not extrapolated (None)."""
-    if any(e is not None and e["n_80"] is None for e in required):
-        return dict(next(e for e in required if e is not None and e["n_80"] is None))
-    if not required or any(e is None for e in required):
+    given = [e for e in required if e is not None]
+    unreachable = [e for e in given if e["n_80"] is None]
+    if unreachable:
+        return dict(unreachable[0])
+    if not required or len(given) < len(required):
         return None
-    return dict(max(required, key=lambda e: e["n_80"]))  # type: ignore[index]
+    return dict(max(given, key=lambda e: int(e["n_80"])))
 
 
 def default_sizes(declared: int) -> list[int]:
