@@ -31,6 +31,21 @@ GATE_KINDS: tuple[str, ...] = tuple(KINDS)
 #: What each kind reads beyond the aggregate point and upper bound.
 NEEDS = {"every_checkpoint_point_below": "checkpoint", "every_bank_point_below": "bank", "no_bank_interval_above": "bank",
          "every_profile_point_below": "profile", "no_profile_interval_above": "profile"}
+#: The robustness rows each gate reads: bootstrapped per bank or profile, points per checkpoint pair.
+ROW_KINDS = {"checkpoint": "per_checkpoint", "bank": "per_bank", "profile": "per_profile"}
+
+
+def rows_read(kind: str) -> str | None:
+    """The kind of robustness rows gate ``kind`` reads (``per_checkpoint``, ``per_bank`` or
+    ``per_profile``), or None when it reads only the comparison's point and upper bound."""
+    return ROW_KINDS.get(NEEDS.get(kind, ""))
+
+
+def rows_resampled(kind: str) -> str | None:
+    """:func:`rows_read` when those rows are bootstraps of their own (banks and profiles; a
+    checkpoint pair's point is read without one)."""
+    rows = rows_read(kind)
+    return rows if rows in ("per_bank", "per_profile") else None
 
 
 @dataclass(frozen=True)
@@ -81,4 +96,5 @@ def verdict(kind: str, bound: float, statistics: Iterable[GateStatistics]) -> st
     return "pass" if all(passes(kind, bound, s) for s in statistics) else "fail"
 
 
-__all__ = ["GATE_KINDS", "KINDS", "NEEDS", "GateStatistics", "passes", "recorded_statistics", "verdict"]
+__all__ = ["GATE_KINDS", "KINDS", "NEEDS", "ROW_KINDS", "GateStatistics", "passes", "recorded_statistics", "rows_read",
+           "rows_resampled", "verdict"]

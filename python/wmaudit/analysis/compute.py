@@ -215,7 +215,7 @@ class Analysis:
 
     def gate_jobs(self, c: Compared, kind: str) -> list[Bootstrap]:
         """The bootstraps :meth:`gate_statistics` of ``kind`` runs for ``c``."""
-        needs = {"bank": "per_bank", "profile": "per_profile"}.get(gate_rules.NEEDS.get(kind, ""))
+        needs = gate_rules.rows_resampled(kind)
         if needs is None or (needs == "per_profile" and self.design.profiles is None):
             return [self.primary_job(c)]
         d = self.design
@@ -306,14 +306,14 @@ class Analysis:
     def gate_statistics(self, c: Compared, kind: str) -> gate_rules.GateStatistics:
         """What gate ``kind`` reads of ``c``: computed from the same jobs as its robustness rows."""
         primary = self.primary(c)
-        needs = gate_rules.NEEDS.get(kind)
-        if needs == "checkpoint":
+        needs = gate_rules.rows_read(kind)
+        if needs == "per_checkpoint":
             return gate_rules.GateStatistics(primary.point, primary.upper, checkpoint_points(self.differences(c.name)))
-        if needs == "bank":
+        if needs == "per_bank":
             rows = self.rows(c, ["per_bank"])["per_bank"]
             return gate_rules.GateStatistics(primary.point, primary.upper, bank_points=[r["point"] for r in rows],
                                              bank_lows=[r["low"] for r in rows])
-        if needs == "profile":
+        if needs == "per_profile":
             if self.design.profiles is None:
                 raise AnalysisError(f"gate kind {kind}: needs the task profiles (design.profiles)")
             rows = self.rows(c, ["per_profile"])["per_profile"]

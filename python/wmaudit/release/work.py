@@ -46,7 +46,7 @@ from wmaudit.analysis.jobs import (
     row_job,
     sensitivity_job,
 )
-from wmaudit.gates import NEEDS
+from wmaudit.gates import rows_resampled
 from wmaudit.release.manifest import Comparison, Manifest
 from wmaudit.release.untrusted import ManifestError
 from wmaudit.stats.bootstrap import CROSSED
@@ -135,7 +135,7 @@ def schedule(m: Manifest) -> list[Job]:
             add(BreakEven(c.name))
     for g in m.gates:
         c = by_name[g.comparison]
-        gate_rows = {"bank": "per_bank", "profile": "per_profile"}.get(NEEDS.get(g.kind, ""))
+        gate_rows = rows_resampled(g.kind)
         if gate_rows is not None and not (gate_rows == "per_profile" and m.profiles is None):
             for label in row_labels(m, gate_rows):
                 add(_row_job(m, c, gate_rows, label))

@@ -30,7 +30,7 @@ import re
 from collections.abc import Sequence
 
 from wmaudit.gates import KINDS as GATE_CRITERIA
-from wmaudit.gates import NEEDS
+from wmaudit.gates import rows_read
 from wmaudit.gates import verdict as gate_verdict
 from wmaudit.results import Comparison, Gate, Policy, Results
 
@@ -184,7 +184,7 @@ def recompute_gate(results: Results, gate: Gate) -> str | None:
     """The verdict the recorded statistics imply (:func:`wmaudit.gates.verdict`, as inference and
     the release verifier decide it), or ``None`` when they do not determine one (a listed
     comparison is missing, or it has no rows of the kind the gate reads)."""
-    needs = {"checkpoint": "per_checkpoint", "bank": "per_bank", "profile": "per_profile"}.get(NEEDS.get(gate.kind, ""))
+    needs = rows_read(gate.kind)
     statistics = []
     for name in gate.comparisons:
         c = results.comparison(name)
